@@ -1,0 +1,27 @@
+# Two entry points: `make demo` (the main job) and `make test` (the suite). Both build .venv themselves;
+# torch is pinned to the CPU wheel and installed before transformers so no CUDA build is pulled in.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+.PHONY: install install-dev demo test lint
+install: $(BIN)/python
+	$(BIN)/pip install -q -e .
+
+install-dev: $(BIN)/python
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[hf,dev]'
+
+demo: install
+	$(BIN)/jaxnav demo
+
+test: install-dev
+	$(BIN)/ruff check jaxnav tests experiments
+	$(BIN)/python -m pytest
+
+lint: install-dev
+	$(BIN)/ruff check jaxnav tests experiments

@@ -1,0 +1,55 @@
+"""Configuration of the decision policy: the causal GPT and its option-scoring head."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Literal
+
+HeadKind = Literal["attention", "cosine"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    """Sizes and switches of `Policy`; a plain frozen dataclass, so it hashes and serialises to JSON."""
+
+    d_model: int = 768
+    n_layers: int = 7
+    n_heads: int = 12
+    max_steps: int = 100  # timesteps (state/action pairs) the positional tables cover
+    head: HeadKind = "attention"
+    d_key: int | None = None  # width of the head's query/key projections; None means d_model
+    mlp_ratio: int = 4
+    dropout: float = 0.0
+    layer_norm_eps: float = 1e-5
+    # Cosine head only: a learned temperature (the fair baseline), or raw cosines as logits
+    # (what the paper's code did).
+    cosine_learned_temperature: bool = True
+    cosine_init_temperature: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.head not in ("attention", "cosine"):
+            raise ValueError(f"PolicyConfig.head must be 'attention' or 'cosine', got {self.head!r}")
+        if self.d_model % self.n_heads:
+            raise ValueError(
+                f"PolicyConfig.d_model={self.d_model} is not divisible by n_heads={self.n_heads}"
+            )
+        for name in ("d_model", "n_layers", "n_heads", "max_steps", "mlp_ratio"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"PolicyConfig.{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"PolicyConfig.dropout must be in [0, 1), got {self.dropout}")
+
+    @property
+    def key_dim(self) -> int:
+        return self.d_key or self.d_model
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PolicyConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown PolicyConfig fields: {sorted(unknown)}")
+        return cls(**d)

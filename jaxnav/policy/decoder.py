@@ -1,0 +1,112 @@
+"""Incremental decoding of one episode with a key/value cache.
+
+Each `observe` and each `act` feeds exactly one token through the GPT into a fixed-size cache, so a
+decision costs the same at step 100 as at step 1 and the history is never recomputed.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxnav.policy.config import PolicyConfig
+from jaxnav.policy.gpt import Cache, empty_cache
+from jaxnav.policy.policy import ACTION, STATE, Policy
+
+
+@functools.cache
+def _compiled(config: PolicyConfig):
+    """Jitted pieces shared by every Decoder of one config, so a new episode compiles nothing."""
+    policy = Policy(config)
+
+    @jax.jit
+    def keys(variables, options):
+        return policy.apply(variables, options, method=Policy.option_keys)
+
+    @functools.partial(jax.jit, donate_argnums=(1,))
+    def observe(variables, cache, step, state, keys, option_mask):
+        hidden, cache = policy.apply(variables, state, STATE, step, cache, method=Policy.decode_token)
+        logits = policy.apply(variables, hidden[:, None], keys, option_mask, method=Policy.score)
+        return logits[0, 0], cache
+
+    @functools.partial(jax.jit, donate_argnums=(1,))
+    def act(variables, cache, step, action):
+        _, cache = policy.apply(variables, action, ACTION, step, cache, method=Policy.decode_token)
+        return cache
+
+    return keys, observe, act
+
+
+def new_cache(config: PolicyConfig, batch: int = 1) -> Cache:
+    """Key/value buffers for a whole episode of `max_steps` state/action pairs."""
+    head_dim = config.d_model // config.n_heads
+    return empty_cache(config.n_layers, batch, 2 * config.max_steps, config.n_heads, head_dim)
+
+
+class Decoder:
+    """Runs a trained Policy on one episode, one decision at a time.
+
+    dec = Decoder(policy, variables, options [K, D], option_mask [K])
+    logits = dec.observe(state [D])   # [K + 1], column K is EOS
+    dec.act(k)                         # the option taken; k == K ends the episode
+    """
+
+    def __init__(self, policy: Policy, variables: Any, options: Any, option_mask: Any | None = None):
+        options = jnp.asarray(options)
+        if options.ndim != 2:
+            raise ValueError(f"Decoder takes one episode's options [K, D], got shape {options.shape}")
+        self.config = policy.config
+        self.variables = variables
+        self.options = options
+        k = options.shape[0]
+        mask = np.ones(k, bool) if option_mask is None else np.asarray(option_mask, bool)
+        if mask.shape != (k,):
+            raise ValueError(f"option_mask must have shape ({k},), got {mask.shape}")
+        self.option_mask = jnp.asarray(mask)[None]
+        self._keys_fn, self._observe_fn, self._act_fn = _compiled(self.config)
+        self._keys = self._keys_fn(variables, options[None])
+        self._cache = new_cache(self.config)
+        self.step = 0  # the timestep of the next state
+        self.done = False
+        self._awaiting_action = False
+
+    @property
+    def num_options(self) -> int:
+        return self.options.shape[0]
+
+    def observe(self, state: Any) -> jax.Array:
+        """Append state s_t and return the logits [K + 1] for the action at step t."""
+        if self.done:
+            raise RuntimeError("the episode has ended (EOS was taken); start a new Decoder")
+        if self._awaiting_action:
+            raise RuntimeError("observe() called twice without act(); each state needs an action")
+        if self.step >= self.config.max_steps:
+            raise RuntimeError(f"episode exceeds PolicyConfig.max_steps={self.config.max_steps}")
+        state = jnp.asarray(state, self.options.dtype)
+        if state.shape != self.options.shape[1:]:
+            raise ValueError(f"state must have shape {self.options.shape[1:]}, got {state.shape}")
+        logits, self._cache = self._observe_fn(
+            self.variables, self._cache, jnp.int32(self.step), state[None], self._keys, self.option_mask
+        )
+        self._awaiting_action = True
+        return logits
+
+    def act(self, k: int) -> None:
+        """Append the option taken at this step; k == K (EOS) ends the episode."""
+        if not self._awaiting_action:
+            raise RuntimeError("act() needs a preceding observe()")
+        k = int(k)
+        if not 0 <= k <= self.num_options:
+            raise ValueError(f"action {k} is outside 0..{self.num_options} (K options + EOS)")
+        self._awaiting_action = False
+        if k == self.num_options:
+            self.done = True
+            return
+        if not bool(self.option_mask[0, k]):
+            raise ValueError(f"action {k} is a padded option")
+        self._cache = self._act_fn(self.variables, self._cache, jnp.int32(self.step), self.options[k][None])
+        self.step += 1

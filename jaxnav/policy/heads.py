@@ -1,0 +1,67 @@
+"""Option-scoring heads: compare an option-agnostic prediction with however many option tokens there are.
+
+Neither head has a weight per option, so options can be added, removed or reordered freely.
+"""
+
+from __future__ import annotations
+
+import math
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxnav.policy.gpt import NEG_INF, dense_init
+
+
+def attention_score_logits(queries: jax.Array, keys: jax.Array) -> jax.Array:
+    """Scaled dot-product scores q k^T / sqrt(d_k): queries [..., T, dk], keys [..., K, dk] -> [..., T, K]."""
+    return jnp.einsum("...td,...kd->...tk", queries, keys) / math.sqrt(queries.shape[-1])
+
+
+def mask_options(logits: jax.Array, option_mask: jax.Array) -> jax.Array:
+    """Give padded options a large negative logit: logits [B, T, K], option_mask [B, K] bool."""
+    return jnp.where(option_mask[..., None, :], logits, NEG_INF)
+
+
+def l2_normalize(x: jax.Array, eps: float = 1e-8) -> jax.Array:
+    return x / jnp.sqrt(jnp.sum(x * x, axis=-1, keepdims=True) + eps)
+
+
+class AttentionScoreHead(nn.Module):
+    """The paper's classifier: logits = (W_q pred)(W_k options)^T / sqrt(d_k)."""
+
+    key_dim: int
+
+    def setup(self):
+        self.query = nn.Dense(self.key_dim, kernel_init=dense_init(), name="query")
+        self.key = nn.Dense(self.key_dim, kernel_init=dense_init(), name="key")
+
+    def keys(self, options: jax.Array) -> jax.Array:
+        """options [B, K, D] -> keys [B, K, dk]; computed once per vocabulary."""
+        return self.key(options)
+
+    def __call__(self, pred: jax.Array, keys: jax.Array) -> jax.Array:
+        """pred [B, T, d], keys [B, K, dk] -> logits [B, T, K]."""
+        return attention_score_logits(self.query(pred), keys)
+
+
+class CosineHead(nn.Module):
+    """The paper's ablation: logits = temperature * cos(pred, option); without a learned temperature
+    the raw cosines are the logits, as in the paper's code."""
+
+    learned_temperature: bool = True
+    init_temperature: float = 10.0
+
+    def keys(self, options: jax.Array) -> jax.Array:
+        """options [B, K, d] (already in model width) -> unit vectors [B, K, d]."""
+        return l2_normalize(options)
+
+    @nn.compact
+    def __call__(self, pred: jax.Array, keys: jax.Array) -> jax.Array:
+        """pred [B, T, d], keys [B, K, d] -> logits [B, T, K]."""
+        cosines = jnp.einsum("...td,...kd->...tk", l2_normalize(pred), keys)
+        if not self.learned_temperature:
+            return cosines
+        log_t = self.param("log_temperature", nn.initializers.constant(math.log(self.init_temperature)), ())
+        return jnp.exp(log_t) * cosines

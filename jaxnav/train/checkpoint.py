@@ -1,0 +1,92 @@
+"""orbax checkpoints of a run: the newest k every N steps under last/, the best validation loss under best/.
+
+Each checkpoint holds the parameters, the optimizer state and a JSON item with the step and the
+configs, so `load_policy(run_dir)` rebuilds a policy without being told its config. orbax writes each
+checkpoint to a temporary folder and renames it, so a killed run never leaves a half-written one.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+from jaxnav.policy import Policy, PolicyConfig
+
+
+def _manager(directory: str, **options) -> ocp.CheckpointManager:
+    return ocp.CheckpointManager(
+        os.path.abspath(directory),
+        options=ocp.CheckpointManagerOptions(enable_async_checkpointing=False, **options),
+    )
+
+
+class Checkpointer:
+    """Saves a TrainState plus a JSON `meta` dict; restores it to resume."""
+
+    def __init__(self, run_dir: str, every_steps: int = 1000, keep: int = 3):
+        self.run_dir = run_dir
+        self.last = _manager(os.path.join(run_dir, "last"), max_to_keep=keep, save_interval_steps=every_steps)
+        self.best = _manager(
+            os.path.join(run_dir, "best"), max_to_keep=1, best_fn=lambda m: m["val_loss"], best_mode="min"
+        )
+
+    @staticmethod
+    def _args(state, meta: dict[str, Any]) -> ocp.args.Composite:
+        return ocp.args.Composite(
+            params=ocp.args.StandardSave(state.params),
+            opt_state=ocp.args.StandardSave(state.opt_state),
+            meta=ocp.args.JsonSave({**meta, "step": int(state.step)}),
+        )
+
+    def save(self, state, meta: dict[str, Any], force: bool = False) -> bool:
+        """Save under last/ when the step is due (or force); returns whether it saved."""
+        return self.last.save(int(state.step), args=self._args(state, meta), force=force)
+
+    def save_best(self, state, meta: dict[str, Any], val_loss: float) -> None:
+        """Offer a checkpoint to best/, which keeps only the lowest val_loss."""
+        self.best.save(int(state.step), args=self._args(state, meta), metrics={"val_loss": float(val_loss)})
+
+    def latest_step(self) -> int | None:
+        return self.last.latest_step()
+
+    def restore(self, state, step: int | None = None):
+        """Restore params, optimizer state and step into a state of the same structure."""
+        step = self.last.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint under {self.run_dir}/last to resume from")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
+        out = self.last.restore(
+            step,
+            args=ocp.args.Composite(
+                params=ocp.args.StandardRestore(abstract.params),
+                opt_state=ocp.args.StandardRestore(abstract.opt_state),
+                meta=ocp.args.JsonRestore(),
+            ),
+        )
+        return state.replace(params=out.params, opt_state=out.opt_state, step=out.meta["step"]), out.meta
+
+    def close(self) -> None:
+        self.last.wait_until_finished()
+        self.best.wait_until_finished()
+        self.last.close()
+        self.best.close()
+
+
+def load_policy(run_dir: str, which: str = "best", step: int | None = None) -> tuple[Policy, dict, dict]:
+    """(policy, variables, meta) from a run folder; `which` is 'best' or 'last'."""
+    if which not in ("best", "last"):
+        raise ValueError(f"which must be 'best' or 'last', got {which!r}")
+    directory = os.path.join(run_dir, which)
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(f"no {which}/ checkpoints in {run_dir}")
+    manager = _manager(directory, read_only=True)
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise FileNotFoundError(f"{directory} holds no checkpoint")
+    meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+    params = manager.restore(step, args=ocp.args.Composite(params=ocp.args.StandardRestore())).params
+    manager.close()
+    return Policy(PolicyConfig.from_dict(meta["policy_config"])), {"params": params}, meta
