@@ -43,6 +43,8 @@ class Checkpointer:
 
     def save(self, state, meta: dict[str, Any], force: bool = False) -> bool:
         """Save under last/ when the step is due (or force); returns whether it saved."""
+        if self.last.latest_step() == int(state.step):
+            return False
         return self.last.save(int(state.step), args=self._args(state, meta), force=force)
 
     def save_best(self, state, meta: dict[str, Any], val_loss: float) -> None:

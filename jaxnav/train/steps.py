@@ -40,7 +40,8 @@ def loss_and_metrics(logits: jax.Array, batch: Batch) -> tuple[jax.Array, Metric
     ce = optax.softmax_cross_entropy_with_integer_labels(logits, batch["labels"], where=where)
     ce = jnp.where(step_mask, ce, 0.0)
     n_steps = step_mask.sum()
-    correct = (jnp.argmax(logits, axis=-1) == batch["labels"]) & step_mask
+    predicted = jnp.argmax(jnp.where(where, logits, -jnp.inf), axis=-1)
+    correct = (predicted == batch["labels"]) & step_mask
     has_steps = step_mask.any(axis=1)
     metrics = {
         "loss_sum": ce.sum(),

@@ -1,0 +1,142 @@
+import dataclasses
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from jaxnav.data import pad_batch, synthetic_episodes
+from jaxnav.eval import evaluate_policy
+from jaxnav.policy import Policy, PolicyConfig
+from jaxnav.train import (
+    OptimizerConfig,
+    ScheduleConfig,
+    TrainConfig,
+    TrainState,
+    fit,
+    init_params,
+    load_policy,
+    loss_and_metrics,
+    make_optimizer,
+    train_step,
+)
+
+POLICY = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8)
+TRAIN = TrainConfig(
+    batch_size=8,
+    epochs=3,
+    optimizer=OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=3)),
+    checkpoint_every=4,
+    keep_checkpoints=2,
+    step_buckets=(8,),
+    option_buckets=(8,),
+    progress=False,
+    seed=3,
+)
+
+
+def episodes(n, seed):
+    return synthetic_episodes(n, seed, dim=16, options=(2, 6), targets=(1, 4))
+
+
+def test_loss_and_metrics_match_a_brute_force_computation():
+    r = np.random.default_rng(0)
+    batch = pad_batch(episodes(4, 0), (8,), (8,))
+    logits = r.normal(size=(4, 8, 9)).astype(np.float32)
+    loss, m = loss_and_metrics(logits, batch)
+    ce, correct, ep_ok = [], 0, 0
+    for i in range(4):
+        valid = np.append(batch["option_mask"][i], True)
+        all_right = True
+        for t in np.flatnonzero(batch["step_mask"][i]):
+            z = logits[i, t][valid]
+            label = batch["labels"][i, t]
+            j = np.flatnonzero(valid).tolist().index(label)
+            ce.append(np.log(np.exp(z - z.max()).sum()) + z.max() - z[j])
+            ok = np.argmax(np.where(valid, logits[i, t], -np.inf)) == label
+            correct += ok
+            all_right &= ok
+        ep_ok += all_right
+    assert float(loss) == pytest.approx(np.mean(ce), rel=1e-5)
+    assert int(m["steps"]) == len(ce) and int(m["correct"]) == correct
+    assert int(m["episodes"]) == 4 and int(m["episodes_correct"]) == ep_ok
+
+
+def _state(frozen=()):
+    policy = Policy(POLICY)
+    batch = pad_batch(episodes(8, 1), (8,), (8,))
+    params = init_params(policy, batch, jax.random.key(0))
+    cfg = OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=0, cosine=1000), frozen=frozen)
+    tx = make_optimizer(cfg, params, steps_per_epoch=1)
+    return TrainState.create(apply_fn=policy.apply, params=params, tx=tx), batch
+
+
+def test_train_step_lowers_the_loss_on_a_fixed_batch():
+    state, batch = _state()
+    losses = []
+    for _ in range(30):
+        state, m = train_step(state, batch, jax.random.key(1))
+        losses.append(float(m["loss_sum"] / m["steps"]))
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def test_frozen_subtrees_do_not_move():
+    state, batch = _state(frozen=("gpt", "head/query"))
+    before = jax.tree.map(np.asarray, state.params)
+    for _ in range(3):
+        state, _ = train_step(state, batch, jax.random.key(1))
+    after = state.params
+    np.testing.assert_array_equal(
+        after["gpt"]["block_0"]["fc"]["kernel"], before["gpt"]["block_0"]["fc"]["kernel"]
+    )
+    np.testing.assert_array_equal(after["head"]["query"]["kernel"], before["head"]["query"]["kernel"])
+    assert np.abs(np.asarray(after["head"]["key"]["kernel"]) - before["head"]["key"]["kernel"]).max() > 0
+    with pytest.raises(ValueError, match="match no parameter"):
+        make_optimizer(OptimizerConfig(frozen=("encoder",)), state.params)
+
+
+def _flat(params):
+    return [np.asarray(x) for x in jax.tree.leaves(params)]
+
+
+def test_stopping_and_resuming_is_bitwise_identical(tmp_path):
+    train, val = episodes(40, 0), episodes(8, 1)
+    total = TRAIN.epochs * 5  # 40 episodes / batch 8
+    straight = fit(POLICY, TRAIN, train, val, str(tmp_path / "straight"))
+    half = dataclasses.replace(TRAIN, max_train_steps=7)  # stops mid-epoch, off the save interval
+    first = fit(POLICY, half, train, val, str(tmp_path / "resumed"))
+    assert int(first.state.step) == 7
+    resumed = fit(POLICY, TRAIN, train, val, str(tmp_path / "resumed"))
+    assert int(resumed.state.step) == int(straight.state.step) == total
+    for a, b in zip(_flat(straight.state.params), _flat(resumed.state.params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(_flat(straight.state.opt_state), _flat(resumed.state.opt_state), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_run_folder_has_log_checkpoints_and_a_loadable_policy(tmp_path):
+    run = str(tmp_path / "run")
+    train, val = episodes(40, 0), episodes(8, 1)
+    result = fit(POLICY, TRAIN, train, val, run)
+    lines = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [x["epoch"] for x in lines] == [0, 1, 2]
+    assert all("val" in x and 0 <= x["val"]["step_accuracy"] <= 1 for x in lines)
+    assert sorted(os.listdir(os.path.join(run, "last"))) == ["12", "15"]  # keep the last 2
+    assert len(os.listdir(os.path.join(run, "best"))) == 1
+    best_epoch = min(lines, key=lambda x: x["val"]["loss"])
+    policy, variables, meta = load_policy(run, "best")
+    assert policy.config == POLICY
+    assert meta["step"] == best_epoch["step"]
+    last_policy, last_vars, _ = load_policy(run, "last")
+    for a, b in zip(_flat(result.state.params), _flat(last_vars["params"]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    metrics = evaluate_policy(last_policy, last_vars, val, 8, step_buckets=(8,), option_buckets=(8,))
+    assert metrics["step_accuracy"] == pytest.approx(lines[-1]["val"]["step_accuracy"])
+    with pytest.raises(FileNotFoundError, match="no best/"):
+        load_policy(str(tmp_path / "nothing"))
+
+
+def test_fit_rejects_an_empty_dataset(tmp_path):
+    with pytest.raises(ValueError, match="at least one training episode"):
+        fit(POLICY, TRAIN, [], [], str(tmp_path))
