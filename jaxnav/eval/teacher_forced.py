@@ -21,10 +21,7 @@ def evaluate(
     """Loss, step accuracy and episode accuracy over episodes, in order."""
     if not episodes:
         raise ValueError("evaluate needs at least one episode")
-    sums = [
-        eval_step(state, b)
-        for b in iterate_batches(episodes, batch_size, None, 0, step_buckets, option_buckets)
-    ]
+    sums = [eval_step(state, b) for b in iterate_batches(episodes, batch_size, None, 0, step_buckets, option_buckets)]
     return summarize(sums)
 
 

@@ -77,16 +77,9 @@ class OccupancyGrid:
     def __post_init__(self) -> None:
         self.data = np.asarray(self.data, np.int8)
         if self.data.ndim != 2 or 0 in self.data.shape:
-            raise ValueError(
-                f"OccupancyGrid.data must be a non-empty [H, W] array, got shape {self.data.shape}"
-            )
-        if (
-            not (isinstance(self.resolution, int | float) and math.isfinite(self.resolution))
-            or self.resolution <= 0
-        ):
-            raise ValueError(
-                f"OccupancyGrid.resolution must be a positive number of metres, got {self.resolution!r}"
-            )
+            raise ValueError(f"OccupancyGrid.data must be a non-empty [H, W] array, got shape {self.data.shape}")
+        if not (isinstance(self.resolution, int | float) and math.isfinite(self.resolution)) or self.resolution <= 0:
+            raise ValueError(f"OccupancyGrid.resolution must be a positive number of metres, got {self.resolution!r}")
         if len(self.origin) != 3:
             raise ValueError(f"OccupancyGrid.origin must be (x, y, yaw), got {self.origin!r}")
         self.origin = tuple(float(v) for v in self.origin)
@@ -120,9 +113,7 @@ class OccupancyGrid:
         local = (rc[..., ::-1] + 0.5) * self.resolution
         x0, y0, yaw = self.origin
         c, s = math.cos(yaw), math.sin(yaw)
-        return np.stack(
-            [x0 + c * local[..., 0] - s * local[..., 1], y0 + s * local[..., 0] + c * local[..., 1]], -1
-        )
+        return np.stack([x0 + c * local[..., 0] - s * local[..., 1], y0 + s * local[..., 0] + c * local[..., 1]], -1)
 
     def _to_local(self, xy: Any) -> np.ndarray:
         xy = np.asarray(xy, np.float64)
@@ -150,9 +141,7 @@ class OccupancyGrid:
             with Image.open(image_path) as img:
                 has_alpha = img.mode in ("LA", "RGBA", "PA")
                 if img.mode not in ("L", "LA", "RGB", "RGBA"):
-                    img = img.convert(
-                        "RGBA" if has_alpha else ("L" if img.mode in ("1", "I", "I;16", "F") else "RGB")
-                    )
+                    img = img.convert("RGBA" if has_alpha else ("L" if img.mode in ("1", "I", "I;16", "F") else "RGB"))
                 pixels = np.asarray(img)
         except OSError as e:
             raise MapFileError(f"{path}: cannot read image {image_path}: {e}") from e
@@ -175,9 +164,7 @@ class OccupancyGrid:
         pixels[(self.data >= 0) & (occ < SAVER_FREE_THRESH)] = SAVER_FREE
         pixels[occ > SAVER_OCCUPIED_THRESH] = SAVER_OCCUPIED
         image_path = os.path.join(directory, image_name)
-        _atomic_write(
-            image_path, lambda f: Image.fromarray(np.flipud(pixels)).save(f, format=_format(image_name))
-        )
+        _atomic_write(image_path, lambda f: Image.fromarray(np.flipud(pixels)).save(f, format=_format(image_name)))
         meta = {
             "image": image_name,
             "resolution": float(self.resolution),

@@ -30,9 +30,7 @@ class PolicyConfig:
         if self.head not in ("attention", "cosine"):
             raise ValueError(f"PolicyConfig.head must be 'attention' or 'cosine', got {self.head!r}")
         if self.d_model % self.n_heads:
-            raise ValueError(
-                f"PolicyConfig.d_model={self.d_model} is not divisible by n_heads={self.n_heads}"
-            )
+            raise ValueError(f"PolicyConfig.d_model={self.d_model} is not divisible by n_heads={self.n_heads}")
         for name in ("d_model", "n_layers", "n_heads", "max_steps", "mlp_ratio"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"PolicyConfig.{name} must be positive, got {getattr(self, name)}")

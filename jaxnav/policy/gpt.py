@@ -106,9 +106,7 @@ class CausalTransformer(nn.Module):
         return nn.LayerNorm(epsilon=self.eps, name="ln_f")(x), new_cache
 
 
-def empty_cache(
-    n_layers: int, batch: int, length: int, n_heads: int, head_dim: int, dtype=jnp.float32
-) -> Cache:
+def empty_cache(n_layers: int, batch: int, length: int, n_heads: int, head_dim: int, dtype=jnp.float32) -> Cache:
     """Zeroed key/value buffers for `length` positions."""
     shape = (batch, length, n_heads, head_dim)
     return [{"k": jnp.zeros(shape, dtype), "v": jnp.zeros(shape, dtype)} for _ in range(n_layers)]

@@ -81,9 +81,7 @@ def fit(
 
     init_key, dropout_key = jax.random.split(jax.random.key(config.seed))
     policy = Policy(policy_config)
-    example = pad_batch(
-        train[: config.batch_size], config.step_buckets, config.option_buckets, config.batch_size
-    )
+    example = pad_batch(train[: config.batch_size], config.step_buckets, config.option_buckets, config.batch_size)
     params = init_params(policy, example, init_key)
     tx = make_optimizer(config.optimizer, params, steps_per_epoch)
     state = TrainState.create(apply_fn=policy.apply, params=params, tx=tx)
@@ -115,9 +113,7 @@ def fit(
         record["train"] = summarize(sums)
         epoch_done = step % steps_per_epoch == 0
         if val and epoch_done and (epoch + 1) % config.eval_every == 0:
-            record["val"] = evaluate(
-                state, val, config.batch_size, config.step_buckets, config.option_buckets
-            )
+            record["val"] = evaluate(state, val, config.batch_size, config.step_buckets, config.option_buckets)
             ckpt.save_best(state, meta, record["val"]["loss"])
         bar.set_postfix(loss=f"{record['train']['loss']:.3f}", acc=f"{record['train']['step_accuracy']:.3f}")
         history.append(record)

@@ -37,9 +37,7 @@ def make_optimizer(cfg: OptimizerConfig, params, steps_per_epoch: int = 1) -> op
     chain = []
     if cfg.clip_norm:
         chain.append(optax.clip_by_global_norm(cfg.clip_norm))
-    chain.append(
-        optax.adamw(lr_schedule(cfg.schedule, steps_per_epoch), cfg.b1, cfg.b2, weight_decay=cfg.weight_decay)
-    )
+    chain.append(optax.adamw(lr_schedule(cfg.schedule, steps_per_epoch), cfg.b1, cfg.b2, weight_decay=cfg.weight_decay))
     tx = optax.chain(*chain)
     if not cfg.frozen:
         return tx

@@ -27,9 +27,7 @@ def lr_schedule(cfg: ScheduleConfig, steps_per_epoch: int = 1) -> optax.Schedule
     """An optax schedule: step -> learning rate."""
     if cfg.peak_lr <= 0 or cfg.rounds < 1 or cfg.decay_factor <= 0:
         raise ValueError(f"invalid ScheduleConfig: {cfg}")
-    warmup, cosine, constant = (
-        max(0, int(round(x * steps_per_epoch))) for x in (cfg.warmup, cfg.cosine, cfg.constant)
-    )
+    warmup, cosine, constant = (max(0, int(round(x * steps_per_epoch))) for x in (cfg.warmup, cfg.cosine, cfg.constant))
     pieces, boundaries, t = [], [], 0
     for r in range(cfg.rounds):
         peak = cfg.peak_lr / cfg.decay_factor**r

@@ -59,9 +59,7 @@ def train_step(state: TrainState, batch: Batch, rng: jax.Array) -> tuple[TrainSt
     dropout_rng = jax.random.fold_in(rng, state.step)
 
     def loss_fn(params):
-        logits = state.apply_fn(
-            {"params": params}, *model_inputs(batch), train=True, rngs={"dropout": dropout_rng}
-        )
+        logits = state.apply_fn({"params": params}, *model_inputs(batch), train=True, rngs={"dropout": dropout_rng})
         return loss_and_metrics(logits, batch)
 
     (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)

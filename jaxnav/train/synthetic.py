@@ -30,9 +30,7 @@ class SyntheticTask:
 
 def synthetic_config(head: str = "attention", epochs: int = 6, **policy) -> tuple[PolicyConfig, TrainConfig]:
     """A small GPT and a short one-round schedule (in epochs); `policy` overrides PolicyConfig fields."""
-    policy = PolicyConfig(
-        **{"d_model": 64, "n_layers": 2, "n_heads": 4, "max_steps": 8, "head": head, **policy}
-    )
+    policy = PolicyConfig(**{"d_model": 64, "n_layers": 2, "n_heads": 4, "max_steps": 8, "head": head, **policy})
     schedule = ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=epochs)
     train = TrainConfig(
         batch_size=32,

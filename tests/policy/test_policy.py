@@ -183,9 +183,7 @@ def _hidden(m, states, actions, options, option_mask, step_mask):
 def test_cosine_heads_learned_and_raw():
     s, a, o, om, sm, _ = make_inputs()
     raw = Policy(
-        PolicyConfig(
-            d_model=D, n_layers=1, n_heads=4, max_steps=8, head="cosine", cosine_learned_temperature=False
-        )
+        PolicyConfig(d_model=D, n_layers=1, n_heads=4, max_steps=8, head="cosine", cosine_learned_temperature=False)
     )
     v = raw.init(jax.random.key(0), s, a, o, om, sm)
     assert "project_in" not in v["params"]  # D == d_model: no projection
@@ -194,9 +192,7 @@ def test_cosine_heads_learned_and_raw():
     learned = Policy(PolicyConfig(d_model=D, n_layers=1, n_heads=4, max_steps=8, head="cosine"))
     v2 = learned.init(jax.random.key(0), s, a, o, om, sm)
     np.testing.assert_allclose(float(jnp.exp(v2["params"]["head"]["log_temperature"])), 10.0, rtol=1e-6)
-    np.testing.assert_allclose(
-        np.asarray(learned.apply(v2, s, a, o, om, sm)), 10.0 * logits, rtol=1e-4, atol=1e-5
-    )
+    np.testing.assert_allclose(np.asarray(learned.apply(v2, s, a, o, om, sm)), 10.0 * logits, rtol=1e-4, atol=1e-5)
 
 
 def test_config_validation():

@@ -87,9 +87,7 @@ def test_frozen_subtrees_do_not_move():
     for _ in range(3):
         state, _ = train_step(state, batch, jax.random.key(1))
     after = state.params
-    np.testing.assert_array_equal(
-        after["gpt"]["block_0"]["fc"]["kernel"], before["gpt"]["block_0"]["fc"]["kernel"]
-    )
+    np.testing.assert_array_equal(after["gpt"]["block_0"]["fc"]["kernel"], before["gpt"]["block_0"]["fc"]["kernel"])
     np.testing.assert_array_equal(after["head"]["query"]["kernel"], before["head"]["query"]["kernel"])
     assert np.abs(np.asarray(after["head"]["key"]["kernel"]) - before["head"]["key"]["kernel"]).max() > 0
     with pytest.raises(ValueError, match="match no parameter"):

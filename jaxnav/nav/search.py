@@ -1,0 +1,142 @@
+"""The grid-search kernels behind A*, distance fields and their descent (numba-compiled).
+
+The graph: 8-connected cells; a diagonal step only when both orthogonal cells it passes are passable;
+a step costs its length (1 or sqrt 2 cells) x (1 + cost of the cell entered). The kernels are plain
+Python that numba compiles; `.py_func` runs the same code uncompiled (NUMBA_DISABLE_JIT=1 does it
+globally).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numba
+import numpy as np
+
+DR = np.array([-1, 1, 0, 0, -1, -1, 1, 1], np.int64)
+DC = np.array([0, 0, -1, 1, -1, 1, -1, 1], np.int64)
+STEP = np.array([1.0, 1.0, 1.0, 1.0, math.sqrt(2.0), math.sqrt(2.0), math.sqrt(2.0), math.sqrt(2.0)])
+
+FOUND, EXHAUSTED, LIMIT = 0, 1, 2  # search outcomes
+
+
+@numba.njit(cache=True)
+def _can_step(passable, r, c, k):
+    """Whether the move k from (r, c) lands on a passable cell without cutting a corner."""
+    h, w = passable.shape
+    nr, nc = r + DR[k], c + DC[k]
+    if nr < 0 or nr >= h or nc < 0 or nc >= w or not passable[nr, nc]:
+        return False
+    return k < 4 or (passable[nr, c] and passable[r, nc])
+
+
+@numba.njit(cache=True)
+def _distance(dr, dc, octile):
+    """Euclidean, or octile (the exact 8-connected length on an empty grid), distance in cells."""
+    if octile:
+        a, b = abs(dr), abs(dc)
+        return max(a, b) + (math.sqrt(2.0) - 1.0) * min(a, b)
+    return math.sqrt(dr * dr + dc * dc)
+
+
+@numba.njit(cache=True)
+def grid_search(passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False):
+    """Dijkstra / A* from `source`; stops at `target` when target[0] >= 0, else settles every cell.
+
+    passable [H, W] bool, cost [H, W] float64 >= 0. With reverse=True the cost paid is that of the cell
+    left, so g becomes the cost-to-go *to* source (a distance field towards a goal).
+    Returns (g [H*W], parent [H*W], expansions, outcome).
+    """
+    h, w = passable.shape
+    g = np.full(h * w, np.inf)
+    parent = np.full(h * w, -1, np.int64)
+    closed = np.zeros(h * w, np.bool_)
+    s = source[0] * w + source[1]
+    t = target[0] * w + target[1] if target[0] >= 0 else -1
+    g[s] = 0.0
+    heap = [(0.0, 0.0, s)]
+    expansions = 0
+    while len(heap) > 0:
+        _, _, u = heapq.heappop(heap)
+        if closed[u]:
+            continue
+        closed[u] = True
+        expansions += 1
+        if u == t:
+            return g, parent, expansions, FOUND
+        if expansions >= max_expansions:
+            return g, parent, expansions, LIMIT
+        ur, uc = u // w, u % w
+        for k in range(8):
+            if not _can_step(passable, ur, uc, k):
+                continue
+            vr, vc = ur + DR[k], uc + DC[k]
+            v = vr * w + vc
+            if closed[v]:
+                continue
+            paid = cost[ur, uc] if reverse else cost[vr, vc]
+            ng = g[u] + STEP[k] * (1.0 + paid)
+            if ng < g[v]:
+                g[v] = ng
+                parent[v] = u
+                f = ng
+                if t >= 0:
+                    f += heuristic_weight * _distance(vr - target[0], vc - target[1], octile)
+                heapq.heappush(heap, (f, -ng, v))  # ties go to the deeper node
+    return g, parent, expansions, EXHAUSTED if t >= 0 else FOUND
+
+
+@numba.njit(cache=True)
+def backtrack(parent, target, width):
+    """Cells [N, 2] from the search source to target along parent links."""
+    n = 0
+    u = target
+    while u >= 0:
+        n += 1
+        u = parent[u]
+    out = np.empty((n, 2), np.int64)
+    u = target
+    for i in range(n - 1, -1, -1):
+        out[i, 0] = u // width
+        out[i, 1] = u % width
+        u = parent[u]
+    return out
+
+
+@numba.njit(cache=True)
+def descend(field, passable, cost, start):
+    """Follow a cost-to-go field [H, W] downhill from start; cells [N, 2], or an empty array if stuck."""
+    h, w = passable.shape
+    r, c = start[0], start[1]
+    rows = [r]
+    cols = [c]
+    while field[r, c] > 0.0:
+        best = np.inf
+        best_k = -1
+        for k in range(8):
+            if not _can_step(passable, r, c, k):
+                continue
+            nr, nc = r + DR[k], c + DC[k]
+            total = STEP[k] * (1.0 + cost[nr, nc]) + field[nr, nc]
+            if total < best:
+                best = total
+                best_k = k
+        if best_k < 0 or not best < np.inf or len(rows) > h * w:
+            return np.empty((0, 2), np.int64)
+        r, c = r + DR[best_k], c + DC[best_k]
+        rows.append(r)
+        cols.append(c)
+    out = np.empty((len(rows), 2), np.int64)
+    for i in range(len(rows)):
+        out[i, 0] = rows[i]
+        out[i, 1] = cols[i]
+    return out
+
+
+def path_cost(cells: np.ndarray, cost: np.ndarray | None = None) -> float:
+    """The cost of a cell path [N, 2] under the step rule (its length in cells when cost is None)."""
+    steps = np.linalg.norm(np.diff(cells, axis=0), axis=1)
+    if cost is None:
+        return float(steps.sum())
+    return float(np.sum(steps * (1.0 + cost[cells[1:, 0], cells[1:, 1]])))
