@@ -34,7 +34,7 @@ class PlanStatus(enum.StrEnum):
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
-    cost_weight: float = 2.0  # step cost = length x (1 + cost_weight * costmap / 252), as Nav2 Smac 2D
+    cost_weight: float = 10.0  # step cost = length x (1 + cost_weight * costmap / 252) (Smac 2D uses 2)
     allow_unknown: bool = False  # plan through unknown cells (at the cost of a cell next to an obstacle)
     goal_tolerance: float = 0.25  # metres
     start_escape: float = 0.3  # metres

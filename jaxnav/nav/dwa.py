@@ -1,0 +1,190 @@
+"""A Dynamic Window Approach local planner, vectorized over every (v, w) sample and time step at once.
+
+Scoring follows ROS dwa_local_planner: trajectories that touch lethal/inscribed/unknown cells are
+rejected; the rest pay occdist_scale x their worst cell cost, 0.5 x path_distance_bias x the distance of
+their end (and of a point forward_point_distance ahead of it: the alignment critic) to the global path,
+and 0.5 x goal_distance_bias x the distance of those points to the local goal; oscillation flags forbid
+flipping the sign of the rotation until the robot has moved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
+
+
+@dataclasses.dataclass(frozen=True)
+class DWAConfig:
+    """ROS defaults (dwa_local_planner, TurtleBot3 burger limits)."""
+
+    max_vel_x: float = 0.22
+    min_vel_x: float = 0.0
+    max_vel_theta: float = 2.75
+    acc_lim_x: float = 2.5
+    acc_lim_theta: float = 3.2
+    sim_time: float = 1.7
+    sim_granularity: float = 0.025
+    angular_sim_granularity: float = 0.1
+    vx_samples: int = 3
+    vth_samples: int = 20
+    controller_frequency: float = 20.0
+    path_distance_bias: float = 32.0
+    goal_distance_bias: float = 24.0
+    occdist_scale: float = 0.01
+    forward_point_distance: float = 0.325
+    oscillation_reset_dist: float = 0.05
+    oscillation_reset_angle: float = 0.2
+    lookahead: float = 1.0  # metres along the global path to the local goal
+
+    def __post_init__(self) -> None:
+        if self.vx_samples < 1 or self.vth_samples < 1:
+            raise ValueError("DWAConfig needs at least one sample of v and of w")
+        if self.sim_time <= 0 or self.controller_frequency <= 0:
+            raise ValueError("DWAConfig.sim_time and controller_frequency must be positive")
+
+    @property
+    def num_steps(self) -> int:
+        return max(
+            1,
+            math.ceil(self.max_vel_x * self.sim_time / self.sim_granularity),
+            math.ceil(self.max_vel_theta * self.sim_time / self.angular_sim_granularity),
+        )
+
+
+@dataclasses.dataclass
+class DWAResult:
+    v: float
+    w: float
+    valid: bool  # False when every trajectory was rejected (the robot should stop and recover)
+    cost: float
+    num_valid: int
+    trajectory: np.ndarray  # [S, 3] the chosen trajectory's poses
+
+
+def velocity_samples(v: float, w: float, cfg: DWAConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The dynamic window: speeds reachable within one control period, sampled on a grid -> [N], [N]."""
+    dt = 1.0 / cfg.controller_frequency
+    v_lo, v_hi = max(cfg.min_vel_x, v - cfg.acc_lim_x * dt), min(cfg.max_vel_x, v + cfg.acc_lim_x * dt)
+    w_lo = max(-cfg.max_vel_theta, w - cfg.acc_lim_theta * dt)
+    w_hi = min(cfg.max_vel_theta, w + cfg.acc_lim_theta * dt)
+    vs = np.linspace(v_lo, v_hi, cfg.vx_samples) if v_hi > v_lo else np.array([v_lo])
+    ws = np.linspace(w_lo, w_hi, cfg.vth_samples) if w_hi > w_lo else np.array([w_lo])
+    ws = np.union1d(ws, [0.0]) if w_lo <= 0.0 <= w_hi else ws  # always consider driving straight
+    vv, ww = np.meshgrid(vs, ws, indexing="ij")
+    return vv.ravel(), ww.ravel()
+
+
+def rollout(pose, vs: np.ndarray, ws: np.ndarray, sim_time: float, num_steps: int) -> np.ndarray:
+    """Constant-(v, w) arcs from pose for every sample: [N], [N] -> poses [N, S, 3]."""
+    x0, y0, th0 = (float(p) for p in pose)
+    t = np.linspace(sim_time / num_steps, sim_time, num_steps)[None, :]  # [1, S]
+    v, w = vs[:, None], ws[:, None]
+    th = th0 + w * t
+    turning = np.abs(w) > 1e-9
+    safe_w = np.where(turning, w, 1.0)
+    x = np.where(turning, x0 + v / safe_w * (np.sin(th) - math.sin(th0)), x0 + v * t * math.cos(th0))
+    y = np.where(turning, y0 - v / safe_w * (np.cos(th) - math.cos(th0)), y0 + v * t * math.sin(th0))
+    return np.stack([x, y, th], axis=-1)
+
+
+def local_goal(path: np.ndarray, position: np.ndarray, lookahead: float) -> tuple[np.ndarray, int]:
+    """The path point `lookahead` metres past the point nearest to position; path [P, 2]."""
+    nearest = int(np.argmin(np.linalg.norm(path - position, axis=1)))
+    seg = np.linalg.norm(np.diff(path[nearest:], axis=0), axis=1)
+    ahead = np.searchsorted(np.cumsum(seg), lookahead)
+    return path[min(nearest + ahead + 1, len(path) - 1)], nearest
+
+
+def densify(path: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every `spacing` metres along a polyline [P, 2] (its vertices included)."""
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(1, int(math.ceil(np.linalg.norm(b - a) / spacing)))
+        out.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    return np.concatenate(out)
+
+
+class DWAPlanner:
+    """Keeps the oscillation flags between calls; `compute` is one control step."""
+
+    def __init__(self, costmap: Costmap, config: DWAConfig = DWAConfig(), allow_unknown: bool = False):
+        self.costmap = costmap
+        self.config = config
+        self.allow_unknown = allow_unknown
+        self.reset()
+
+    def reset(self) -> None:
+        self._forbid_sign = 0  # +1 forbids w > 0, -1 forbids w < 0
+        self._flag_pose: np.ndarray | None = None
+        self._last_w = 0.0
+
+    def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
+        """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map."""
+        grid = self.costmap.grid
+        cells = grid.world_to_cell(trajectories[..., :2])
+        inside = grid.contains(cells).all(axis=1)
+        h, w = self.costmap.shape
+        costs = self.costmap.costs[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
+        blocked = (costs == INSCRIBED) | (costs == LETHAL)
+        if not self.allow_unknown:
+            blocked |= costs == NO_INFORMATION
+        worst = np.where(costs == NO_INFORMATION, INSCRIBED - 1, costs).max(axis=1).astype(np.float64)
+        return np.where(inside & ~blocked.any(axis=1), worst, np.inf)
+
+    def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
+        """Best (v, w) for pose (x, y, yaw) with current velocity (v, w), following path [P, 2] (world)."""
+        cfg = self.config
+        pose = np.asarray(pose, np.float64)
+        path = densify(np.asarray(path, np.float64)[:, :2], 0.5 * self.costmap.resolution)
+        goal, nearest = local_goal(path, pose[:2], cfg.lookahead)
+        window = path[nearest : nearest + int(2 * cfg.lookahead / (0.5 * self.costmap.resolution)) + 2]
+        self._update_oscillation(pose)
+
+        vs, ws = velocity_samples(*velocity, cfg)
+        traj = rollout(pose, vs, ws, cfg.sim_time, cfg.num_steps)
+        occ = self.trajectory_costs(traj)
+        end = traj[:, -1]
+        front = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
+
+        def to_path(p):
+            return np.sqrt(((p[:, None, :] - window[None]) ** 2).sum(-1)).min(axis=1)
+
+        path_cost = to_path(end[:, :2])
+        goal_cost = np.linalg.norm(end[:, :2] - goal, axis=1)
+        if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * cfg.sim_time:
+            # The alignment and goal-front critics are dropped once a trajectory can reach the goal: there
+            # they only pull the robot past it (ROS drops them within forward_point_distance, and stalls).
+            path_cost = path_cost + to_path(front)
+            goal_cost = goal_cost + np.linalg.norm(front - goal, axis=1)
+        total = 0.5 * cfg.path_distance_bias * path_cost + 0.5 * cfg.goal_distance_bias * goal_cost
+        total = total + cfg.occdist_scale * occ
+        if self._forbid_sign:
+            total = np.where(np.sign(ws) == self._forbid_sign, np.inf, total)
+        total = np.where(vs == 0.0, total + 1e-6, total)  # between equals, prefer moving
+        valid = np.isfinite(total)
+        if not valid.any():
+            return DWAResult(0.0, 0.0, False, math.inf, 0, np.repeat(pose[None], cfg.num_steps, 0))
+        best = int(np.argmin(total))
+        v, w = float(vs[best]), float(ws[best])
+        self._note_choice(pose, w)
+        return DWAResult(v, w, True, float(total[best]), int(valid.sum()), traj[best])
+
+    def _note_choice(self, pose: np.ndarray, w: float) -> None:
+        if self._last_w * w < 0 and not self._forbid_sign:  # the rotation flipped: forbid flipping back
+            self._forbid_sign = int(np.sign(self._last_w))
+            self._flag_pose = pose.copy()
+        if abs(w) > 1e-3:
+            self._last_w = w
+
+    def _update_oscillation(self, pose: np.ndarray) -> None:
+        if self._flag_pose is None:
+            return
+        moved = np.linalg.norm(pose[:2] - self._flag_pose[:2]) > self.config.oscillation_reset_dist
+        turned = abs(math.remainder(pose[2] - self._flag_pose[2], 2 * math.pi)) > self.config.oscillation_reset_angle
+        if moved or turned:
+            self._forbid_sign = 0
+            self._flag_pose = None

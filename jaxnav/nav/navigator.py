@@ -1,0 +1,180 @@
+"""plan -> DWA -> PID -> robot at the control rate, with recovery when stuck, ending in a result.
+
+The loop is bounded by a timeout in simulated seconds, so an unreachable or blocked goal ends in a
+failure result with a reason, never a hang. Recovery follows move_base: rotate in place, back off,
+replan; after `max_recoveries` rounds without progress the goal fails as "stuck".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from jaxnav.nav.control import DiffDriveConfig, WheelController, wrap_angle
+from jaxnav.nav.dwa import DWAConfig, DWAPlanner, densify, local_goal
+from jaxnav.nav.planner import GlobalPlanner, Plan, PlannerConfig
+from jaxnav.nav.robot import Robot
+
+
+@dataclasses.dataclass(frozen=True)
+class NavigatorConfig:
+    planner: PlannerConfig = PlannerConfig()
+    dwa: DWAConfig = DWAConfig()
+    drive: DiffDriveConfig = DiffDriveConfig()  # must match the robot's wheels
+    xy_goal_tolerance: float = 0.1  # metres (ROS default)
+    yaw_goal_tolerance: float = 0.1  # radians
+    rotate_to_heading: float = 1.0  # radians: turn on the spot first when the path turns more than this
+    heading_lookahead: float = 0.3  # metres along the path that define its heading
+    rotate_gain: float = 2.0  # rad/s per rad of heading error when turning on the spot
+    min_rotate_speed: float = 0.3  # rad/s: below this the wheels barely move
+    replan_period: float = 2.0  # seconds of simulated time between global replans
+    stuck_time: float = 6.0  # seconds without getting 0.05 m closer to the goal
+    progress_distance: float = 0.05
+    max_recoveries: int = 3
+    backoff_distance: float = 0.1  # metres
+    backoff_speed: float = 0.05  # m/s
+    timeout: float = 120.0  # simulated seconds
+
+
+@dataclasses.dataclass
+class NavResult:
+    reached: bool
+    reason: str  # "reached", or why it failed: a PlanStatus value, "stuck", "timeout"
+    time: float  # simulated seconds
+    path_length: float  # metres driven
+    collisions: int
+    recoveries: int
+    plan: Plan | None  # the last global plan
+    trajectory: np.ndarray  # [N, 3] poses at the control rate
+
+
+class Navigator:
+    """Drives a Robot to goal poses on its costmap."""
+
+    def __init__(self, config: NavigatorConfig = NavigatorConfig()):
+        self.config = config
+
+    def navigate(self, robot: Robot, goal) -> NavResult:
+        """goal: (x, y) or (x, y, yaw)."""
+        return _Run(self.config, robot, np.asarray(goal, np.float64)).run()
+
+
+class _Run:
+    """The state of one navigate() call."""
+
+    def __init__(self, config: NavigatorConfig, robot: Robot, goal: np.ndarray):
+        self.cfg = config
+        self.robot = robot
+        self.goal = goal
+        self.dt = 1.0 / config.dwa.controller_frequency
+        costmap = robot.costmap()
+        self.planner = GlobalPlanner(costmap, config.planner)
+        self.dwa = DWAPlanner(costmap, config.dwa, config.planner.allow_unknown)
+        self.wheels = WheelController(config.drive)
+        self.time = 0.0
+        self.driven = 0.0
+        self.command = (0.0, 0.0)
+        self.trajectory = [robot.pose()]
+        self.recoveries = 0
+        self.plan: Plan | None = None
+        self.collisions_at_start = getattr(robot, "collisions", 0)
+
+    # -- the loop -------------------------------------------------------------------------------------------
+    def run(self) -> NavResult:
+        cfg = self.cfg
+        self.plan = self.planner.plan(self.robot.pose(), self.goal)
+        if not self.plan.ok:
+            return self._result(False, self.plan.status.value)
+        target = np.asarray(self.plan.goal)  # the snapped goal when the requested one was blocked
+        last_plan, best, best_time = 0.0, math.inf, 0.0
+        while self.time < cfg.timeout:
+            pose = self.robot.pose()
+            dist = float(np.linalg.norm(pose[:2] - target))
+            if dist < best - cfg.progress_distance:
+                best, best_time = dist, self.time
+            if dist <= cfg.xy_goal_tolerance:
+                if self._turn_to_goal_yaw(pose):
+                    return self._result(True, "reached")
+                continue
+            if self.time - last_plan >= cfg.replan_period:
+                replan = self.planner.plan(pose, self.goal)
+                if replan.ok:
+                    self.plan = replan
+                last_plan = self.time
+            heading_error = self._path_heading_error(pose)
+            if abs(heading_error) > cfg.rotate_to_heading:
+                # A rotation shim (as Nav2's): DWA's small window stalls when the path turns sharply.
+                self._rotate_towards(heading_error)
+                continue
+            result = self.dwa.compute(pose, self.command, self.plan.poses[:, :2])
+            if result.valid and self.time - best_time < cfg.stuck_time:
+                self._step(result.v, result.w)
+                continue
+            if self.recoveries >= cfg.max_recoveries:
+                return self._result(False, "stuck")
+            self._recover()
+            self.plan = self.planner.plan(self.robot.pose(), self.goal)
+            if not self.plan.ok:
+                return self._result(False, self.plan.status.value)
+            best, best_time, last_plan = math.inf, self.time, self.time
+        return self._result(False, "timeout")
+
+    def _turn_to_goal_yaw(self, pose: np.ndarray) -> bool:
+        """One control step of turning on the spot; True when the heading is within tolerance (or free)."""
+        if len(self.goal) < 3:
+            self._step(0.0, 0.0)
+            return True
+        err = wrap_angle(float(self.goal[2] - pose[2]))
+        if abs(err) <= self.cfg.yaw_goal_tolerance:
+            self._step(0.0, 0.0)
+            return True
+        self._rotate_towards(err)
+        return False
+
+    def _rotate_towards(self, err: float) -> None:
+        w = float(np.clip(self.cfg.rotate_gain * err, -self.cfg.dwa.max_vel_theta, self.cfg.dwa.max_vel_theta))
+        self._step(0.0, math.copysign(max(abs(w), self.cfg.min_rotate_speed), err))
+        self.dwa.reset()
+
+    def _path_heading_error(self, pose: np.ndarray) -> float:
+        """Angle from the robot's heading to the path point heading_lookahead metres ahead."""
+        path = densify(self.plan.poses[:, :2], 0.5 * self.planner.grid.resolution)
+        ahead, _ = local_goal(path, pose[:2], self.cfg.heading_lookahead)
+        if np.linalg.norm(ahead - pose[:2]) < 1e-6:
+            return 0.0
+        return wrap_angle(math.atan2(ahead[1] - pose[1], ahead[0] - pose[0]) - float(pose[2]))
+
+    def _recover(self) -> None:
+        """Rotate a full turn in place (a disc robot can always do so), then back off if the way back is free."""
+        self.recoveries += 1
+        self.dwa.reset()
+        turn_speed = 0.5 * self.cfg.dwa.max_vel_theta
+        for _ in range(int(math.ceil(2 * math.pi / turn_speed / self.dt))):
+            self._step(0.0, turn_speed)
+        pose = self.robot.pose()
+        behind = pose[:2] - self.cfg.backoff_distance * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        cell = self.planner.grid.world_to_cell(behind)
+        if self.planner.grid.contains(cell) and self.planner.passable[cell[0], cell[1]]:
+            for _ in range(int(math.ceil(self.cfg.backoff_distance / self.cfg.backoff_speed / self.dt))):
+                self._step(-self.cfg.backoff_speed, 0.0)
+        self._step(0.0, 0.0)
+
+    # -- plumbing ------------------------------------------------------------------------------------------
+    def _step(self, v: float, w: float) -> None:
+        before = self.robot.pose()
+        wheels = self.wheels.update(v, w, self.robot.wheel_speeds(), self.dt)
+        self.robot.apply_wheel_speeds(*wheels)
+        self.robot.advance(self.dt)
+        self.command = (v, w)
+        after = self.robot.pose()
+        self.driven += float(np.linalg.norm(after[:2] - before[:2]))
+        self.time += self.dt
+        self.trajectory.append(after)
+
+    def _result(self, reached: bool, reason: str) -> NavResult:
+        collisions = getattr(self.robot, "collisions", 0) - self.collisions_at_start
+        return NavResult(
+            reached, reason, self.time, self.driven, collisions, self.recoveries, self.plan, np.asarray(self.trajectory)
+        )
