@@ -29,6 +29,7 @@ class NavigatorConfig:
     heading_lookahead: float = 0.3  # metres along the path that define its heading
     rotate_gain: float = 2.0  # rad/s per rad of heading error when turning on the spot
     min_rotate_speed: float = 0.3  # rad/s: below this the wheels barely move
+    settled_wheel_speed: float = 0.05  # rad/s: wheels slower than this count as stopped
     replan_period: float = 2.0  # seconds of simulated time between global replans
     stuck_time: float = 6.0  # seconds without getting 0.05 m closer to the goal
     progress_distance: float = 0.05
@@ -122,14 +123,12 @@ class _Run:
         return self._result(False, "timeout")
 
     def _turn_to_goal_yaw(self, pose: np.ndarray) -> bool:
-        """One control step of turning on the spot; True when the heading is within tolerance (or free)."""
-        if len(self.goal) < 3:
-            self._step(0.0, 0.0)
-            return True
-        err = wrap_angle(float(self.goal[2] - pose[2]))
+        """One control step of turning on the spot; True once the heading is within tolerance (or free)
+        and the wheels have stopped, so coasting cannot carry the robot out of tolerance afterwards."""
+        err = 0.0 if len(self.goal) < 3 else wrap_angle(float(self.goal[2] - pose[2]))
         if abs(err) <= self.cfg.yaw_goal_tolerance:
             self._step(0.0, 0.0)
-            return True
+            return max(abs(s) for s in self.robot.wheel_speeds()) < self.cfg.settled_wheel_speed
         self._rotate_towards(err)
         return False
 

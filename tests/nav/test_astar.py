@@ -1,0 +1,115 @@
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from jaxnav.nav import astar, astar_search
+from jaxnav.nav.search import grid_search, path_cost
+
+
+def dijkstra_reference(blocked, start, goal, cost):
+    """scipy's Dijkstra on the same 8-connected graph, built cell by cell."""
+    h, w = blocked.shape
+    rows, cols, weights = [], [], []
+    for r in range(h):
+        for c in range(w):
+            if blocked[r, c]:
+                continue
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    nr, nc = r + dr, c + dc
+                    if (dr, dc) == (0, 0) or not (0 <= nr < h and 0 <= nc < w) or blocked[nr, nc]:
+                        continue
+                    if dr and dc and (blocked[nr, c] or blocked[r, nc]):
+                        continue
+                    rows.append(r * w + c)
+                    cols.append(nr * w + nc)
+                    weights.append(math.hypot(dr, dc) * (1.0 + cost[nr, nc]))
+    graph = csr_matrix((weights, (rows, cols)), shape=(h * w, h * w))
+    return dijkstra(graph, indices=start[0] * w + start[1])[goal[0] * w + goal[1]]
+
+
+def random_case(rng):
+    h, w = rng.integers(5, 25, size=2)
+    blocked = rng.random((h, w)) < rng.uniform(0.0, 0.45)
+    free = np.argwhere(~blocked)
+    if len(free) < 2:
+        blocked[0, 0] = blocked[-1, -1] = False
+        free = np.argwhere(~blocked)
+    start, goal = (tuple(int(v) for v in free[i]) for i in rng.choice(len(free), 2, replace=False))
+    return blocked, start, goal
+
+
+@pytest.mark.parametrize("with_cost", [False, True])
+def test_astar_matches_scipy_dijkstra_on_random_grids(with_cost):
+    rng = np.random.default_rng(42 + with_cost)
+    reachable = unreachable = 0
+    expansions = np.zeros(2)
+    for _ in range(250):
+        blocked, start, goal = random_case(rng)
+        cost = rng.uniform(0, 3, blocked.shape) if with_cost else np.zeros(blocked.shape)
+        ref = dijkstra_reference(blocked, start, goal, cost)
+        result = astar_search(blocked, start, goal, cost if with_cost else None)
+        if np.isinf(ref):
+            assert result.path is None and result.status == "unreachable"
+            unreachable += 1
+            continue
+        reachable += 1
+        path = result.path
+        assert tuple(path[0]) == start and tuple(path[-1]) == goal
+        assert not blocked[path[:, 0], path[:, 1]].any()
+        steps = np.diff(path, axis=0)
+        assert np.abs(steps).max() == 1 and (np.abs(steps).sum(1) > 0).all()
+        diagonal = (steps != 0).all(1)
+        corner = path[:-1][diagonal]
+        assert not blocked[corner[:, 0] + steps[diagonal, 0], corner[:, 1]].any()  # no corner cutting
+        assert not blocked[corner[:, 0], corner[:, 1] + steps[diagonal, 1]].any()
+        assert path_cost(path, cost if with_cost else None) == pytest.approx(ref, rel=1e-9)
+        assert result.cost == pytest.approx(ref, rel=1e-9)
+        octile = astar_search(blocked, start, goal, cost if with_cost else None, heuristic="octile")
+        assert octile.cost == pytest.approx(ref, rel=1e-9)
+        expansions += np.array([result.expansions, octile.expansions])
+    assert reachable > 50 and unreachable > 20
+    assert expansions[1] < expansions[0]  # the tighter heuristic searches less, overall
+
+
+def test_uncompiled_kernel_agrees_with_the_compiled_one():
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        blocked, start, goal = random_case(rng)
+        cost = rng.uniform(0, 2, blocked.shape)
+        args = (~blocked, cost, np.array(start), np.array(goal), False, 1.0, blocked.size)
+        fast, slow = grid_search(*args), grid_search.py_func(*args)
+        np.testing.assert_array_equal(fast[1], slow[1])
+        np.testing.assert_allclose(fast[0], slow[0])
+
+
+def test_no_diagonal_through_a_corner():
+    blocked = np.array([[False, True], [True, False]])
+    assert astar(blocked, (0, 0), (1, 1)) is None
+    blocked[0, 1] = False
+    assert astar(blocked, (0, 0), (1, 1)).tolist() == [[0, 0], [0, 1], [1, 1]]
+
+
+def test_bad_endpoints_and_inputs_raise():
+    blocked = np.zeros((4, 4), bool)
+    blocked[2, 2] = True
+    with pytest.raises(ValueError, match="outside"):
+        astar(blocked, (0, 0), (4, 0))
+    with pytest.raises(ValueError, match="start .* blocked"):
+        astar(blocked, (2, 2), (0, 0))
+    with pytest.raises(ValueError, match="goal .* blocked"):
+        astar(blocked, (0, 0), (2, 2))
+    with pytest.raises(ValueError, match="shape"):
+        astar(blocked, (0, 0), (1, 1), cost=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=">= 0"):
+        astar(blocked, (0, 0), (1, 1), cost=-np.ones((4, 4)))
+    assert astar(blocked, (1, 1), (1, 1)).tolist() == [[1, 1]]
+
+
+def test_expansion_limit_is_a_status_not_a_hang():
+    blocked = np.zeros((200, 200), bool)
+    result = astar_search(blocked, (0, 0), (199, 199), max_expansions=50)
+    assert result.path is None and result.status == "limit" and result.expansions == 50

@@ -1,0 +1,50 @@
+import math
+
+import numpy as np
+import pytest
+
+from jaxnav.nav import INSCRIBED, LETHAL, NO_INFORMATION, CostmapConfig, OccupancyGrid, inflate
+
+
+def brute_force_costs(data, res, cfg):
+    """costmap_2d's inflation written out: nearest obstacle by scanning every obstacle cell."""
+    obstacles = np.argwhere(data >= cfg.lethal_threshold)
+    out = np.zeros(data.shape, np.int64)
+    for r in range(data.shape[0]):
+        for c in range(data.shape[1]):
+            d = np.sqrt(((obstacles - [r, c]) ** 2).sum(1)).min() * res if len(obstacles) else math.inf
+            if d == 0:
+                cost = LETHAL
+            elif d <= cfg.inscribed_radius:
+                cost = INSCRIBED
+            elif d <= cfg.inflation_radius:
+                cost = int(math.floor(252 * math.exp(-cfg.cost_scaling_factor * (d - cfg.inscribed_radius))))
+            else:
+                cost = 0
+            if data[r, c] < 0 and cost < INSCRIBED:
+                cost = NO_INFORMATION
+            out[r, c] = cost
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_inflation_matches_costmap_2d_rule(seed):
+    rng = np.random.default_rng(seed)
+    data = rng.choice(np.array([0, 0, 0, 0, 0, 100, -1], np.int8), size=(30, 40))
+    cfg = CostmapConfig(inscribed_radius=0.12, inflation_radius=0.4, cost_scaling_factor=rng.uniform(3, 12))
+    costmap = inflate(OccupancyGrid(data, 0.05), cfg)
+    np.testing.assert_array_equal(costmap.costs, brute_force_costs(data, 0.05, cfg))
+
+
+def test_unknown_as_lethal_inflates_unknown_space():
+    data = np.zeros((9, 9), np.int8)
+    data[4, 4] = -1
+    costs = inflate(OccupancyGrid(data, 0.05), CostmapConfig(unknown_is_lethal=True)).costs
+    assert costs[4, 4] == LETHAL and costs[4, 5] == INSCRIBED and 0 < costs[4, 8] < INSCRIBED
+    kept = inflate(OccupancyGrid(data, 0.05)).costs
+    assert kept[4, 4] == NO_INFORMATION and (kept[data == 0] == 0).all()
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="inflation_radius"):
+        CostmapConfig(inscribed_radius=0.5, inflation_radius=0.2)

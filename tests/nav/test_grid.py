@@ -1,0 +1,124 @@
+import math
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+from jaxnav.nav import MapFileError, OccupancyGrid
+
+
+def write_map(tmp_path, pixels, name="map.pgm", mode_pil=None, **meta):
+    img = (
+        Image.fromarray(np.asarray(pixels, np.uint8), mode=mode_pil)
+        if mode_pil
+        else Image.fromarray(np.asarray(pixels, np.uint8))
+    )
+    img.save(tmp_path / name)
+    doc = {
+        "image": name,
+        "resolution": 0.05,
+        "origin": [1.0, -2.0, 0.0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+        **meta,
+    }
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(doc))
+    return str(tmp_path / "map.yaml")
+
+
+def ros_value(avg, negate, occ_t, free_t, mode, alpha=255):
+    """map_server's rule for one pixel, written out as in ROS 1's image_loader."""
+    if negate:
+        avg = 255 - avg
+    if mode == "raw":
+        v = round(avg)
+        return v if v <= 100 else -1
+    occ = (255 - avg) / 255.0
+    if occ > occ_t:
+        return 100
+    if occ < free_t:
+        return 0
+    if mode == "trinary" or alpha < 1.0:
+        return -1
+    return int(1 + 98 * (occ - free_t) / (occ_t - free_t))
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale", "raw"])
+@pytest.mark.parametrize("negate", [0, 1])
+def test_every_grey_level_follows_map_server(tmp_path, mode, negate):
+    pixels = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    grid = OccupancyGrid.from_yaml(write_map(tmp_path, pixels, mode=mode, negate=negate))
+    expected = np.array([[ros_value(float(p), negate, 0.65, 0.196, mode) for p in row] for row in pixels])
+    np.testing.assert_array_equal(grid.data, np.flipud(expected))  # row 0 is the image's bottom row
+
+
+def test_map_saver_unknown_values_204_and_205_and_free_254(tmp_path):
+    grid = OccupancyGrid.from_yaml(write_map(tmp_path, [[204, 205, 206, 254, 0]]))
+    assert grid.data.tolist() == [[-1, -1, 0, 0, 100]]
+
+
+def test_rgb_png_averages_channels(tmp_path):
+    rgb = np.zeros((2, 3, 3), np.uint8)
+    rgb[0, 0] = [255, 255, 255]
+    rgb[0, 1] = [255, 0, 0]  # average 85 -> occ 0.667 -> occupied
+    rgb[0, 2] = [230, 230, 190]  # average 216.7 -> occ 0.150 -> free
+    rgb[1, :] = [205, 205, 205]
+    grid = OccupancyGrid.from_yaml(write_map(tmp_path, rgb, name="map.png"))
+    assert grid.data.tolist() == [[-1, -1, -1], [0, 100, 0]]
+
+
+def test_scale_mode_with_alpha_makes_transparent_pixels_unknown(tmp_path):
+    la = np.zeros((1, 3, 2), np.uint8)
+    la[0, :, 0] = [128, 128, 255]
+    la[0, :, 1] = [255, 0, 0]
+    grid = OccupancyGrid.from_yaml(write_map(tmp_path, la, name="map.png", mode_pil="LA", mode="scale"))
+    assert grid.data.tolist() == [[ros_value(128.0, 0, 0.65, 0.196, "scale"), -1, 0]]
+
+
+def test_yaw_transforms_and_rows(tmp_path):
+    grid = OccupancyGrid(np.zeros((4, 6)), 0.5, (1.0, 2.0, math.pi / 2))
+    # Cell (0, 0)'s centre: half a cell along the rotated x and y axes from the origin.
+    np.testing.assert_allclose(grid.cell_to_world([0, 0]), [1.0 - 0.25, 2.0 + 0.25])
+    cells = np.array([[r, c] for r in range(4) for c in range(6)])
+    np.testing.assert_array_equal(grid.world_to_cell(grid.cell_to_world(cells)), cells)
+    # One column to the right is +x in the grid frame, +y in the world for a yaw of 90 degrees.
+    np.testing.assert_allclose(grid.cell_to_world([0, 1]) - grid.cell_to_world([0, 0]), [0.0, 0.5], atol=1e-12)
+
+
+def test_round_trip_through_map_saver_files(tmp_path):
+    rng = np.random.default_rng(0)
+    data = rng.choice(np.array([0, 100, -1], np.int8), size=(37, 53))
+    grid = OccupancyGrid(data, 0.03, (-1.5, 2.25, 0.3))
+    grid.to_yaml(str(tmp_path / "out" / "map.yaml"))
+    pixels = np.asarray(Image.open(tmp_path / "out" / "map.pgm"))
+    assert set(np.unique(pixels)) <= {0, 205, 254}
+    back = OccupancyGrid.from_yaml(str(tmp_path / "out" / "map.yaml"))
+    np.testing.assert_array_equal(back.data, data)
+    assert back.resolution == 0.03 and back.origin == pytest.approx((-1.5, 2.25, 0.3))
+    assert not list((tmp_path / "out").glob("*.tmp*"))
+
+
+def test_bad_files_name_the_problem(tmp_path):
+    path = write_map(tmp_path, [[0]])
+    doc = yaml.safe_load(open(path))
+    cases = [
+        ({**doc, "image": "missing.pgm"}, "not found"),
+        ({**doc, "resolution": 0}, "resolution"),
+        ({**doc, "resolution": -0.1}, "resolution"),
+        ({**doc, "origin": [0, 0]}, "origin"),
+        ({**doc, "colour": 1}, "unknown key"),
+        ({**doc, "mode": "binary"}, "mode"),
+        ({**doc, "free_thresh": 0.9}, "free_thresh"),
+        ({k: v for k, v in doc.items() if k != "resolution"}, "missing required key 'resolution'"),
+    ]
+    for bad, message in cases:
+        (tmp_path / "map.yaml").write_text(yaml.safe_dump(bad))
+        with pytest.raises(MapFileError, match=message):
+            OccupancyGrid.from_yaml(path)
+    (tmp_path / "map.yaml").write_text("image: [unclosed")
+    with pytest.raises(MapFileError, match="YAML"):
+        OccupancyGrid.from_yaml(path)
+    with pytest.raises(ValueError, match="resolution"):
+        OccupancyGrid(np.zeros((2, 2)), 0.0)
