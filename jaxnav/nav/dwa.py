@@ -13,6 +13,7 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
 
@@ -115,12 +116,21 @@ class DWAPlanner:
         self.costmap = costmap
         self.config = config
         self.allow_unknown = allow_unknown
+        self._path_key: bytes | None = None
+        self._path = np.zeros((0, 2))
         self.reset()
 
     def reset(self) -> None:
         self._forbid_sign = 0  # +1 forbids w > 0, -1 forbids w < 0
         self._flag_pose: np.ndarray | None = None
         self._last_w = 0.0
+
+    def _densified(self, path: np.ndarray) -> np.ndarray:
+        """The global path densified to half a cell, cached: the Navigator passes one plan many times."""
+        key = path.tobytes()
+        if self._path_key != key:
+            self._path_key, self._path = key, densify(path, 0.5 * self.costmap.resolution)
+        return self._path
 
     def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
         """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map."""
@@ -139,9 +149,9 @@ class DWAPlanner:
         """Best (v, w) for pose (x, y, yaw) with current velocity (v, w), following path [P, 2] (world)."""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
-        path = densify(np.asarray(path, np.float64)[:, :2], 0.5 * self.costmap.resolution)
+        path = self._densified(np.asarray(path, np.float64)[:, :2])
         goal, nearest = local_goal(path, pose[:2], cfg.lookahead)
-        window = path[nearest : nearest + int(2 * cfg.lookahead / (0.5 * self.costmap.resolution)) + 2]
+        window = cKDTree(path[nearest : nearest + int(2 * cfg.lookahead / (0.5 * self.costmap.resolution)) + 2])
         self._update_oscillation(pose)
 
         vs, ws = velocity_samples(*velocity, cfg)
@@ -151,7 +161,7 @@ class DWAPlanner:
         front = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
 
         def to_path(p):
-            return np.sqrt(((p[:, None, :] - window[None]) ** 2).sum(-1)).min(axis=1)
+            return window.query(p)[0]
 
         path_cost = to_path(end[:, :2])
         goal_cost = np.linalg.norm(end[:, :2] - goal, axis=1)
