@@ -1,0 +1,162 @@
+"""ViLT (Kim et al., 2021) as a Flax module that computes what `transformers.ViltModel` computes.
+
+One deliberate difference: HF permutes the image patches at random on every call (torch.multinomial);
+here they come in raster order, valid patches first and then the padded ones, which is what HF gives
+with multinomial replaced by the identity. The pooled output does not depend on the order. With a
+positive `max_image_length` HF also keeps a random subset of the valid patches; here that subset is
+drawn from a PRNG key passed to the call (`patch_key`), so it is reproducible.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxnav.encoders.interpolate import resize_bilinear_align_corners
+from jaxnav.encoders.layers import Encoder, PatchEmbedding, Pooler
+
+
+@dataclasses.dataclass(frozen=True)
+class ViltConfig:
+    """HF's ViltConfig fields that the model uses (read from config.json)."""
+
+    vocab_size: int = 30522
+    type_vocab_size: int = 2
+    modality_type_vocab_size: int = 2
+    max_position_embeddings: int = 40
+    hidden_size: int = 768
+    num_hidden_layers: int = 12
+    num_attention_heads: int = 12
+    intermediate_size: int = 3072
+    hidden_act: str = "gelu"
+    layer_norm_eps: float = 1e-12
+    image_size: int = 384
+    patch_size: int = 32
+    num_channels: int = 3
+    qkv_bias: bool = True
+    max_image_length: int = -1
+
+    @classmethod
+    def from_hf_dict(cls, d: dict[str, Any]) -> ViltConfig:
+        if d.get("model_type") != "vilt":
+            raise ValueError(f"config.json has model_type {d.get('model_type')!r}, expected 'vilt'")
+        fields = {f.name for f in dataclasses.fields(cls)}
+        cfg = cls(**{k: v for k, v in d.items() if k in fields})
+        if cfg.hidden_act != "gelu":
+            raise ValueError(f"only hidden_act='gelu' (exact) is supported, got {cfg.hidden_act!r}")
+        if not cfg.qkv_bias:
+            raise ValueError("qkv_bias=False is not supported")
+        if isinstance(cfg.image_size, list | tuple) or isinstance(cfg.patch_size, list | tuple):
+            raise ValueError("non-square image_size / patch_size are not supported")
+        return cfg
+
+
+def patch_order(valid: jax.Array, key: jax.Array | None = None) -> jax.Array:
+    """valid [B, N] bool -> [B, N] patch indices: valid patches first, then the rest, each in raster
+    order; with a key the valid ones come in a random order (so a prefix is a random subset)."""
+    n = valid.shape[1]
+    rank = jnp.arange(n, dtype=jnp.float32)[None].repeat(valid.shape[0], 0)
+    if key is not None:
+        rank = jax.random.uniform(key, valid.shape) * n
+    return jnp.argsort(jnp.where(valid, rank, rank + 2 * n), axis=1, stable=True)
+
+
+class ViltModel(nn.Module):
+    """last_hidden_state [B, T + 1 + L, d] and pooler_output [B, d] from text and one image per row."""
+
+    config: ViltConfig
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(
+        self,
+        input_ids: jax.Array,  # [B, T] int
+        attention_mask: jax.Array,  # [B, T]
+        token_type_ids: jax.Array,  # [B, T] int
+        pixel_values: jax.Array,  # [B, C, H, W]
+        pixel_mask: jax.Array,  # [B, H, W]
+        image_length: int | None = None,  # image tokens kept (HF: the batch's most valid patches)
+        patch_key: jax.Array | None = None,
+    ) -> dict[str, jax.Array]:
+        c = self.config
+        d = c.hidden_size
+        x, mask = ViltEmbeddings(c, self.dtype, name="embeddings")(
+            input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, image_length, patch_key
+        )
+        x = Encoder(
+            c.num_hidden_layers,
+            d,
+            c.num_attention_heads,
+            c.intermediate_size,
+            c.layer_norm_eps,
+            self.dtype,
+            name="encoder",
+        )(x, mask)
+        x = nn.LayerNorm(epsilon=c.layer_norm_eps, dtype=self.dtype, param_dtype=jnp.float32, name="layernorm")(x)
+        return {"last_hidden_state": x, "pooler_output": Pooler(d, self.dtype, name="pooler")(x)}
+
+
+class ViltEmbeddings(nn.Module):
+    """Text and image tokens with their modality embeddings, concatenated (HF: ViltEmbeddings)."""
+
+    config: ViltConfig
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, image_length, patch_key):
+        """-> tokens [B, T + 1 + L, d] and the attention mask [B, T + 1 + L] bool."""
+        c = self.config
+        text = TextEmbeddings(c, self.dtype, name="text_embeddings")(input_ids, token_type_ids)
+        image, image_mask = self.visual_embed(pixel_values, pixel_mask, image_length, patch_key)
+        # The modality table (text row 0, image row 1) is not the BERT token-type table inside text_embeddings.
+        modality = nn.Embed(
+            c.modality_type_vocab_size, c.hidden_size, name="token_type_embeddings", param_dtype=jnp.float32
+        )
+        text = text + modality(jnp.zeros_like(input_ids)).astype(self.dtype)
+        image = image + modality(jnp.ones(image.shape[:2], jnp.int32)).astype(self.dtype)
+        x = jnp.concatenate([text, image], axis=1)
+        return x, jnp.concatenate([attention_mask.astype(bool), image_mask], axis=1)
+
+    def visual_embed(self, pixel_values, pixel_mask, image_length, patch_key):
+        """Patch embeddings + per-image resized positions, cls first: -> [B, 1 + L, d], mask [B, 1 + L]."""
+        c = self.config
+        d, p = c.hidden_size, c.patch_size
+        grid0 = c.image_size // p
+        cls_token = self.param("cls_token", nn.initializers.normal(0.02), (1, 1, d))
+        positions = self.param("position_embeddings", nn.initializers.normal(0.02), (1, grid0 * grid0 + 1, d))
+        patches = PatchEmbedding(d, p, c.num_channels, self.dtype, name="patch_embeddings")(pixel_values)
+        b, gh, gw, _ = patches.shape
+        sub = pixel_mask[:, ::p, ::p].astype(bool)  # HF: nearest-neighbour downsampling of the mask
+        rows, cols = sub[:, :, 0].sum(1), sub[:, 0, :].sum(1)  # valid rows down column 0, columns along row 0
+        spatial = positions[0, 1:].reshape(grid0, grid0, d)
+        pos = jax.vmap(lambda h, w: resize_bilinear_align_corners(spatial, h, w, (gh, gw)))(rows, cols)
+        x = (patches + pos.astype(self.dtype)).reshape(b, gh * gw, d)
+        valid = sub.reshape(b, gh * gw)
+        order = patch_order(valid, patch_key)[:, : image_length or gh * gw]
+        x = jnp.take_along_axis(x, order[..., None], axis=1)
+        valid = jnp.take_along_axis(valid, order, axis=1)
+        cls = jnp.broadcast_to(cls_token + positions[:, :1], (b, 1, d)).astype(self.dtype)
+        x = jnp.concatenate([cls, x], axis=1)
+        return x, jnp.concatenate([jnp.ones((b, 1), bool), valid], axis=1)
+
+
+class TextEmbeddings(nn.Module):
+    """BERT embeddings: word + token type + position, then LayerNorm (HF: embeddings.text_embeddings)."""
+
+    config: ViltConfig
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, input_ids: jax.Array, token_type_ids: jax.Array) -> jax.Array:
+        c = self.config
+        t = input_ids.shape[1]
+        emb = {"param_dtype": jnp.float32}
+        x = nn.Embed(c.vocab_size, c.hidden_size, name="word_embeddings", **emb)(input_ids)
+        x = x + nn.Embed(c.type_vocab_size, c.hidden_size, name="token_type_embeddings", **emb)(token_type_ids)
+        x = x + nn.Embed(c.max_position_embeddings, c.hidden_size, name="position_embeddings", **emb)(jnp.arange(t))
+        ln = nn.LayerNorm(epsilon=c.layer_norm_eps, dtype=self.dtype, param_dtype=jnp.float32, name="LayerNorm")
+        return ln(x.astype(self.dtype))

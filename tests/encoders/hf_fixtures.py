@@ -1,0 +1,102 @@
+"""Tiny random-init Hugging Face models saved to temporary folders (no network)."""
+
+import numpy as np
+
+WORDS = [
+    "go",
+    "to",
+    "the",
+    "fridge",
+    "hall",
+    "if",
+    "there",
+    "is",
+    "a",
+    "pink",
+    "cone",
+    "turn",
+    "left",
+    "into",
+    "position",
+    "facing",
+    "and",
+    "rack",
+    "outside",
+    "lab",
+    ".",
+    ",",
+]
+
+
+def bert_tokenizer():
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
+    from transformers import BertTokenizerFast
+
+    vocab = {w: i for i, w in enumerate(["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]", *WORDS])}
+    tok = Tokenizer(models.WordPiece(vocab, unk_token="[UNK]"))
+    tok.normalizer = normalizers.BertNormalizer(lowercase=True)
+    tok.pre_tokenizer = pre_tokenizers.BertPreTokenizer()
+    tok.post_processor = processors.TemplateProcessing(
+        single="[CLS] $A [SEP]", special_tokens=[("[CLS]", 2), ("[SEP]", 3)]
+    )
+    return BertTokenizerFast(
+        tokenizer_object=tok,
+        unk_token="[UNK]",
+        pad_token="[PAD]",
+        cls_token="[CLS]",
+        sep_token="[SEP]",
+        mask_token="[MASK]",
+    )
+
+
+TINY_VILT = dict(
+    vocab_size=64,
+    hidden_size=32,
+    num_hidden_layers=2,
+    num_attention_heads=4,
+    intermediate_size=64,
+    image_size=96,
+    patch_size=16,
+    max_position_embeddings=24,
+)
+
+
+def save_vilt(folder, head=None, safe=True, processor=True, seed=0, **config):
+    """A random ViltModel (or a task model: head='vqa' | 'mlm') saved with save_pretrained."""
+    import torch
+    from transformers import ViltConfig, ViltForMaskedLM, ViltForQuestionAnswering, ViltModel, ViltProcessor
+    from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
+
+    torch.manual_seed(seed)
+    cfg = ViltConfig(**{**TINY_VILT, **config})
+    if head == "vqa":
+        cfg.num_labels = 5
+        model = ViltForQuestionAnswering(cfg)
+    elif head == "mlm":
+        model = ViltForMaskedLM(cfg)
+    else:
+        model = ViltModel(cfg)
+    _randomize(model, seed)
+    model.eval()
+    model.save_pretrained(folder, safe_serialization=safe)
+    if processor:
+        image_processor = ViltImageProcessorPil(size={"shortest_edge": cfg.image_size})
+        ViltProcessor(image_processor=image_processor, tokenizer=bert_tokenizer()).save_pretrained(folder)
+    return model
+
+
+def _randomize(model, seed):
+    """HF initialises LayerNorms to (1, 0) and biases to 0; perturb everything so parity means something."""
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=g))
+
+
+def images(seed=0, sizes=((300, 500), (200, 200))):
+    from PIL import Image
+
+    rng = np.random.default_rng(seed)
+    return [Image.fromarray(rng.integers(0, 256, (h, w, 3), dtype=np.uint8)) for h, w in sizes]
