@@ -78,7 +78,12 @@ def save_vilt(folder, head=None, safe=True, processor=True, seed=0, **config):
         model = ViltModel(cfg)
     _randomize(model, seed)
     model.eval()
-    model.save_pretrained(folder, safe_serialization=safe)
+    model.save_pretrained(folder)
+    if not safe:  # transformers 5 always writes safetensors; write the hub's pickled format by hand
+        import os
+
+        os.remove(os.path.join(folder, "model.safetensors"))
+        torch.save(model.state_dict(), os.path.join(folder, "pytorch_model.bin"))
     if processor:
         image_processor = ViltImageProcessorPil(size={"shortest_edge": cfg.image_size})
         ViltProcessor(image_processor=image_processor, tokenizer=bert_tokenizer()).save_pretrained(folder)
