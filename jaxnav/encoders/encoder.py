@@ -26,7 +26,10 @@ from jaxnav.encoders.checkpoint import (
     resolve_folder,
     strip_prefix,
 )
+from jaxnav.encoders.flava import FlavaConfig, FlavaModel
 from jaxnav.encoders.vilt import ViltConfig, ViltModel
+
+TEXT_KEYS = ("input_ids", "attention_mask", "token_type_ids")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,22 +38,12 @@ class ModelKind:
 
     config_from_hf: Callable[[dict], Any]
     module: Callable[..., Any]
+    prepare: Callable[..., tuple[dict[str, jax.Array], dict[str, Any]]]  # (config, inputs, key) -> (arrays, static)
+    input_keys: tuple[str, ...]
     prefixes: tuple[str, ...]  # of task-model checkpoints, e.g. "vilt." in ViltForQuestionAnswering
     ignore: tuple[str, ...]  # regexes of checkpoint keys that may be present and unused
     embeddings: dict[str, Callable[[dict], jax.Array]]  # name -> single token [B, d] from forward's dict
     default_embedding: str
-
-
-KINDS: dict[str, ModelKind] = {
-    "vilt": ModelKind(
-        ViltConfig.from_hf_dict,
-        ViltModel,
-        ("vilt.",),
-        (r".*position_ids", r".*token_type_ids"),
-        {"pooler": lambda out: out["pooler_output"], "cls": lambda out: out["last_hidden_state"][:, 0]},
-        "pooler",
-    ),
-}
 
 
 class Encoder:
@@ -84,17 +77,19 @@ class Encoder:
 
     @functools.cached_property
     def _apply(self):
-        return jax.jit(
-            lambda p, kw, image_length, key: self.module.apply(
-                {"params": p}, **kw, image_length=image_length, patch_key=key
-            ),
-            static_argnums=(2,),
-        )
+        def apply(params, arrays, static):
+            return self.module.apply({"params": params}, **arrays, **dict(static))
+
+        return jax.jit(apply, static_argnums=(2,))
 
     def forward(self, patch_key: jax.Array | None = None, params: Any = None, **inputs: Any) -> dict[str, jax.Array]:
-        """HF-layout inputs (numpy or jax) -> HF's outputs as a dict of jax arrays."""
-        kw, image_length = vilt_inputs(self.config, inputs, patch_key)
-        return self._apply(self.params if params is None else params, kw, image_length, patch_key)
+        """HF-layout inputs (numpy or jax) -> HF's outputs as a dict of jax arrays. `params` overrides the
+        loaded parameters (e.g. to take gradients); `patch_key` is ViLT's patch-subset key."""
+        unknown = set(inputs) - set(self._spec.input_keys)
+        if unknown:
+            raise TypeError(f"unexpected inputs {sorted(unknown)}; {self.kind} takes {list(self._spec.input_keys)}")
+        arrays, static = self._spec.prepare(self.config, inputs, patch_key)
+        return self._apply(self.params if params is None else params, arrays, tuple(sorted(static.items())))
 
     def preprocess(self, images: Sequence[Any], texts: Sequence[str]) -> dict[str, np.ndarray]:
         """PIL images + strings -> model inputs, through HF's processor (text truncated to the positions)."""
@@ -102,16 +97,15 @@ class Encoder:
             raise RuntimeError(f"no processor was loaded (the folder {self.folder} has no tokenizer/processor files)")
         if len(images) != len(texts):
             raise ValueError(f"got {len(images)} images but {len(texts)} texts")
-        return dict(
-            self.processor(
-                images=list(images),
-                text=list(texts),
-                return_tensors="np",
-                padding=True,
-                truncation=True,
-                max_length=self.config.max_position_embeddings,
-            )
+        out = self.processor(
+            images=list(images),
+            text=list(texts),
+            return_tensors="np",
+            padding=True,
+            truncation=True,
+            max_length=self.config.max_position_embeddings,
         )
+        return {key: np.asarray(v) for key, v in out.items() if key in self._spec.input_keys}
 
     def embed(self, images: Sequence[Any], texts: Sequence[str], patch_key: jax.Array | None = None) -> jax.Array:
         """One token [B, d] per (image, text) pair: the pooler output by default (the seed's choice)."""
@@ -120,42 +114,89 @@ class Encoder:
         )
 
 
-def vilt_inputs(cfg: ViltConfig, inputs: dict[str, Any], patch_key) -> tuple[dict[str, jax.Array], int]:
-    """Check and complete ViLT's inputs; returns them and the number of image tokens to keep."""
-    unknown = set(inputs) - {"input_ids", "attention_mask", "token_type_ids", "pixel_values", "pixel_mask"}
-    if unknown:
-        raise TypeError(f"unexpected inputs {sorted(unknown)}")
-    if "input_ids" not in inputs or "pixel_values" not in inputs:
-        raise ValueError("ViLT needs input_ids and pixel_values")
+def text_inputs(inputs: dict[str, Any], max_positions: int) -> tuple[dict[str, jax.Array], int]:
+    """input_ids [B, T] (required), attention_mask and token_type_ids (defaults: ones, zeros)."""
+    if "input_ids" not in inputs:
+        raise ValueError("input_ids are required")
     ids = np.asarray(inputs["input_ids"])
-    pixels = jnp.asarray(inputs["pixel_values"], jnp.float32)
     if ids.ndim != 2:
         raise ValueError(f"input_ids must be [B, T], got shape {ids.shape}")
     b, t = ids.shape
-    if t > cfg.max_position_embeddings:
-        raise ValueError(f"text has {t} tokens but the model has {cfg.max_position_embeddings} positions; truncate it")
-    if pixels.ndim != 4 or pixels.shape[0] != b or pixels.shape[1] != cfg.num_channels:
-        raise ValueError(f"pixel_values must be [{b}, {cfg.num_channels}, H, W], got shape {pixels.shape}")
+    if t > max_positions:
+        raise ValueError(f"text has {t} tokens but the model has {max_positions} positions; truncate it")
+    arrays = {
+        "input_ids": jnp.asarray(ids, jnp.int32),
+        "attention_mask": jnp.asarray(inputs.get("attention_mask", np.ones((b, t))), jnp.int32),
+        "token_type_ids": jnp.asarray(inputs.get("token_type_ids", np.zeros((b, t))), jnp.int32),
+    }
+    for k in ("attention_mask", "token_type_ids"):
+        if arrays[k].shape != (b, t):
+            raise ValueError(f"{k} must be [{b}, {t}], got shape {arrays[k].shape}")
+    return arrays, b
+
+
+def image_inputs(inputs: dict[str, Any], batch: int, channels: int, patch: int) -> jax.Array:
+    """pixel_values [B, C, H, W] with H and W multiples of the patch."""
+    if "pixel_values" not in inputs:
+        raise ValueError("pixel_values are required")
+    pixels = jnp.asarray(inputs["pixel_values"], jnp.float32)
+    if pixels.ndim != 4 or pixels.shape[0] != batch or pixels.shape[1] != channels:
+        raise ValueError(f"pixel_values must be [{batch}, {channels}, H, W], got shape {pixels.shape}")
     h, w = pixels.shape[2:]
-    if h % cfg.patch_size or w % cfg.patch_size:
-        raise ValueError(f"image size {h}x{w} is not a multiple of the patch size {cfg.patch_size}")
+    if h % patch or w % patch:
+        raise ValueError(f"image size {h}x{w} is not a multiple of the patch size {patch}")
+    return pixels
+
+
+def vilt_inputs(cfg: ViltConfig, inputs: dict[str, Any], patch_key) -> tuple[dict[str, jax.Array], dict[str, Any]]:
+    """ViLT's inputs, and the number of image tokens to keep (HF: the batch's most valid patches)."""
+    arrays, b = text_inputs(inputs, cfg.max_position_embeddings)
+    pixels = image_inputs(inputs, b, cfg.num_channels, cfg.patch_size)
+    h, w = pixels.shape[2:]
     mask = np.asarray(inputs.get("pixel_mask", np.ones((b, h, w), np.int64)))
     if mask.shape != (b, h, w):
         raise ValueError(f"pixel_mask must be [{b}, {h}, {w}], got shape {mask.shape}")
-    valid = mask[:, :: cfg.patch_size, :: cfg.patch_size].astype(bool).sum((1, 2))
-    image_length = int(valid.max())
+    image_length = int(mask[:, :: cfg.patch_size, :: cfg.patch_size].astype(bool).sum((1, 2)).max())
     if cfg.max_image_length > 0:
         if patch_key is None:
             raise ValueError("config.max_image_length > 0 samples a subset of patches: pass patch_key")
         image_length = min(image_length, cfg.max_image_length)
-    kw = {
-        "input_ids": jnp.asarray(ids, jnp.int32),
-        "attention_mask": jnp.asarray(inputs.get("attention_mask", np.ones((b, t))), jnp.int32),
-        "token_type_ids": jnp.asarray(inputs.get("token_type_ids", np.zeros((b, t))), jnp.int32),
-        "pixel_values": pixels,
-        "pixel_mask": jnp.asarray(mask, jnp.int32),
-    }
-    return kw, image_length
+    arrays.update(pixel_values=pixels, pixel_mask=jnp.asarray(mask, jnp.int32), patch_key=patch_key)
+    return arrays, {"image_length": image_length}
+
+
+def flava_inputs(cfg: FlavaConfig, inputs: dict[str, Any], patch_key) -> tuple[dict[str, jax.Array], dict[str, Any]]:
+    """FLAVA's inputs: text and a [B, C, H, W] image (224 as HF; other multiples of the patch interpolate)."""
+    arrays, b = text_inputs(inputs, cfg.max_position_embeddings)
+    arrays["pixel_values"] = image_inputs(inputs, b, cfg.image.num_channels, cfg.image.patch_size)
+    return arrays, {}
+
+
+KINDS: dict[str, ModelKind] = {
+    "vilt": ModelKind(
+        ViltConfig.from_hf_dict,
+        ViltModel,
+        vilt_inputs,
+        (*TEXT_KEYS, "pixel_values", "pixel_mask"),
+        ("vilt.",),
+        (r".*position_ids", r".*token_type_ids"),
+        {"pooler": lambda out: out["pooler_output"], "cls": lambda out: out["last_hidden_state"][:, 0]},
+        "pooler",
+    ),
+    "flava": ModelKind(
+        FlavaConfig.from_hf_dict,
+        FlavaModel,
+        flava_inputs,
+        (*TEXT_KEYS, "pixel_values"),
+        ("flava.",),
+        (r".*position_ids", r".*token_type_ids"),
+        {
+            "multimodal_cls": lambda out: out["multimodal_embeddings"][:, 0],
+            "multimodal_pooler": lambda out: out["multimodal_pooler_output"],
+        },
+        "multimodal_cls",
+    ),
+}
 
 
 def load_processor(folder: str, kind: str):
@@ -166,15 +207,18 @@ def load_processor(folder: str, kind: str):
         os.path.isfile(os.path.join(folder, f)) for f in ("tokenizer.json", "vocab.txt", "tokenizer_config.json")
     ):
         return None
+    from transformers import AutoTokenizer
+
+    tokenizer = AutoTokenizer.from_pretrained(folder)
     if kind == "vilt":
-        from transformers import AutoTokenizer, ViltProcessor
+        from transformers import ViltProcessor
         from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
 
-        return ViltProcessor(
-            image_processor=ViltImageProcessorPil.from_pretrained(folder),
-            tokenizer=AutoTokenizer.from_pretrained(folder),
-        )
-    raise ValueError(f"no processor for {kind!r}")
+        return ViltProcessor(image_processor=ViltImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
+    from transformers import FlavaProcessor
+    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
+
+    return FlavaProcessor(image_processor=FlavaImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
 
 
 def load_encoder(
@@ -200,13 +244,11 @@ def load_encoder(
 
 def init_params(kind: str, config: Any, key: jax.Array | None = None):
     """Randomly initialised parameters of a model kind (shapes only under eval_shape)."""
-    module = KINDS[kind].module(config)
+    spec = KINDS[kind]
     size = config.image_size
     dummy = {
-        "input_ids": jnp.zeros((1, 2), jnp.int32),
-        "attention_mask": jnp.ones((1, 2), jnp.int32),
-        "token_type_ids": jnp.zeros((1, 2), jnp.int32),
-        "pixel_values": jnp.zeros((1, config.num_channels, size, size)),
-        "pixel_mask": jnp.ones((1, size, size), jnp.int32),
+        "input_ids": np.zeros((1, 2), np.int32),
+        "pixel_values": np.zeros((1, config.num_channels, size, size), np.float32),
     }
-    return module.init(jax.random.key(0) if key is None else key, **dummy)["params"]
+    arrays, static = spec.prepare(config, dummy, jax.random.key(0))
+    return spec.module(config).init(jax.random.key(0) if key is None else key, **arrays, **static)["params"]

@@ -28,3 +28,33 @@ def resize_bilinear_align_corners(
     rows = grid[r0] * (1.0 - rf)[:, None, None] + grid[r1] * rf[:, None, None]  # [sh, W0, d]
     out = rows[:, c0] * (1.0 - cf)[None, :, None] + rows[:, c1] * cf[None, :, None]  # [sh, sw, d]
     return jnp.where((rv[:, None] & cv[None, :])[..., None], out, 0.0)
+
+
+def _cubic_weights(t: jax.Array, a: float = -0.75) -> jax.Array:
+    """torch's cubic convolution weights for taps at offsets -1, 0, 1, 2 of a fractional position t."""
+
+    def near(x):  # |x| <= 1
+        return ((a + 2) * x - (a + 3)) * x * x + 1
+
+    def far(x):  # 1 < |x| < 2
+        return ((a * x - 5 * a) * x + 8 * a) * x - 4 * a
+
+    return jnp.stack([far(t + 1), near(t), near(1 - t), far(2 - t)], axis=-1)
+
+
+def _bicubic_axis(x: jax.Array, out_size: int, axis: int) -> jax.Array:
+    in_size = x.shape[axis]
+    scale = in_size / out_size
+    src = (jnp.arange(out_size, dtype=jnp.float32) + 0.5) * scale - 0.5  # align_corners=False, not clamped
+    base = jnp.floor(src)
+    weights = _cubic_weights(src - base)  # [out, 4]
+    taps = jnp.clip(base.astype(jnp.int32)[:, None] + jnp.arange(-1, 3)[None], 0, in_size - 1)  # [out, 4]
+    gathered = jnp.take(x, taps, axis=axis)  # the axis becomes [out, 4]
+    shape = [1] * gathered.ndim
+    shape[axis], shape[axis + 1] = out_size, 4
+    return jnp.sum(gathered * weights.reshape(shape), axis=axis + 1)
+
+
+def resize_bicubic(grid: jax.Array, out_h: int, out_w: int) -> jax.Array:
+    """grid [H0, W0, d] -> [out_h, out_w, d]: torch's bicubic interpolate (align_corners=False, a=-0.75)."""
+    return _bicubic_axis(_bicubic_axis(grid, out_h, 0), out_w, 1)

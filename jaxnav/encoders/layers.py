@@ -151,3 +151,25 @@ class TorchConv(nn.Module):
     def __call__(self) -> tuple[jax.Array, jax.Array]:
         weight = self.param("weight", nn.initializers.normal(0.02), self.shape)
         return weight, self.param("bias", nn.initializers.zeros, (self.shape[0],))
+
+
+class BertEmbeddings(nn.Module):
+    """Word + token type + position embeddings, then LayerNorm (HF: ViLT's text_embeddings, FLAVA's text
+    embeddings)."""
+
+    vocab_size: int
+    type_vocab_size: int
+    max_positions: int
+    hidden_size: int
+    eps: float
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, input_ids: jax.Array, token_type_ids: jax.Array) -> jax.Array:
+        """[B, T] ids -> [B, T, d]."""
+        emb = {"features": self.hidden_size, "param_dtype": jnp.float32}
+        x = nn.Embed(self.vocab_size, name="word_embeddings", **emb)(input_ids)
+        x = x + nn.Embed(self.type_vocab_size, name="token_type_embeddings", **emb)(token_type_ids)
+        x = x + nn.Embed(self.max_positions, name="position_embeddings", **emb)(jnp.arange(input_ids.shape[1]))
+        ln = nn.LayerNorm(epsilon=self.eps, dtype=self.dtype, param_dtype=jnp.float32, name="LayerNorm")
+        return ln(x.astype(self.dtype))

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxnav.encoders.interpolate import resize_bilinear_align_corners
-from jaxnav.encoders.layers import Encoder, PatchEmbedding, Pooler
+from jaxnav.encoders.layers import BertEmbeddings, Encoder, PatchEmbedding, Pooler
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,7 +110,15 @@ class ViltEmbeddings(nn.Module):
     def __call__(self, input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, image_length, patch_key):
         """-> tokens [B, T + 1 + L, d] and the attention mask [B, T + 1 + L] bool."""
         c = self.config
-        text = TextEmbeddings(c, self.dtype, name="text_embeddings")(input_ids, token_type_ids)
+        text = BertEmbeddings(
+            c.vocab_size,
+            c.type_vocab_size,
+            c.max_position_embeddings,
+            c.hidden_size,
+            c.layer_norm_eps,
+            self.dtype,
+            name="text_embeddings",
+        )(input_ids, token_type_ids)
         image, image_mask = self.visual_embed(pixel_values, pixel_mask, image_length, patch_key)
         # The modality table (text row 0, image row 1) is not the BERT token-type table inside text_embeddings.
         modality = nn.Embed(
@@ -142,21 +150,3 @@ class ViltEmbeddings(nn.Module):
         cls = jnp.broadcast_to(cls_token + positions[:, :1], (b, 1, d)).astype(self.dtype)
         x = jnp.concatenate([cls, x], axis=1)
         return x, jnp.concatenate([jnp.ones((b, 1), bool), valid], axis=1)
-
-
-class TextEmbeddings(nn.Module):
-    """BERT embeddings: word + token type + position, then LayerNorm (HF: embeddings.text_embeddings)."""
-
-    config: ViltConfig
-    dtype: jnp.dtype = jnp.float32
-
-    @nn.compact
-    def __call__(self, input_ids: jax.Array, token_type_ids: jax.Array) -> jax.Array:
-        c = self.config
-        t = input_ids.shape[1]
-        emb = {"param_dtype": jnp.float32}
-        x = nn.Embed(c.vocab_size, c.hidden_size, name="word_embeddings", **emb)(input_ids)
-        x = x + nn.Embed(c.type_vocab_size, c.hidden_size, name="token_type_embeddings", **emb)(token_type_ids)
-        x = x + nn.Embed(c.max_position_embeddings, c.hidden_size, name="position_embeddings", **emb)(jnp.arange(t))
-        ln = nn.LayerNorm(epsilon=c.layer_norm_eps, dtype=self.dtype, param_dtype=jnp.float32, name="LayerNorm")
-        return ln(x.astype(self.dtype))

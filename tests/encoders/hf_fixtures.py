@@ -105,3 +105,42 @@ def images(seed=0, sizes=((300, 500), (200, 200))):
 
     rng = np.random.default_rng(seed)
     return [Image.fromarray(rng.integers(0, 256, (h, w, 3), dtype=np.uint8)) for h, w in sizes]
+
+
+def tiny_flava_config(**overrides):
+    from transformers import FlavaConfig
+
+    tower = dict(hidden_size=32, num_hidden_layers=2, num_attention_heads=4, intermediate_size=64)
+    return FlavaConfig(
+        image_config=dict(tower, image_size=64, patch_size=16),
+        text_config=dict(tower, vocab_size=64, max_position_embeddings=24),
+        multimodal_config=dict(tower, num_hidden_layers=1),
+        image_codebook_config=dict(hidden_size=8, num_groups=1, num_blocks_per_group=1, vocab_size=16),
+        hidden_size=32,
+        projection_dim=24,
+        **overrides,
+    )
+
+
+def save_flava(folder, pretraining=False, safe=True, processor=True, seed=0):
+    """A random FlavaModel (or FlavaForPreTraining) saved with save_pretrained."""
+    import os
+
+    import torch
+    from transformers import FlavaForPreTraining, FlavaModel, FlavaProcessor
+    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
+
+    torch.manual_seed(seed)
+    cfg = tiny_flava_config()
+    model = FlavaForPreTraining(cfg) if pretraining else FlavaModel(cfg)
+    _randomize(model, seed)
+    model.eval()
+    model.save_pretrained(folder)
+    if not safe:
+        os.remove(os.path.join(folder, "model.safetensors"))
+        torch.save(model.state_dict(), os.path.join(folder, "pytorch_model.bin"))
+    if processor:
+        size = {"height": 64, "width": 64}
+        image_processor = FlavaImageProcessorPil(size=size, crop_size=size)
+        FlavaProcessor(image_processor=image_processor, tokenizer=bert_tokenizer()).save_pretrained(folder)
+    return model
