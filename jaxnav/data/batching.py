@@ -27,8 +27,7 @@ class TokenEpisode:
     def __post_init__(self) -> None:
         if self.states.ndim != 2 or self.options.ndim != 2:
             raise ValueError(
-                f"TokenEpisode needs states [T, D] and options [K, D], got {self.states.shape} and "
-                f"{self.options.shape}"
+                f"TokenEpisode needs states [T, D] and options [K, D], got {self.states.shape} and {self.options.shape}"
             )
         t, d = self.states.shape
         k = self.options.shape[0]

@@ -14,8 +14,6 @@ import numpy as np
 from jaxnav.data.batching import TokenEpisode
 
 
-
-
 def synthetic_episode(
     rng: np.random.Generator,
     dim: int = 64,
