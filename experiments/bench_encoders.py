@@ -17,8 +17,8 @@ import tempfile
 import time
 
 import numpy as np
+from common import save_table
 
-HERE = os.path.dirname(os.path.abspath(__file__))
 BATCHES = (1, 8)
 REPEATS = 10
 
@@ -129,11 +129,7 @@ def main():
                 f"| {f['median_ms'] / t['median_ms']:.2f} | {f['first_call_s']:.1f} s "
                 f"| {t['peak_rss_mb']:.0f} / {f['peak_rss_mb']:.0f} MB | {err32:.1e} / {err16:.1e} |"
             )
-    table = "\n".join(lines)
-    print(table)
-    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "bench_encoders.md"), "w") as f:
-        f.write(table + "\n")
+    save_table("bench_encoders", lines)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import platform
 import time
 
 import numpy as np
+from common import median_ms, save_table
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -26,17 +27,7 @@ from jaxnav.nav.dwa import densify, local_goal, velocity_samples
 from jaxnav.nav.maps import office_map, random_blocks
 from jaxnav.nav.search import descend, grid_search, path_cost
 
-HERE = os.path.dirname(os.path.abspath(__file__))
 SIZES = (200, 500, 1000)
-
-
-def median_ms(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
 
 
 def python_astar(blocked, start, goal):
@@ -207,11 +198,7 @@ def main():
     lines = [f"CPU: {platform.machine()}, {os.cpu_count()} cores; medians", ""]
     bench_grids(lines)
     bench_dwa(lines)
-    table = "\n".join(lines)
-    print(table)
-    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "bench_planners.md"), "w") as f:
-        f.write(table + "\n")
+    save_table("bench_planners", lines)
 
 
 if __name__ == "__main__":

@@ -8,28 +8,22 @@ d = 768 and 6/7/8 GPT layers (the paper's sizes), 12 heads, 5 options. "Decoder"
 
 import os
 import platform
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from common import median_ms, save_table
 
 from jaxnav.policy import Decoder, Policy, PolicyConfig
 
 HISTORY = (1, 10, 50, 100)
 LAYERS = (6, 7, 8)
 D, K, REPEATS = 768, 5, 30
-HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def median_ms(fn, repeats=REPEATS):
-    fn()  # warm (compile)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+def warm_median_ms(fn):
+    fn()  # compile
+    return median_ms(fn, REPEATS)
 
 
 def bench(n_layers):
@@ -71,7 +65,7 @@ def bench(n_layers):
         def recompute(s=s, a=a, masks=masks):
             full(variables, s, a, *masks).block_until_ready()
 
-        rows.append((t, median_ms(decode), median_ms(recompute)))
+        rows.append((t, warm_median_ms(decode), warm_median_ms(recompute)))
     return rows
 
 
@@ -88,11 +82,7 @@ def main():
         for t, dec_ms, full_ms in rows:
             speedup, flat = full_ms / dec_ms, dec_ms / base
             lines.append(f"| {n_layers} | {t} | {dec_ms:.2f} | {full_ms:.2f} | {speedup:.1f}x | {flat:.2f} |")
-    table = "\n".join(lines)
-    print(table)
-    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "bench_policy.md"), "w") as f:
-        f.write(table + "\n")
+    save_table("bench_policy", lines)
 
 
 if __name__ == "__main__":

@@ -76,7 +76,7 @@ def save_vilt(folder, head=None, safe=True, processor=True, seed=0, **config):
         model = ViltForMaskedLM(cfg)
     else:
         model = ViltModel(cfg)
-    _randomize(model, seed)
+    randomize(model, seed)
     model.eval()
     model.save_pretrained(folder)
     if not safe:  # transformers 5 always writes safetensors; write the hub's pickled format by hand
@@ -90,14 +90,24 @@ def save_vilt(folder, head=None, safe=True, processor=True, seed=0, **config):
     return model
 
 
-def _randomize(model, seed):
+def randomize(model, seed, scale=0.05):
     """HF initialises LayerNorms to (1, 0) and biases to 0; perturb everything so parity means something."""
     import torch
 
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         for p in model.parameters():
-            p.add_(0.05 * torch.randn(p.shape, generator=g))
+            p.add_(scale * torch.randn(p.shape, generator=g))
+    return model
+
+
+def default_size_text(batch=2, length=40, padded_from=22, seed=0):
+    """Random token ids of the default vocabulary, the second row padded from `padded_from`."""
+    rng = np.random.default_rng(seed)
+    ids = rng.integers(1000, 30000, size=(batch, length))
+    mask = np.ones((batch, length), np.int64)
+    mask[1, padded_from:] = 0
+    return {"input_ids": ids, "attention_mask": mask, "token_type_ids": np.zeros_like(ids)}
 
 
 def images(seed=0, sizes=((300, 500), (200, 200))):
@@ -133,7 +143,7 @@ def save_flava(folder, pretraining=False, safe=True, processor=True, seed=0):
     torch.manual_seed(seed)
     cfg = tiny_flava_config()
     model = FlavaForPreTraining(cfg) if pretraining else FlavaModel(cfg)
-    _randomize(model, seed)
+    randomize(model, seed)
     model.eval()
     model.save_pretrained(folder)
     if not safe:

@@ -5,7 +5,7 @@ import pytest
 
 torch = pytest.importorskip("torch")  # the [hf] extra; the suite installs it
 
-from hf_fixtures import images, save_flava, save_vilt  # noqa: E402
+from hf_fixtures import default_size_text, images, randomize, save_flava, save_vilt  # noqa: E402
 
 from jaxnav.data import TokenEpisode, pad_batch  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
@@ -53,25 +53,13 @@ def test_full_default_flava_matches_transformers(tmp_path):
     from transformers import FlavaConfig, FlavaModel
 
     torch.manual_seed(0)
-    model = FlavaModel(FlavaConfig())
-    g = torch.Generator().manual_seed(1)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(0.02 * torch.randn(p.shape, generator=g))
-    model.eval().save_pretrained(tmp_path)
+    model = randomize(FlavaModel(FlavaConfig()), seed=1, scale=0.02).eval()
+    model.save_pretrained(tmp_path)
     assert sum(p.numel() for p in model.parameters()) == 241_356_289
     enc = load_encoder(str(tmp_path))
     assert sum(x.size for x in jax.tree.leaves(enc.params)) == 241_356_289
-    rng = np.random.default_rng(0)
-    ids = rng.integers(1000, 30000, size=(2, 40))
-    mask = np.ones((2, 40), np.int64)
-    mask[1, 22:] = 0
-    inputs = {
-        "input_ids": ids,
-        "attention_mask": mask,
-        "token_type_ids": np.zeros_like(ids),
-        "pixel_values": rng.normal(size=(2, 3, 224, 224)).astype(np.float32),
-    }
+    pixels = np.random.default_rng(0).normal(size=(2, 3, 224, 224)).astype(np.float32)
+    inputs = {**default_size_text(), "pixel_values": pixels}
     assert_parity(enc, model, inputs)
 
 

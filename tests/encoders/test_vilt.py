@@ -8,7 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch")  # the [hf] extra; the suite installs it
 
-from hf_fixtures import TINY_VILT, images, save_vilt  # noqa: E402
+from hf_fixtures import TINY_VILT, default_size_text, images, randomize, save_vilt  # noqa: E402
 
 from jaxnav.encoders import CheckpointError, load_encoder  # noqa: E402
 from jaxnav.encoders.checkpoint import hf_state_dict_from_params  # noqa: E402
@@ -60,26 +60,17 @@ def test_full_default_vilt_matches_transformers(tmp_path):
     from transformers import ViltConfig, ViltModel
 
     torch.manual_seed(0)
-    model = ViltModel(ViltConfig())
-    g = torch.Generator().manual_seed(1)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(0.02 * torch.randn(p.shape, generator=g))
-    model.eval().save_pretrained(tmp_path)
+    model = randomize(ViltModel(ViltConfig()), seed=1, scale=0.02).eval()
+    model.save_pretrained(tmp_path)
     assert sum(p.numel() for p in model.parameters()) == 111_595_008
     enc = load_encoder(str(tmp_path))
     assert sum(x.size for x in jax.tree.leaves(enc.params)) == 111_595_008
     rng = np.random.default_rng(0)
-    ids = rng.integers(1000, 30000, size=(2, 40))
-    mask = np.ones((2, 40), np.int64)
-    mask[1, 25:] = 0
     pixel_mask = np.ones((2, 384, 576), np.int64)
     pixel_mask[1, :, 416:] = 0  # a narrower second image, padded by the processor
     pixel_mask[1, 320:, :] = 0
     inputs = {
-        "input_ids": ids,
-        "attention_mask": mask,
-        "token_type_ids": np.zeros_like(ids),
+        **default_size_text(padded_from=25),
         "pixel_values": rng.normal(size=(2, 3, 384, 576)).astype(np.float32),
         "pixel_mask": pixel_mask,
     }

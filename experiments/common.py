@@ -1,0 +1,29 @@
+"""What the experiment scripts share: timing and writing results under experiments/results/."""
+
+import os
+import time
+
+import numpy as np
+
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+
+
+def median_ms(fn, repeats: int) -> float:
+    """Median wall time of fn() in milliseconds (warm it up before calling)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def save_table(name: str, lines: list[str]) -> None:
+    """Print a markdown table and write it to experiments/results/<name>.md (via a temporary file)."""
+    table = "\n".join(lines)
+    print(table)
+    os.makedirs(RESULTS, exist_ok=True)
+    path = os.path.join(RESULTS, f"{name}.md")
+    with open(path + ".tmp", "w") as f:
+        f.write(table + "\n")
+    os.replace(path + ".tmp", path)
