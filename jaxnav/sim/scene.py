@@ -1,0 +1,221 @@
+"""Scenes as files: a map_server map, objects with footprint, height and colour, annotated waypoints, and
+what changes per episode (a cone present or not, a door open or closed, objects jittered).
+
+    scene.yaml
+      name, map (a map.yaml beside it), wall_height, visuals {textured, lighting, camera_noise},
+      objects: [{name, kind: box|cylinder, center [x, y], size [w, d] | radius, height, color [r, g, b],
+                 static: true (in the map) | false, presence: probability, jitter: metres, role}]
+      waypoints: [{name, description, pose [x, y, yaw], label}]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from typing import Any
+
+import numpy as np
+import yaml
+
+from jaxnav.nav.grid import OCCUPIED, MapFileError, OccupancyGrid
+
+BUILTIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenes")
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneObject:
+    name: str
+    kind: str  # "box" or "cylinder"
+    center: tuple[float, float]
+    height: float
+    color: tuple[int, int, int]
+    size: tuple[float, float] = (0.0, 0.0)  # box: width (x) and depth (y)
+    radius: float = 0.0  # cylinder
+    static: bool = True  # static objects are part of the map file
+    presence: float = 1.0  # probability that a dynamic object is there in an episode
+    jitter: float = 0.0  # metres of uniform jitter of a dynamic object's centre
+    role: str = ""  # what tasks look for: "pink_cone", "door", ...
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("box", "cylinder"):
+            raise ValueError(f"object {self.name!r}: kind must be 'box' or 'cylinder', got {self.kind!r}")
+        if self.height <= 0:
+            raise ValueError(f"object {self.name!r}: height must be positive, got {self.height}")
+        if self.kind == "box" and min(self.size) <= 0:
+            raise ValueError(f"object {self.name!r}: a box needs a positive size [w, d], got {self.size}")
+        if self.kind == "cylinder" and self.radius <= 0:
+            raise ValueError(f"object {self.name!r}: a cylinder needs a positive radius, got {self.radius}")
+        if not 0.0 <= self.presence <= 1.0:
+            raise ValueError(f"object {self.name!r}: presence must be a probability, got {self.presence}")
+
+    def moved(self, center) -> SceneObject:
+        return dataclasses.replace(self, center=(float(center[0]), float(center[1])))
+
+    def footprint(self, grid: OccupancyGrid) -> np.ndarray:
+        """[H, W] bool: the cells whose centres lie inside the object."""
+        h, w = grid.shape
+        rows, cols = np.mgrid[0:h, 0:w]
+        xy = grid.cell_to_world(np.stack([rows, cols], -1))
+        dx, dy = xy[..., 0] - self.center[0], xy[..., 1] - self.center[1]
+        if self.kind == "cylinder":
+            return dx * dx + dy * dy <= self.radius**2
+        return (np.abs(dx) <= self.size[0] / 2) & (np.abs(dy) <= self.size[1] / 2)
+
+    def ray_hits(self, origin: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """Distance along rays [N] from origin (x, y) to this object's outline (inf when missed)."""
+        ox, oy = origin[0] - self.center[0], origin[1] - self.center[1]
+        ux, uy = np.cos(angles), np.sin(angles)
+        if self.kind == "cylinder":
+            b = ox * ux + oy * uy
+            c = ox * ox + oy * oy - self.radius**2
+            disc = b * b - c
+            t = -b - np.sqrt(np.maximum(disc, 0.0))
+            return np.where((disc >= 0) & (t >= 0), t, np.inf)
+        half = np.array(self.size) / 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1x, t2x = (-half[0] - ox) / ux, (half[0] - ox) / ux
+            t1y, t2y = (-half[1] - oy) / uy, (half[1] - oy) / uy
+        near = np.maximum(np.minimum(t1x, t2x), np.minimum(t1y, t2y))
+        far = np.minimum(np.maximum(t1x, t2x), np.maximum(t1y, t2y))
+        return np.where((near <= far) & (far >= 0), np.maximum(near, 0.0), np.inf)
+
+
+@dataclasses.dataclass(frozen=True)
+class Waypoint:
+    name: str
+    description: str
+    pose: tuple[float, float, float]
+    label: str = ""  # how task prompts name it: "the fridge"
+
+
+@dataclasses.dataclass(frozen=True)
+class Visuals:
+    textured: bool = False
+    lighting: float = 0.0  # +- relative brightness change per episode
+    camera_noise: float = 0.0  # std of Gaussian pixel noise (0..255)
+
+
+@dataclasses.dataclass
+class Scene:
+    name: str
+    grid: OccupancyGrid  # the static map (walls and static objects), as SLAM would give it
+    objects: list[SceneObject]
+    waypoints: list[Waypoint]
+    visuals: Visuals = Visuals()
+    wall_height: float = 2.5
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # episode start pose (jittered)
+    start_jitter: float = 0.2
+
+    def object(self, role: str) -> SceneObject | None:
+        return next((o for o in self.objects if o.role == role), None)
+
+    def waypoint(self, name: str) -> int:
+        for i, w in enumerate(self.waypoints):
+            if w.name == name:
+                return i
+        raise KeyError(f"scene {self.name!r} has no waypoint {name!r}")
+
+    @classmethod
+    def from_yaml(cls, path: str) -> Scene:
+        """Read scene.yaml (and the map it names); a bad field raises naming the file and field."""
+        if os.path.isdir(path):
+            path = os.path.join(path, "scene.yaml")
+        if not os.path.isfile(path):
+            raise MapFileError(f"scene file not found: {path}")
+        with open(path) as f:
+            try:
+                doc = yaml.safe_load(f)
+            except yaml.YAMLError as e:
+                raise MapFileError(f"{path}: not valid YAML: {e}") from e
+        try:
+            grid = OccupancyGrid.from_yaml(os.path.join(os.path.dirname(path), doc["map"]))
+            objects = [_object(o) for o in doc.get("objects", [])]
+            waypoints = [
+                Waypoint(w["name"], w["description"], tuple(float(v) for v in w["pose"]), w.get("label", ""))
+                for w in doc["waypoints"]
+            ]
+            visuals = Visuals(**doc.get("visuals", {}))
+            scene = cls(
+                doc["name"],
+                grid,
+                objects,
+                waypoints,
+                visuals,
+                float(doc.get("wall_height", 2.5)),
+                tuple(float(v) for v in doc["start"]),
+                float(doc.get("start_jitter", 0.2)),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise MapFileError(f"{path}: bad scene field: {e!r}") from e
+        if not scene.waypoints:
+            raise MapFileError(f"{path}: a scene needs at least one waypoint")
+        return scene
+
+    def to_yaml(self, path: str) -> None:
+        """Write scene.yaml and its map (map.yaml + map.pgm) into the folder of path."""
+        folder = os.path.dirname(os.path.abspath(path))
+        self.grid.to_yaml(os.path.join(folder, "map.yaml"))
+        doc = {
+            "name": self.name,
+            "map": "map.yaml",
+            "wall_height": self.wall_height,
+            "start": list(self.start),
+            "start_jitter": self.start_jitter,
+            "visuals": dataclasses.asdict(self.visuals),
+            "objects": [_object_doc(o) for o in self.objects],
+            "waypoints": [
+                {"name": w.name, "description": w.description, "pose": list(w.pose), "label": w.label}
+                for w in self.waypoints
+            ],
+        }
+        tmp = f"{path}.tmp"
+        with open(tmp, "w") as f:
+            yaml.safe_dump(doc, f, sort_keys=False)
+        os.replace(tmp, path)
+
+
+def _object(d: dict[str, Any]) -> SceneObject:
+    return SceneObject(
+        name=d["name"],
+        kind=d["kind"],
+        center=tuple(float(v) for v in d["center"]),
+        height=float(d["height"]),
+        color=tuple(int(v) for v in d["color"]),
+        size=tuple(float(v) for v in d.get("size", (0.0, 0.0))),
+        radius=float(d.get("radius", 0.0)),
+        static=bool(d.get("static", True)),
+        presence=float(d.get("presence", 1.0)),
+        jitter=float(d.get("jitter", 0.0)),
+        role=d.get("role", ""),
+    )
+
+
+def _object_doc(o: SceneObject) -> dict[str, Any]:
+    d = {"name": o.name, "kind": o.kind, "center": list(o.center), "height": o.height, "color": list(o.color)}
+    d.update({"size": list(o.size)} if o.kind == "box" else {"radius": o.radius})
+    d.update(static=o.static, presence=o.presence, jitter=o.jitter, role=o.role)
+    return d
+
+
+def load_scene(name_or_path: str) -> Scene:
+    """A built-in scene by name ("office-virtual", "office-real") or a scene folder / scene.yaml path."""
+    builtin = os.path.join(BUILTIN, name_or_path)
+    if os.path.isdir(builtin):
+        return Scene.from_yaml(builtin)
+    if os.path.exists(name_or_path):
+        return Scene.from_yaml(name_or_path)
+    names = sorted(os.listdir(BUILTIN)) if os.path.isdir(BUILTIN) else []
+    raise FileNotFoundError(f"no scene {name_or_path!r}: not a path, and the built-in scenes are {names}")
+
+
+def rasterize(grid: OccupancyGrid, objects: list[SceneObject]) -> OccupancyGrid:
+    """A copy of grid with the objects' footprints occupied."""
+    data = grid.data.copy()
+    for o in objects:
+        data[o.footprint(grid)] = OCCUPIED
+    return OccupancyGrid(data, grid.resolution, grid.origin)
+
+
+def yaw_towards(a, b) -> float:
+    return math.atan2(b[1] - a[1], b[0] - a[0])

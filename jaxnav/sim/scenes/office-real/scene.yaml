@@ -1,0 +1,213 @@
+name: office-real
+map: map.yaml
+wall_height: 2.5
+start:
+- 3.0
+- 3.5
+- 0.16
+start_jitter: 0.25
+visuals:
+  textured: true
+  lighting: 0.25
+  camera_noise: 6.0
+objects:
+- name: fridge
+  kind: box
+  center:
+  - 0.45
+  - 7.5
+  height: 1.8
+  color:
+  - 235
+  - 235
+  - 240
+  size:
+  - 0.7
+  - 0.7
+  static: true
+  presence: 1.0
+  jitter: 0.0
+  role: ''
+- name: rack
+  kind: box
+  center:
+  - 1.5
+  - 7.7
+  height: 1.5
+  color:
+  - 120
+  - 120
+  - 130
+  size:
+  - 1.1
+  - 0.4
+  static: true
+  presence: 1.0
+  jitter: 0.0
+  role: ''
+- name: shelf
+  kind: box
+  center:
+  - 3.0
+  - 0.3
+  height: 1.2
+  color:
+  - 140
+  - 90
+  - 50
+  size:
+  - 2.0
+  - 0.4
+  static: true
+  presence: 1.0
+  jitter: 0.0
+  role: ''
+- name: desk
+  kind: box
+  center:
+  - 3.0
+  - 5.5
+  height: 0.75
+  color:
+  - 180
+  - 150
+  - 110
+  size:
+  - 1.6
+  - 0.8
+  static: true
+  presence: 1.0
+  jitter: 0.0
+  role: ''
+- name: door
+  kind: box
+  center:
+  - 6.05
+  - 4.0
+  height: 2.0
+  color:
+  - 150
+  - 100
+  - 60
+  size:
+  - 0.1
+  - 1.0
+  static: false
+  presence: 1.0
+  jitter: 0.0
+  role: door
+- name: pink cone
+  kind: cylinder
+  center:
+  - 7.55
+  - 4.3
+  height: 0.45
+  color:
+  - 255
+  - 105
+  - 180
+  radius: 0.15
+  static: false
+  presence: 0.5
+  jitter: 0.1
+  role: pink_cone
+- name: blue cone
+  kind: cylinder
+  center:
+  - 6.6
+  - 1.5
+  height: 0.45
+  color:
+  - 40
+  - 80
+  - 220
+  radius: 0.15
+  static: false
+  presence: 0.7
+  jitter: 0.2
+  role: ''
+- name: green cone
+  kind: cylinder
+  center:
+  - 2.0
+  - 2.0
+  height: 0.45
+  color:
+  - 40
+  - 180
+  - 70
+  radius: 0.15
+  static: false
+  presence: 0.7
+  jitter: 0.3
+  role: ''
+- name: box
+  kind: box
+  center:
+  - 4.8
+  - 1.2
+  height: 0.4
+  color:
+  - 200
+  - 160
+  - 60
+  size:
+  - 0.4
+  - 0.4
+  static: false
+  presence: 0.7
+  jitter: 0.3
+  role: ''
+- name: bin
+  kind: box
+  center:
+  - 5.5
+  - 6.8
+  height: 0.5
+  color:
+  - 60
+  - 60
+  - 60
+  size:
+  - 0.3
+  - 0.3
+  static: false
+  presence: 0.7
+  jitter: 0.2
+  role: ''
+waypoints:
+- name: fridge
+  description: position facing the fridge and rack
+  pose:
+  - 1.3
+  - 6.6
+  - 1.9198621771937625
+  label: the fridge
+- name: outside
+  description: position outside the lab facing the hallway
+  pose:
+  - 6.7
+  - 4.0
+  - 0.0
+  label: the hall outside the lab
+- name: hall_left
+  description: position in the left hall
+  pose:
+  - 7.0
+  - 7.0
+  - 1.5707963267948966
+  label: the left hall
+- name: hall_right
+  description: position in the right hall
+  pose:
+  - 7.0
+  - 1.0
+  - -1.5707963267948966
+  label: the right hall
+- name: start
+  description: position at the start in the middle of the lab
+  pose:
+  - 3.0
+  - 3.5
+  - 0.0
+  label: the start
