@@ -1,0 +1,264 @@
+"""Demonstration datasets on disk: collected by the expert in closed loop, read back with validation.
+
+    <root>/manifest.json                    {"format": "jaxnav-episodes", "version": 1, "scene": ..., "episodes": N}
+    <root>/vocabulary/options.json          [{"name", "description", "pose": [x, y, yaw], "image": "option_00.png"}]
+    <root>/vocabulary/option_00.png ...     the state image taken at each waypoint
+    <root>/episodes/000000/episode.json     {"id", "seed", "prompt", "template", "actions": [...], "poses": [...],
+                                             "states": ["state_00.png", ...], "hidden": {...}, "success": bool}
+    <root>/episodes/000000/state_00.png ... one 224x224 RGB state image before each action
+
+actions[t] is the option chosen at state t (len(options) = EOS, the last action); poses[t] is where
+state t was taken. Every episode folder is written under a temporary name and renamed when complete,
+so a killed collection resumes where it stopped without duplicating or half-written episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from PIL import Image
+from tqdm.auto import tqdm
+
+FORMAT, VERSION = "jaxnav-episodes", 1
+
+
+class DatasetError(ValueError):
+    """A dataset file that is missing or malformed; the message names the file and the field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class OptionRecord:
+    name: str
+    description: str
+    pose: tuple[float, float, float]
+    image_path: str
+
+    def image(self) -> Image.Image:
+        return Image.open(self.image_path).convert("RGB")
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeRecord:
+    id: int
+    seed: int
+    prompt: str
+    template: str
+    actions: tuple[int, ...]
+    poses: np.ndarray  # [T, 3]
+    state_paths: tuple[str, ...]
+    hidden: dict[str, Any]
+    success: bool
+
+    def images(self) -> list[Image.Image]:
+        return [Image.open(p).convert("RGB") for p in self.state_paths]
+
+
+@dataclasses.dataclass
+class Dataset:
+    root: str
+    scene: str
+    options: list[OptionRecord]
+    episodes: list[EpisodeRecord]
+
+
+def _write_json(path: str, obj: Any) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1)
+    os.replace(tmp, path)
+
+
+def _read_json(path: str) -> Any:
+    if not os.path.isfile(path):
+        raise DatasetError(f"{path}: missing")
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: not valid JSON ({e})") from e
+
+
+def _field(doc: dict, key: str, kind, path: str):
+    if not isinstance(doc, dict) or key not in doc:
+        raise DatasetError(f"{path}: missing field {key!r}")
+    value = doc[key]
+    if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
+        raise DatasetError(f"{path}: field {key!r} should be {getattr(kind, '__name__', kind)}, got {value!r}")
+    return value
+
+
+def _save_png(path: str, image: np.ndarray) -> None:
+    Image.fromarray(image).save(path, format="PNG")
+
+
+def write_vocabulary(root: str, options: Sequence[Any]) -> None:
+    folder = os.path.join(root, "vocabulary")
+    os.makedirs(folder, exist_ok=True)
+    docs = []
+    for i, o in enumerate(options):
+        name = f"option_{i:02d}.png"
+        _save_png(os.path.join(folder, name), o.image)
+        docs.append({"name": o.name, "description": o.description, "pose": list(map(float, o.pose)), "image": name})
+    _write_json(os.path.join(folder, "options.json"), docs)
+
+
+def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray]) -> None:
+    """Write one episode folder atomically (a temporary folder renamed into place)."""
+    final = os.path.join(root, "episodes", f"{record['id']:06d}")
+    tmp = final + ".partial"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    states = []
+    for t, image in enumerate(images):
+        states.append(f"state_{t:02d}.png")
+        _save_png(os.path.join(tmp, states[-1]), image)
+    _write_json(os.path.join(tmp, "episode.json"), {**record, "states": states})
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+
+
+def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool = True) -> Dataset:
+    """Run the expert in closed loop for `episodes` episodes; resumes an interrupted collection."""
+    from jaxnav.sim.env import make_env
+
+    env = make_env(scene)
+    os.makedirs(os.path.join(out, "episodes"), exist_ok=True)
+    manifest_path = os.path.join(out, "manifest.json")
+    if os.path.isfile(manifest_path):
+        manifest = _read_json(manifest_path)
+        if manifest.get("scene") != env.scene.name or manifest.get("seed") != seed:
+            raise DatasetError(
+                f"{manifest_path}: holds scene {manifest.get('scene')!r} seed {manifest.get('seed')}, "
+                f"not {env.scene.name!r} seed {seed}; use another folder"
+            )
+    write_vocabulary(out, env.options)
+    for name in os.listdir(os.path.join(out, "episodes")):
+        if name.endswith(".partial"):  # left by a killed run
+            shutil.rmtree(os.path.join(out, "episodes", name))
+    done = {int(n) for n in os.listdir(os.path.join(out, "episodes")) if n.isdigit()}
+    for i in tqdm(range(episodes), disable=not progress, desc=f"collect {env.scene.name}"):
+        if i in done:
+            continue
+        obs, info = env.reset(seed=seed + i)
+        images, actions, poses = [obs["image"]], [], [info["pose"].tolist()]
+        while True:
+            action = info["expert_action"]
+            obs, _, terminated, truncated, info = env.step(action)
+            actions.append(int(action))
+            if terminated or truncated:
+                break
+            images.append(obs["image"])
+            poses.append(info["pose"].tolist())
+        record = {
+            "id": i,
+            "seed": seed + i,
+            "prompt": env.task.prompt,
+            "template": env.task.template,
+            "actions": actions,
+            "poses": poses,
+            "hidden": info["hidden"],
+            "success": bool(info["success"]),
+        }
+        write_episode(out, record, images)
+    _write_json(
+        manifest_path,
+        {
+            "format": FORMAT,
+            "version": VERSION,
+            "scene": env.scene.name,
+            "seed": seed,
+            "episodes": max(episodes, len(done)),
+        },
+    )
+    return read_dataset(out)
+
+
+def read_dataset(root: str) -> Dataset:
+    """Read and validate a dataset folder; a bad file raises DatasetError naming it and the field."""
+    manifest_path = os.path.join(root, "manifest.json")
+    manifest = _read_json(manifest_path)
+    if _field(manifest, "format", str, manifest_path) != FORMAT:
+        raise DatasetError(f"{manifest_path}: field 'format' should be {FORMAT!r}, got {manifest['format']!r}")
+    if _field(manifest, "version", int, manifest_path) > VERSION:
+        raise DatasetError(f"{manifest_path}: version {manifest['version']} is newer than this reader ({VERSION})")
+    scene = _field(manifest, "scene", str, manifest_path)
+    n = _field(manifest, "episodes", int, manifest_path)
+
+    vocab_path = os.path.join(root, "vocabulary", "options.json")
+    docs = _read_json(vocab_path)
+    if not isinstance(docs, list) or not docs:
+        raise DatasetError(f"{vocab_path}: should be a non-empty list of options")
+    options = []
+    for i, d in enumerate(docs):
+        where = f"{vocab_path}[{i}]"
+        pose = _field(d, "pose", list, where)
+        image = os.path.join(root, "vocabulary", _field(d, "image", str, where))
+        if len(pose) != 3 or not os.path.isfile(image):
+            raise DatasetError(f"{where}: needs a pose [x, y, yaw] and an existing image, got {pose}, {image}")
+        options.append(
+            OptionRecord(
+                _field(d, "name", str, where),
+                _field(d, "description", str, where),
+                tuple(float(v) for v in pose),
+                image,
+            )
+        )
+    eos = len(options)
+    episodes = []
+    for i in range(n):
+        folder = os.path.join(root, "episodes", f"{i:06d}")
+        path = os.path.join(folder, "episode.json")
+        doc = _read_json(path)
+        actions = _field(doc, "actions", list, path)
+        states = _field(doc, "states", list, path)
+        poses = _field(doc, "poses", list, path)
+        if not actions or any(not isinstance(a, int) or not 0 <= a <= eos for a in actions):
+            raise DatasetError(f"{path}: field 'actions' must be option ids in 0..{eos} (EOS = {eos}), got {actions}")
+        if eos in actions[:-1]:
+            raise DatasetError(f"{path}: field 'actions' has EOS ({eos}) before the last step: {actions}")
+        if len(states) != len(actions) or len(poses) != len(actions):
+            raise DatasetError(f"{path}: {len(states)} states and {len(poses)} poses for {len(actions)} actions")
+        paths = tuple(os.path.join(folder, s) for s in states)
+        missing = [p for p in paths if not os.path.isfile(p)]
+        if missing:
+            raise DatasetError(f"{path}: field 'states' names missing files {missing}")
+        episodes.append(
+            EpisodeRecord(
+                _field(doc, "id", int, path),
+                _field(doc, "seed", int, path),
+                _field(doc, "prompt", str, path),
+                _field(doc, "template", str, path),
+                tuple(actions),
+                np.asarray(poses, np.float64),
+                paths,
+                _field(doc, "hidden", dict, path),
+                _field(doc, "success", bool, path),
+            )
+        )
+    return Dataset(root, scene, options, episodes)
+
+
+def embed_dataset(dataset: Dataset, encoder, batch_size: int = 8):
+    """TokenEpisodes for the policy: each state is (state image, prompt), each option (its image, its
+    description), each encoded once into one token by `encoder.embed`."""
+    from jaxnav.data.batching import TokenEpisode
+
+    def embed(images, texts):
+        out = [
+            np.asarray(encoder.embed(images[i : i + batch_size], texts[i : i + batch_size]))
+            for i in range(0, len(images), batch_size)
+        ]
+        return np.concatenate(out).astype(np.float32)
+
+    options = embed([o.image() for o in dataset.options], [o.description for o in dataset.options])
+    tokens = []
+    for e in dataset.episodes:
+        states = embed(e.images(), [e.prompt] * len(e.actions))
+        tokens.append(TokenEpisode(states, options, np.asarray(e.actions, np.int32)))
+    return tokens
