@@ -1,0 +1,85 @@
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from jaxnav.data.episodes import DatasetError, collect, embed_dataset, read_dataset
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("data") / "virtual")
+    return collect("office-virtual", 3, root, seed=10, progress=False)
+
+
+def test_round_trip(dataset):
+    again = read_dataset(dataset.root)
+    assert again.scene == "office-virtual" and len(again.episodes) == 3
+    assert [o.name for o in again.options] == ["fridge", "outside"]
+    for e in again.episodes:
+        assert e.actions[-1] == 2 and e.success
+        assert len(e.state_paths) == len(e.actions) == len(e.poses)
+        images = e.images()
+        assert images[0].size == (224, 224)
+    assert again.options[0].image().size == (224, 224)
+
+
+def test_corrupted_files_name_file_and_field(dataset, tmp_path):
+    root = str(tmp_path / "copy")
+    shutil.copytree(dataset.root, root)
+    path = os.path.join(root, "episodes", "000001", "episode.json")
+    doc = json.load(open(path))
+
+    def expect(mutated, message):
+        json.dump(mutated, open(path, "w"))
+        with pytest.raises(DatasetError, match=message) as err:
+            read_dataset(root)
+        assert "000001" in str(err.value)
+
+    expect({**doc, "actions": [0, 7]}, "field 'actions' must be option ids in 0..2")
+    expect({**doc, "actions": [2, *doc["actions"]][: len(doc["actions"])]}, "EOS")
+    expect({k: v for k, v in doc.items() if k != "prompt"}, "missing field 'prompt'")
+    expect({**doc, "states": doc["states"][:-1]}, "states and")
+    open(path, "w").write("{not json")
+    with pytest.raises(DatasetError, match="not valid JSON"):
+        read_dataset(root)
+    json.dump(doc, open(path, "w"))
+    os.remove(os.path.join(root, "episodes", "000001", doc["states"][0]))
+    with pytest.raises(DatasetError, match="missing files"):
+        read_dataset(root)
+    manifest = os.path.join(root, "manifest.json")
+    json.dump({"format": "other"}, open(manifest, "w"))
+    with pytest.raises(DatasetError, match="manifest.json: field 'format'"):
+        read_dataset(root)
+
+
+def test_a_killed_collection_resumes_without_duplicates(dataset, tmp_path):
+    root = str(tmp_path / "resume")
+    collect("office-virtual", 2, root, seed=10, progress=False)
+    before = os.path.getmtime(os.path.join(root, "episodes", "000000", "episode.json"))
+    # What a kill leaves: a half-written episode folder and a manifest that does not count it.
+    os.makedirs(os.path.join(root, "episodes", "000002.partial"))
+    resumed = collect("office-virtual", 3, root, seed=10, progress=False)
+    assert len(resumed.episodes) == 3
+    assert sorted(os.listdir(os.path.join(root, "episodes"))) == ["000000", "000001", "000002"]
+    assert os.path.getmtime(os.path.join(root, "episodes", "000000", "episode.json")) == before
+    # The same seeds give the same episodes as an uninterrupted run.
+    assert [e.actions for e in resumed.episodes] == [e.actions for e in dataset.episodes]
+    with pytest.raises(DatasetError, match="another folder"):
+        collect("office-real", 1, root, seed=10, progress=False)
+
+
+def test_embedding_a_dataset_gives_token_episodes(dataset, tmp_path):
+    pytest.importorskip("torch")
+    from hf_fixtures import save_vilt
+
+    from jaxnav.encoders import load_encoder
+
+    save_vilt(tmp_path / "vilt", image_size=224, patch_size=32)
+    tokens = embed_dataset(dataset, load_encoder(str(tmp_path / "vilt")), batch_size=4)
+    assert len(tokens) == 3
+    for t, e in zip(tokens, dataset.episodes, strict=True):
+        assert t.states.shape == (len(e.actions), 32) and t.options.shape == (2, 32)
+        np.testing.assert_array_equal(t.labels, e.actions)

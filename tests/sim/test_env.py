@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from jaxnav.sim import make_env, scene_tasks
+
+
+def run(env, seed, policy, **reset_options):
+    obs, info = env.reset(seed=seed, options=reset_options or None)
+    first = obs
+    rng = np.random.default_rng(seed)
+    for _ in range(env.max_steps + 1):
+        obs, reward, terminated, truncated, info = env.step(policy(info, rng))
+        if terminated or truncated:
+            return info, reward, first
+    raise AssertionError("episode did not end")
+
+
+@pytest.mark.parametrize("scene", ["office-virtual", "office-real"])
+def test_expert_succeeds_in_closed_loop_and_a_random_policy_does_not(scene):
+    env = make_env(scene)
+    assert env.observation_space["image"].shape == (224, 224, 3)
+    assert len(env.unwrapped.options) == (2 if scene == "office-virtual" else 5)
+    for o in env.unwrapped.options:
+        assert o.image.shape == (224, 224, 3) and o.description
+    expert = 0
+    for seed in range(4):
+        info, reward, first = run(env, seed, lambda info, rng: info["expert_action"])
+        assert info["success"] and reward == 1.0
+        assert all(r.reached and r.collisions == 0 for r in env.unwrapped.nav_results)
+        assert first["image"].dtype == np.uint8 and isinstance(first["prompt"], str)
+        expert += 1
+    random_successes = sum(
+        run(env, seed, lambda info, rng: int(rng.integers(env.action_space.n)))[0]["success"] for seed in range(6)
+    )
+    assert random_successes < 6
+
+
+def test_conditional_tasks_take_both_branches_and_need_the_image():
+    env = make_env("office-real")
+    tasks = {t.template: t for t in scene_tasks(env.scene)}
+    for template, key in (("cone", "cone_present"), ("door", "door_open")):
+        plans, images, prompts = {}, {}, set()
+        for value in (True, False):
+            obs, info = env.reset(seed=3, options={"task": tasks[template], key: value})
+            plans[value], images[value] = info["plan"], obs["image"]
+            prompts.add(obs["prompt"])
+            run_info, _, _ = run(env, 3, lambda info, rng: info["expert_action"], task=tasks[template], **{key: value})
+            assert run_info["success"]
+        assert len(prompts) == 1 and plans[True] != plans[False]
+        # A policy that sees only the prompt acts the same in both branches, so it fails one of them.
+        assert plans[True][-1] != plans[False][-1]
+    # The door is visible in the first image of a door task: the branches look different.
+    obs_open, _ = env.reset(seed=5, options={"task": tasks["door"], "door_open": True})
+    obs_closed, _ = env.reset(seed=5, options={"task": tasks["door"], "door_open": False})
+    assert np.abs(obs_open["image"][:112].astype(int) - obs_closed["image"][:112]).mean() > 5
+
+
+def test_bad_actions_and_order_of_calls():
+    env = make_env("office-virtual")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="outside"):
+        env.step(5)
+    obs, reward, terminated, truncated, info = env.step(env.unwrapped.eos)
+    assert terminated and reward == 0.0 and info["success"] is False
