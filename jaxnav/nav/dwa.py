@@ -94,8 +94,9 @@ def rollout(pose, vs: np.ndarray, ws: np.ndarray, sim_time: float, num_steps: in
 
 def local_goal(path: np.ndarray, position: np.ndarray, lookahead: float) -> tuple[np.ndarray, int]:
     """The path point `lookahead` metres past the point nearest to position; path [P, 2]."""
-    nearest = int(np.argmin(np.linalg.norm(path - position, axis=1)))
-    seg = np.linalg.norm(np.diff(path[nearest:], axis=0), axis=1)
+    nearest = int(np.argmin(np.hypot(path[:, 0] - position[0], path[:, 1] - position[1])))
+    steps = np.diff(path[nearest:], axis=0)
+    seg = np.hypot(steps[:, 0], steps[:, 1])
     ahead = np.searchsorted(np.cumsum(seg), lookahead)
     return path[min(nearest + ahead + 1, len(path) - 1)], nearest
 
@@ -118,6 +119,8 @@ class DWAPlanner:
         self.allow_unknown = allow_unknown
         self._path_key: bytes | None = None
         self._path = np.zeros((0, 2))
+        self._window_key: tuple | None = None
+        self._window_tree: cKDTree | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -125,12 +128,20 @@ class DWAPlanner:
         self._flag_pose: np.ndarray | None = None
         self._last_w = 0.0
 
-    def _densified(self, path: np.ndarray) -> np.ndarray:
-        """The global path densified to half a cell, cached: the Navigator passes one plan many times."""
+    def densified(self, path: np.ndarray) -> np.ndarray:
+        """The global path [P, 2+] densified to half a cell, cached: one plan is followed for many steps."""
+        path = np.asarray(path, np.float64)[:, :2]
         key = path.tobytes()
         if self._path_key != key:
             self._path_key, self._path = key, densify(path, 0.5 * self.costmap.resolution)
         return self._path
+
+    def _window(self, path: np.ndarray, nearest: int) -> cKDTree:
+        """A KD-tree of the path from its point nearest the robot to 2 lookaheads on (cached per start)."""
+        if self._window_key != (self._path_key, nearest):
+            end = nearest + int(2 * self.config.lookahead / (0.5 * self.costmap.resolution)) + 2
+            self._window_key, self._window_tree = (self._path_key, nearest), cKDTree(path[nearest:end])
+        return self._window_tree
 
     def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
         """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map."""
@@ -149,9 +160,9 @@ class DWAPlanner:
         """Best (v, w) for pose (x, y, yaw) with current velocity (v, w), following path [P, 2] (world)."""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
-        path = self._densified(np.asarray(path, np.float64)[:, :2])
+        path = self.densified(path)
         goal, nearest = local_goal(path, pose[:2], cfg.lookahead)
-        window = cKDTree(path[nearest : nearest + int(2 * cfg.lookahead / (0.5 * self.costmap.resolution)) + 2])
+        window = self._window(path, nearest)
         self._update_oscillation(pose)
 
         vs, ws = velocity_samples(*velocity, cfg)
@@ -164,12 +175,12 @@ class DWAPlanner:
             return window.query(p)[0]
 
         path_cost = to_path(end[:, :2])
-        goal_cost = np.linalg.norm(end[:, :2] - goal, axis=1)
+        goal_cost = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1])
         if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * cfg.sim_time:
             # The alignment and goal-front critics are dropped once a trajectory can reach the goal: there
             # they only pull the robot past it (ROS drops them within forward_point_distance, and stalls).
             path_cost = path_cost + to_path(front)
-            goal_cost = goal_cost + np.linalg.norm(front - goal, axis=1)
+            goal_cost = goal_cost + np.hypot(front[:, 0] - goal[0], front[:, 1] - goal[1])
         total = 0.5 * cfg.path_distance_bias * path_cost + 0.5 * cfg.goal_distance_bias * goal_cost
         total = total + cfg.occdist_scale * occ
         if self._forbid_sign:

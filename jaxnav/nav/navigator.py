@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from jaxnav.nav.control import DiffDriveConfig, WheelController, wrap_angle
-from jaxnav.nav.dwa import DWAConfig, DWAPlanner, densify, local_goal
+from jaxnav.nav.dwa import DWAConfig, DWAPlanner, local_goal
 from jaxnav.nav.planner import GlobalPlanner, Plan, PlannerConfig
 from jaxnav.nav.robot import Robot
 
@@ -30,7 +30,7 @@ class NavigatorConfig:
     rotate_gain: float = 2.0  # rad/s per rad of heading error when turning on the spot
     min_rotate_speed: float = 0.3  # rad/s: below this the wheels barely move
     settled_wheel_speed: float = 0.05  # rad/s: wheels slower than this count as stopped
-    replan_period: float = 2.0  # seconds of simulated time between global replans
+    replan_period: float = 5.0  # seconds of simulated time between global replans
     stuck_time: float = 6.0  # seconds without getting 0.05 m closer to the goal
     progress_distance: float = 0.05
     max_recoveries: int = 3
@@ -96,7 +96,9 @@ class _Run:
             if dist < best - cfg.progress_distance:
                 best, best_time = dist, self.time
             if dist <= cfg.xy_goal_tolerance:
-                if self._turn_to_goal_yaw(pose):
+                settled = self._turn_to_goal_yaw(pose)
+                # Turning on the spot can drift a little: only a robot still within tolerance has arrived.
+                if settled and np.linalg.norm(self.robot.pose()[:2] - target) <= cfg.xy_goal_tolerance:
                     return self._result(True, "reached")
                 continue
             if self.time - last_plan >= cfg.replan_period:
@@ -139,8 +141,7 @@ class _Run:
 
     def _path_heading_error(self, pose: np.ndarray) -> float:
         """Angle from the robot's heading to the path point heading_lookahead metres ahead."""
-        path = densify(self.plan.poses[:, :2], 0.5 * self.planner.grid.resolution)
-        ahead, _ = local_goal(path, pose[:2], self.cfg.heading_lookahead)
+        ahead, _ = local_goal(self.dwa.densified(self.plan.poses), pose[:2], self.cfg.heading_lookahead)
         if np.linalg.norm(ahead - pose[:2]) < 1e-6:
             return 0.0
         return wrap_angle(math.atan2(ahead[1] - pose[1], ahead[0] - pose[0]) - float(pose[2]))

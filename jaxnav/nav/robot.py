@@ -8,6 +8,7 @@ robot's disc into an obstacle is refused and counted as a collision.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Protocol
 
 import numpy as np
@@ -73,10 +74,15 @@ class KinematicRobot:
         """Metres from the centre of xy's cell to the nearest obstacle cell's centre: the metric the costmap
         inflates by, so a robot whose radius is the inscribed radius collides exactly where DWA forbids."""
         grid = self._costmap.grid
-        cell = grid.world_to_cell(np.asarray(xy))
-        if not grid.contains(cell):
-            return -np.inf
-        return float(self._costmap.distance[cell[0], cell[1]])
+        x0, y0, yaw = grid.origin
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = float(xy[0]) - x0, float(xy[1]) - y0
+        col = math.floor((c * dx + s * dy) / grid.resolution)
+        row = math.floor((-s * dx + c * dy) / grid.resolution)
+        h, w = grid.shape
+        if not (0 <= row < h and 0 <= col < w):
+            return -math.inf
+        return float(self._costmap.distance[row, col])
 
     def advance(self, dt: float) -> None:
         c = self.config
