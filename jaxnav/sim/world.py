@@ -36,7 +36,7 @@ def sample_hidden(
 ) -> HiddenState:
     """Draw which dynamic objects are present and where; door and cone can be forced."""
     present = []
-    door = door_open if door_open is not None else True
+    door = door_open if door_open is not None else bool(rng.random() < 0.5)
     cone = cone_present if cone_present is not None else bool(rng.random() < 0.5)
     for o in scene.objects:
         if o.static:
