@@ -80,20 +80,18 @@ def beam_angles(yaw: float, n_beams: int) -> np.ndarray:
     return yaw - math.pi + np.arange(n_beams) * (2 * math.pi / n_beams)
 
 
-_CASTERS: dict[int, tuple[OccupancyGrid, Raycaster]] = {}
+_CASTERS: dict[tuple[int, int], tuple[OccupancyGrid, Raycaster]] = {}
 
 
 def raycaster_for(grid: OccupancyGrid) -> Raycaster:
-    """A cached Raycaster for this grid object (rebuilt if its data array was replaced)."""
-    cached = _CASTERS.get(id(grid))
-    if (
-        cached is None
-        or cached[0] is not grid
-        or cached[1].occupied.shape != grid.shape
-        or not np.array_equal(cached[1].occupied, grid.occupied)
-    ):
-        cached = (grid, Raycaster.from_grid(grid))
-        _CASTERS[id(grid)] = cached
+    """A Raycaster cached per grid and data array: a grid is taken as fixed once scanned (assign a new
+    `data` array, or build a new grid, after editing one)."""
+    key = (id(grid), id(grid.data))
+    cached = _CASTERS.get(key)
+    if cached is None or cached[0] is not grid:
+        if len(_CASTERS) > 64:
+            _CASTERS.clear()
+        cached = _CASTERS[key] = (grid, Raycaster.from_grid(grid))
     return cached[1]
 
 
