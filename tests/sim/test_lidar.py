@@ -34,9 +34,8 @@ def test_ranges_agree_with_a_fine_ray_march(seed):
         pose = (*grid.cell_to_world(cell), rng.uniform(-math.pi, math.pi))
         ours, ref = lidar_scan(grid, pose, 360, 6.0), brute_force(grid, pose, 360, 6.0)
         both = np.isfinite(ours) & np.isfinite(ref)
-        agree += int(
-            np.sum(both & (np.abs(ours - ref) <= grid.resolution)) + np.sum(~np.isfinite(ours) & ~np.isfinite(ref))
-        )
+        close = np.abs(np.where(both, ours, 0.0) - np.where(both, ref, 0.0)) <= grid.resolution
+        agree += int(np.sum(both & close) + np.sum(~np.isfinite(ours) & ~np.isfinite(ref)))
         total += 360
     assert agree / total >= 0.99
 
