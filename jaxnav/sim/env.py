@@ -17,16 +17,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from jaxnav.nav.dwa import DWAConfig
 from jaxnav.nav.navigator import Navigator, NavigatorConfig, NavResult
 from jaxnav.nav.robot import KinematicRobot
 from jaxnav.sim.scene import Scene, load_scene, yaw_towards
 from jaxnav.sim.tasks import Expert, Task, sample_task
 from jaxnav.sim.world import HiddenState, World, sample_hidden
-
-# The robot's stack as TurtleBot3 configures it: DWA at 10 Hz (ROS's dwa_local_planner default is 20 Hz);
-# it halves the simulator's cost per simulated second at the same success.
-SIM_NAVIGATOR = NavigatorConfig(dwa=DWAConfig(controller_frequency=10.0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,7 +41,7 @@ class NavEnv(gym.Env):
         self,
         scene: str | Scene = "office-real",
         max_steps: int = 8,
-        navigator: NavigatorConfig = SIM_NAVIGATOR,
+        navigator: NavigatorConfig = NavigatorConfig(),
         render_mode: str | None = None,
     ):
         self.scene = load_scene(scene) if isinstance(scene, str) else scene
