@@ -95,7 +95,8 @@ class NavEnv(gym.Env):
             raise ValueError(f"action {k} is outside 0..{self.eos} ({self.eos} options + EOS)")
         self.taken.append(k)
         if k == self.eos:
-            success = self.expert.success(self.taken)
+            # Done means the expert's waypoints, in order, each actually reached, then EOS.
+            success = self.expert.success(self.taken) and all(r.reached for r in self.nav_results)
             return self._observation(), float(success), True, False, {**self._info(), "success": success}
         result = self.navigator.navigate(self.robot, self.scene.waypoints[k].pose)
         self.nav_results.append(result)
