@@ -83,7 +83,7 @@ def main():
                 break
         wall += time.perf_counter() - t0
         if seed == 2:  # a conditional episode: fridge, outside, then a hall
-            Image.fromarray(trajectory_image(env.scene, env._world.grid, np.asarray(trajectory))).save(
+            Image.fromarray(trajectory_image(env.scene, env.world.grid, np.asarray(trajectory))).save(
                 os.path.join(RESULTS, "trajectory.png")
             )
             Image.fromarray(obs["image"]).save(os.path.join(RESULTS, "state_image.png"))

@@ -5,6 +5,8 @@ import time
 
 import numpy as np
 
+from jaxnav.atomic import write_text
+
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
 
@@ -23,7 +25,4 @@ def save_table(name: str, lines: list[str]) -> None:
     table = "\n".join(lines)
     print(table)
     os.makedirs(RESULTS, exist_ok=True)
-    path = os.path.join(RESULTS, f"{name}.md")
-    with open(path + ".tmp", "w") as f:
-        f.write(table + "\n")
-    os.replace(path + ".tmp", path)
+    write_text(os.path.join(RESULTS, f"{name}.md"), table + "\n")

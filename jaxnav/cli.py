@@ -36,7 +36,7 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"episode {seed}: {env.task.prompt!r} -> {info['plan']} success={info['success']}")
         if seed == 0:
             Image.fromarray(first).save(os.path.join(out_dir, "state_image.png"))
-            picture = trajectory_image(env.scene, env.unwrapped._world.grid, np.asarray(trajectory))
+            picture = trajectory_image(env.scene, env.unwrapped.world.grid, np.asarray(trajectory))
             Image.fromarray(picture).save(os.path.join(out_dir, "trajectory.png"))
     print(f"expert success on {args.scene}: {successes}/{args.episodes}; pictures in {out_dir}\n")
 

@@ -25,6 +25,8 @@ import numpy as np
 from PIL import Image
 from tqdm.auto import tqdm
 
+from jaxnav.atomic import write_json
+
 FORMAT, VERSION = "jaxnav-episodes", 1
 
 
@@ -67,13 +69,6 @@ class Dataset:
     episodes: list[EpisodeRecord]
 
 
-def _write_json(path: str, obj: Any) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1)
-    os.replace(tmp, path)
-
-
 def _read_json(path: str) -> Any:
     if not os.path.isfile(path):
         raise DatasetError(f"{path}: missing")
@@ -105,7 +100,7 @@ def write_vocabulary(root: str, options: Sequence[Any]) -> None:
         name = f"option_{i:02d}.png"
         _save_png(os.path.join(folder, name), o.image)
         docs.append({"name": o.name, "description": o.description, "pose": list(map(float, o.pose)), "image": name})
-    _write_json(os.path.join(folder, "options.json"), docs)
+    write_json(os.path.join(folder, "options.json"), docs)
 
 
 def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray]) -> None:
@@ -118,7 +113,7 @@ def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray
     for t, image in enumerate(images):
         states.append(f"state_{t:02d}.png")
         _save_png(os.path.join(tmp, states[-1]), image)
-    _write_json(os.path.join(tmp, "episode.json"), {**record, "states": states})
+    write_json(os.path.join(tmp, "episode.json"), {**record, "states": states})
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
 
@@ -166,7 +161,7 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
             "success": bool(info["success"]),
         }
         write_episode(out, record, images)
-    _write_json(
+    write_json(
         manifest_path,
         {
             "format": FORMAT,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -44,6 +45,7 @@ class ModelKind:
     ignore: tuple[str, ...]  # regexes of checkpoint keys that may be present and unused
     embeddings: dict[str, Callable[[dict], jax.Array]]  # name -> single token [B, d] from forward's dict
     default_embedding: str
+    processor: Callable[[str, Any], Any]  # (folder, tokenizer) -> HF processor
 
 
 class Encoder:
@@ -172,6 +174,20 @@ def flava_inputs(cfg: FlavaConfig, inputs: dict[str, Any], patch_key) -> tuple[d
     return arrays, {}
 
 
+def vilt_processor(folder: str, tokenizer):
+    from transformers import ViltProcessor
+    from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
+
+    return ViltProcessor(image_processor=ViltImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
+
+
+def flava_processor(folder: str, tokenizer):
+    from transformers import FlavaProcessor
+    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
+
+    return FlavaProcessor(image_processor=FlavaImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
+
+
 KINDS: dict[str, ModelKind] = {
     "vilt": ModelKind(
         ViltConfig.from_hf_dict,
@@ -182,6 +198,7 @@ KINDS: dict[str, ModelKind] = {
         (r".*position_ids", r".*token_type_ids"),
         {"pooler": lambda out: out["pooler_output"], "cls": lambda out: out["last_hidden_state"][:, 0]},
         "pooler",
+        vilt_processor,
     ),
     "flava": ModelKind(
         FlavaConfig.from_hf_dict,
@@ -195,30 +212,20 @@ KINDS: dict[str, ModelKind] = {
             "multimodal_pooler": lambda out: out["multimodal_pooler_output"],
         },
         "multimodal_cls",
+        flava_processor,
     ),
 }
 
 
 def load_processor(folder: str, kind: str):
     """HF's processor from the folder (PIL image processor, numpy tensors), or None without its files."""
-    import os
-
     if not any(
         os.path.isfile(os.path.join(folder, f)) for f in ("tokenizer.json", "vocab.txt", "tokenizer_config.json")
     ):
         return None
     from transformers import AutoTokenizer
 
-    tokenizer = AutoTokenizer.from_pretrained(folder)
-    if kind == "vilt":
-        from transformers import ViltProcessor
-        from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
-
-        return ViltProcessor(image_processor=ViltImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
-    from transformers import FlavaProcessor
-    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
-
-    return FlavaProcessor(image_processor=FlavaImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
+    return KINDS[kind].processor(folder, AutoTokenizer.from_pretrained(folder))
 
 
 def load_encoder(

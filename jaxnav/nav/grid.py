@@ -15,6 +15,8 @@ import numpy as np
 import yaml
 from PIL import Image
 
+from jaxnav.atomic import atomic_write
+
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
 MODES = ("trinary", "scale", "raw")
 # map_saver's pixel values and the thresholds it writes into the yaml.
@@ -164,7 +166,7 @@ class OccupancyGrid:
         pixels[(self.data >= 0) & (occ < SAVER_FREE_THRESH)] = SAVER_FREE
         pixels[occ > SAVER_OCCUPIED_THRESH] = SAVER_OCCUPIED
         image_path = os.path.join(directory, image_name)
-        _atomic_write(image_path, lambda f: Image.fromarray(np.flipud(pixels)).save(f, format=_format(image_name)))
+        atomic_write(image_path, lambda f: Image.fromarray(np.flipud(pixels)).save(f, format=_format(image_name)))
         meta = {
             "image": image_name,
             "resolution": float(self.resolution),
@@ -174,7 +176,7 @@ class OccupancyGrid:
             "free_thresh": SAVER_FREE_THRESH,
             "mode": "trinary",
         }
-        _atomic_write(path, lambda f: f.write(yaml.safe_dump(meta, sort_keys=False).encode()))
+        atomic_write(path, lambda f: f.write(yaml.safe_dump(meta, sort_keys=False).encode()))
 
 
 def _format(name: str) -> str:
@@ -182,17 +184,6 @@ def _format(name: str) -> str:
     if ext not in (".pgm", ".png"):
         raise MapFileError(f"map images are written as .pgm or .png, got {name!r}")
     return "PPM" if ext == ".pgm" else "PNG"
-
-
-def _atomic_write(path: str, write) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def _read_map_yaml(path: str) -> dict[str, Any]:

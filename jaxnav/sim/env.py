@@ -71,6 +71,13 @@ class NavEnv(gym.Env):
     def eos(self) -> int:
         return len(self.options)
 
+    @property
+    def world(self) -> World:
+        """The current episode's world (occupancy with the objects present, sensors)."""
+        if self._world is None:
+            raise RuntimeError("call reset() first")
+        return self._world
+
     # -- gymnasium API ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from jaxnav.atomic import write_text
 from jaxnav.nav.grid import OCCUPIED, MapFileError, OccupancyGrid
 
 BUILTIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenes")
@@ -169,10 +170,7 @@ class Scene:
                 for w in self.waypoints
             ],
         }
-        tmp = f"{path}.tmp"
-        with open(tmp, "w") as f:
-            yaml.safe_dump(doc, f, sort_keys=False)
-        os.replace(tmp, path)
+        write_text(path, yaml.safe_dump(doc, sort_keys=False))
 
 
 def _object(d: dict[str, Any]) -> SceneObject:

@@ -17,6 +17,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
+from jaxnav.atomic import write_json
 from jaxnav.data.batching import (
     DEFAULT_OPTION_BUCKETS,
     DEFAULT_STEP_BUCKETS,
@@ -55,13 +56,6 @@ class FitResult:
     run_dir: str
 
 
-def write_json_atomic(path: str, obj: Any) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-    os.replace(tmp, path)
-
-
 def fit(
     policy_config: PolicyConfig,
     config: TrainConfig,
@@ -88,7 +82,7 @@ def fit(
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
     meta = {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config)}
-    write_json_atomic(os.path.join(run_dir, "config.json"), meta)
+    write_json(os.path.join(run_dir, "config.json"), meta)
     ckpt = Checkpointer(run_dir, config.checkpoint_every, config.keep_checkpoints)
     if resume and ckpt.latest_step() is not None:
         state, _ = ckpt.restore(state)
