@@ -72,23 +72,33 @@ def velocity_samples(v: float, w: float, cfg: DWAConfig) -> tuple[np.ndarray, np
     v_lo, v_hi = max(cfg.min_vel_x, v - cfg.acc_lim_x * dt), min(cfg.max_vel_x, v + cfg.acc_lim_x * dt)
     w_lo = max(-cfg.max_vel_theta, w - cfg.acc_lim_theta * dt)
     w_hi = min(cfg.max_vel_theta, w + cfg.acc_lim_theta * dt)
-    vs = np.linspace(v_lo, v_hi, cfg.vx_samples) if v_hi > v_lo else np.array([v_lo])
-    ws = np.linspace(w_lo, w_hi, cfg.vth_samples) if w_hi > w_lo else np.array([w_lo])
-    ws = np.union1d(ws, [0.0]) if w_lo <= 0.0 <= w_hi else ws  # always consider driving straight
-    vv, ww = np.meshgrid(vs, ws, indexing="ij")
-    return vv.ravel(), ww.ravel()
+    vs = _grid(v_lo, v_hi, cfg.vx_samples)
+    ws = _grid(w_lo, w_hi, cfg.vth_samples)
+    if w_lo <= 0.0 <= w_hi and not np.any(ws == 0.0):
+        ws = np.sort(np.append(ws, 0.0))  # always consider driving straight
+    return np.repeat(vs, len(ws)), np.tile(ws, len(vs))
+
+
+def _grid(lo: float, hi: float, n: int) -> np.ndarray:
+    """n evenly spaced values from lo to hi (one when the interval is empty)."""
+    if hi <= lo or n == 1:
+        return np.array([lo])
+    return lo + (hi - lo) * (np.arange(n) / (n - 1))
 
 
 def rollout(pose, vs: np.ndarray, ws: np.ndarray, sim_time: float, num_steps: int) -> np.ndarray:
     """Constant-(v, w) arcs from pose for every sample: [N], [N] -> poses [N, S, 3]."""
     x0, y0, th0 = (float(p) for p in pose)
-    t = np.linspace(sim_time / num_steps, sim_time, num_steps)[None, :]  # [1, S]
-    v, w = vs[:, None], ws[:, None]
-    th = th0 + w * t
-    turning = np.abs(w) > 1e-9
-    safe_w = np.where(turning, w, 1.0)
-    x = np.where(turning, x0 + v / safe_w * (np.sin(th) - math.sin(th0)), x0 + v * t * math.cos(th0))
-    y = np.where(turning, y0 - v / safe_w * (np.cos(th) - math.cos(th0)), y0 + v * t * math.sin(th0))
+    t = np.arange(1, num_steps + 1) * (sim_time / num_steps)  # [S]
+    th = th0 + ws[:, None] * t[None]
+    turning = np.abs(ws) > 1e-9
+    radius = (vs / np.where(turning, ws, 1.0))[:, None]
+    x = x0 + radius * (np.sin(th) - math.sin(th0))
+    y = y0 - radius * (np.cos(th) - math.cos(th0))
+    straight = ~turning
+    if straight.any():  # w = 0: straight lines (the arc formula divides by w)
+        x[straight] = x0 + vs[straight, None] * t * math.cos(th0)
+        y[straight] = y0 + vs[straight, None] * t * math.sin(th0)
     return np.stack([x, y, th], axis=-1)
 
 
@@ -171,16 +181,15 @@ class DWAPlanner:
         end = traj[:, -1]
         front = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
 
-        def to_path(p):
-            return window.query(p)[0]
-
-        path_cost = to_path(end[:, :2])
         goal_cost = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1])
         if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * cfg.sim_time:
             # The alignment and goal-front critics are dropped once a trajectory can reach the goal: there
             # they only pull the robot past it (ROS drops them within forward_point_distance, and stalls).
-            path_cost = path_cost + to_path(front)
+            d = window.query(np.concatenate([end[:, :2], front]))[0]  # one query for both point sets
+            path_cost = d[: len(end)] + d[len(end) :]
             goal_cost = goal_cost + np.hypot(front[:, 0] - goal[0], front[:, 1] - goal[1])
+        else:
+            path_cost = window.query(end[:, :2])[0]
         total = 0.5 * cfg.path_distance_bias * path_cost + 0.5 * cfg.goal_distance_bias * goal_cost
         total = total + cfg.occdist_scale * occ
         if self._forbid_sign:

@@ -120,6 +120,8 @@ class OccupancyGrid:
     def _to_local(self, xy: Any) -> np.ndarray:
         xy = np.asarray(xy, np.float64)
         x0, y0, yaw = self.origin
+        if yaw == 0.0:  # the common case, and a hot path (DWA, LIDAR panels)
+            return xy - np.array([x0, y0])
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = xy[..., 0] - x0, xy[..., 1] - y0
         return np.stack([c * dx + s * dy, -s * dx + c * dy], -1)

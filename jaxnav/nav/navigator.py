@@ -30,7 +30,7 @@ class NavigatorConfig:
     rotate_gain: float = 2.0  # rad/s per rad of heading error when turning on the spot
     min_rotate_speed: float = 0.3  # rad/s: below this the wheels barely move
     settled_wheel_speed: float = 0.05  # rad/s: wheels slower than this count as stopped
-    replan_period: float = 5.0  # seconds of simulated time between global replans
+    replan_period: float = 10.0  # seconds of simulated time between global replans (ROS: 0, never)
     stuck_time: float = 6.0  # seconds without getting 0.05 m closer to the goal
     progress_distance: float = 0.05
     max_recoveries: int = 3

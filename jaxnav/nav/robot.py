@@ -41,7 +41,7 @@ class KinematicRobotConfig:
     drive: DiffDriveConfig = DiffDriveConfig()
     radius: float = 0.105  # metres: the disc that must stay clear of obstacles
     wheel_time_constant: float = 0.05  # seconds: first-order lag of the wheels behind their command
-    substep: float = 0.01  # seconds: integration step inside advance()
+    substep: float = 0.025  # seconds: integration step inside advance() (exact arcs, exact wheel lag)
 
 
 class KinematicRobot:
