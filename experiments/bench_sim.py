@@ -1,5 +1,6 @@
-"""Simulator speed: LIDAR scans against a per-beam Python ray march, camera frames, state images, and
-simulated seconds per wall second over whole expert episodes.
+"""Simulator speed: LIDAR scans against a per-beam Python ray march and ir-sim's lidar2d (when
+`pip install ir-sim` has been run), camera frames, state images, and simulated seconds per wall
+second over whole expert episodes.
 
     python experiments/bench_sim.py   # writes experiments/results/bench_sim.md and two pictures
 """
@@ -7,6 +8,7 @@ simulated seconds per wall second over whole expert episodes.
 import math
 import os
 import platform
+import tempfile
 import time
 
 import numpy as np
@@ -16,7 +18,7 @@ from PIL import Image
 from jaxnav.nav import OccupancyGrid
 from jaxnav.nav.maps import random_blocks
 from jaxnav.sim import lidar_scan, load_scene, make_env
-from jaxnav.sim.lidar import beam_angles
+from jaxnav.sim.lidar import Raycaster, beam_angles
 from jaxnav.sim.plot import trajectory_image
 from jaxnav.sim.world import World, sample_hidden
 
@@ -41,6 +43,43 @@ def python_scan(grid, pose, n_beams=360, max_range=8.0):
     return np.array(out)
 
 
+def irsim_scan(grid, pose, n_beams=360, max_range=8.0):
+    """ir-sim's lidar2d on the same map (an obstacle image), timed per scan; None without ir-sim.
+
+    ir-sim spaces its beams by angle_range / (number - 1); ours are compared on those same angles."""
+    try:
+        import irsim
+    except ImportError:
+        return None
+    from PIL import Image
+
+    folder = tempfile.mkdtemp()
+    Image.fromarray(np.where(np.flipud(grid.occupied), 0, 255).astype(np.uint8)).save(os.path.join(folder, "map.png"))
+    h, w = grid.shape
+    world = f"""world: {{height: {h * grid.resolution}, width: {w * grid.resolution}, step_time: 0.1, offset: [0, 0],
+  obstacle_map: '{os.path.join(folder, "map.png")}'}}
+robot:
+  - kinematics: {{name: 'diff'}}
+    shape: {{name: 'circle', radius: 0.1}}
+    state: [{pose[0]}, {pose[1]}, {pose[2]}]
+    goal: [{pose[0]}, {pose[1]}, 0]
+    sensors: [{{type: 'lidar2d', range_min: 0, range_max: {max_range}, angle_range: {2 * math.pi}, number: {n_beams}}}]
+"""
+    with open(os.path.join(folder, "world.yaml"), "w") as f:
+        f.write(world)
+    env = irsim.make(os.path.join(folder, "world.yaml"), display=False)
+    lidar, state = env.robot.sensors[0], env.robot.state
+    lidar.step(state)
+    ms = median_ms(lambda: lidar.step(state), 10)
+    scan = lidar.get_scan()
+    ranges = np.where(np.asarray(scan["ranges"]) >= max_range, np.inf, np.asarray(scan["ranges"]))
+    angles = pose[2] + scan["angle_min"] + np.arange(n_beams) * scan["angle_increment"]
+    ours = Raycaster.from_grid(grid).cast(np.tile(pose[:2], (n_beams, 1)), angles, max_range)
+    both = np.isfinite(ranges) & np.isfinite(ours)
+    agree = np.mean(np.abs(np.where(both, ranges - ours, 0.0)) <= grid.resolution) if both.any() else float("nan")
+    return ms, agree
+
+
 def main():
     scene = load_scene("office-real")
     world = World(scene, sample_hidden(scene, np.random.default_rng(0), True, True))
@@ -61,6 +100,15 @@ def main():
         lines.append(
             f"| 360-beam scan, {label} | {ours:.3f} ms | {ref:.1f} ms (Python ray march) | {ref / ours:.0f}x |"
         )
+        if grid is world.grid:
+            ir = irsim_scan(grid, np.asarray(pose))
+            if ir is None:
+                lines.append("| 360-beam scan, ir-sim | (pip install ir-sim to compare) | | |")
+            else:
+                lines.append(
+                    f"| 360-beam scan, {label} | {ours:.3f} ms | {ir[0]:.1f} ms (ir-sim lidar2d; ranges agree within "
+                    f"a cell on {ir[1]:.0%} of beams) | {ir[0] / ours:.0f}x |"
+                )
     pose = scene.waypoints[1].pose
     rng = np.random.default_rng(0)
     cam = median_ms(lambda: world.camera_image(pose, rng), 50)
