@@ -29,8 +29,9 @@ class Raycaster:
         self.clearance = (
             ndimage.distance_transform_edt(free) * self.resolution if self.occupied.any() else np.full(free.shape, 1e9)
         )
-        # Distance to the nearest occupied cell's boundary is at least centre distance - half a diagonal.
-        self.safe = np.maximum(self.clearance - self.resolution * math.sqrt(2) / 2, 0.0)
+        # Distance to the nearest occupied cell's boundary is at least centre distance - half a diagonal;
+        # kept in cells, the unit the kernel steps in, so no scan rescales the whole grid.
+        self.safe_cells = np.maximum(self.clearance / self.resolution - math.sqrt(2) / 2, 0.0)
 
     @classmethod
     def from_grid(cls, grid: OccupancyGrid) -> Raycaster:
@@ -45,7 +46,7 @@ class Raycaster:
         px = (c0 * dx + s0 * dy) / self.resolution
         py = (-s0 * dx + c0 * dy) / self.resolution
         ux, uy = np.cos(angles - yaw0), np.sin(angles - yaw0)
-        hit = _cast(self.occupied, self.safe / self.resolution, px, py, ux, uy, max_range / self.resolution)
+        hit = _cast(self.occupied, self.safe_cells, px, py, ux, uy, max_range / self.resolution)
         hit = hit * self.resolution
         hit[hit > max_range] = np.inf
         return hit

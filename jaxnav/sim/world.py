@@ -126,10 +126,8 @@ def lidar_panel(grid: OccupancyGrid, pose, ranges: np.ndarray) -> np.ndarray:
     angles = beam_angles(yaw, len(ranges))[finite]
     plot(np.stack([x + ranges[finite] * np.cos(angles), y + ranges[finite] * np.sin(angles)], -1), 2)
     shaft = np.linspace(0, 0.6, 25)
-    heads = [
-        np.stack([x + 0.6 * math.cos(yaw) - s * math.cos(yaw + a), y + 0.6 * math.sin(yaw) - s * math.sin(yaw + a)], -1)
-        for a in (0.5, -0.5)
-        for s in [np.linspace(0, 0.25, 10)]
-    ]
+    barb = np.linspace(0, 0.25, 10)
+    tip = (x + 0.6 * math.cos(yaw), y + 0.6 * math.sin(yaw))
+    heads = [np.stack([tip[0] - barb * math.cos(yaw + a), tip[1] - barb * math.sin(yaw + a)], -1) for a in (0.5, -0.5)]
     plot(np.concatenate([np.stack([x + shaft * math.cos(yaw), y + shaft * math.sin(yaw)], -1), *heads]), 1)
     return panel

@@ -64,5 +64,5 @@ def test_uncompiled_kernel_agrees():
     rc = Raycaster.from_grid(grid)
     a = beam_angles(0.4, 90)
     px, py = np.full(90, 40.0), np.full(90, 20.0)
-    args = (occ, rc.safe / rc.resolution, px, py, np.cos(a), np.sin(a), 120.0)
+    args = (occ, rc.safe_cells, px, py, np.cos(a), np.sin(a), 120.0)
     np.testing.assert_allclose(_cast(*args), _cast.py_func(*args))
