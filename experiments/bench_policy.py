@@ -42,7 +42,7 @@ def bench(n_layers):
     )
     full = jax.jit(policy.apply)
     rows = []
-    dec = Decoder(policy, variables, options)
+    dec = Decoder(policy.config, variables, options)
     for t in HISTORY:
         while dec.step < t - 1:  # fill the cache with t - 1 state/action pairs
             dec.observe(states[0, dec.step])

@@ -1,89 +1,222 @@
-"""The `jaxnav` command."""
+"""The `jaxnav` command: collect demonstrations, build or encode with an encoder, train, evaluate, demo."""
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import shutil
 import sys
-
-
-def _demo(args: argparse.Namespace) -> int:
-    """The expert in closed loop on a built-in scene (pictures and success rate), then the policy's
-    training run on the synthetic task."""
-    import numpy as np
-    from PIL import Image
-
-    from jaxnav.sim import make_env
-    from jaxnav.sim.plot import trajectory_image
-
-    env = make_env(args.scene)
-    out_dir = os.path.join(args.out, "demo")
-    os.makedirs(out_dir, exist_ok=True)
-    successes = 0
-    for seed in range(args.episodes):
-        obs, info = env.reset(seed=seed)
-        trajectory = [info["pose"]]
-        first = obs["image"]
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(info["expert_action"])
-            if "nav" in info:
-                trajectory.extend(info["nav"].trajectory)
-            done = terminated or truncated
-        successes += info["success"]
-        print(f"episode {seed}: {env.task.prompt!r} -> {info['plan']} success={info['success']}")
-        if seed == 0:
-            Image.fromarray(first).save(os.path.join(out_dir, "state_image.png"))
-            picture = trajectory_image(env.scene, env.unwrapped.world.grid, np.asarray(trajectory))
-            Image.fromarray(picture).save(os.path.join(out_dir, "trajectory.png"))
-    print(f"expert success on {args.scene}: {successes}/{args.episodes}; pictures in {out_dir}\n")
-
-    from jaxnav.train.synthetic import run_synthetic
-
-    run_dir = os.path.join(args.out, "demo-synthetic")
-    if args.fresh:
-        shutil.rmtree(run_dir, ignore_errors=True)
-    result = run_synthetic(run_dir, head=args.head, epochs=args.epochs, seed=args.seed)
-    print(json.dumps(result, indent=2))
-    val, unseen = result["val"], result["unseen"]
-    print(
-        f"\n{args.head} head: validation step accuracy {val['step_accuracy']:.4f}, "
-        f"unseen vocabularies ({unseen['episodes']} episodes, {result['unseen_options']} options) "
-        f"{unseen['step_accuracy']:.4f}; run folder {run_dir}"
-    )
-    return 0
+import warnings
 
 
 def _collect(args: argparse.Namespace) -> int:
     from jaxnav.data.episodes import collect
 
-    dataset = collect(args.scene, args.episodes, args.out, seed=args.seed)
+    dataset = collect(args.scene, args.episodes, args.out, seed=args.seed, workers=args.workers)
     ok = sum(e.success for e in dataset.episodes)
     print(f"{len(dataset.episodes)} episodes of {dataset.scene} in {args.out} ({ok} judged successful by the expert)")
     return 0
 
 
+def _encoder_init(args: argparse.Namespace) -> int:
+    from jaxnav.encoders.random_init import write_random_encoder
+
+    folder = write_random_encoder(args.preset, args.out, seed=args.seed)
+    print(
+        f"random-init {args.preset} (seed {args.seed}) written to {folder}; transformers loads it with from_pretrained"
+    )
+    return 0
+
+
+def _encode(args: argparse.Namespace) -> int:
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.tokens import encode_dataset
+    from jaxnav.encoders import load_encoder
+
+    encoder = load_encoder(args.encoder, require_processor=True)
+    for path in args.data.split(","):
+        tokens = encode_dataset(read_dataset(path), encoder, args.cache, batch_size=args.batch_size)
+        n = sum(len(s) for s in tokens.states)
+        print(f"{path}: {len(tokens.options)} options and {n} states as {tokens.dim}-d tokens in {tokens.cache_dir}")
+    return 0
+
+
+# `jaxnav train` flags: the DemoTrainConfig fields they set (the defaults come from the dataclass).
+TRAIN_FLAGS = {
+    "epochs": int,
+    "warmup": int,
+    "layers": int,
+    "heads": int,
+    "d_model": int,
+    "head": str,
+    "max_steps": int,
+    "dropout": float,
+    "batch_size": int,
+    "lr": float,
+    "weight_decay": float,
+    "loss_average": str,
+    "val_fraction": float,
+    "seed": int,
+    "checkpoint_every": int,
+    "max_train_steps": int,
+    "cache": str,
+}
+
+
+def _train(args: argparse.Namespace) -> int:
+    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+    given = {k: getattr(args, k) for k in TRAIN_FLAGS if getattr(args, k) is not None}
+    given.update(out=args.out, resume=args.resume)
+    if args.data:
+        given["data"] = tuple(args.data.split(","))
+    if args.encoder:
+        given["encoder"] = args.encoder
+    if args.no_standardize:
+        given["standardize"] = False
+    cfg = DemoTrainConfig.from_file(args.config, **given) if args.config else DemoTrainConfig(**given)
+    result = train_on_demonstrations(cfg)
+    last = result.fit.history[-1] if result.fit.history else {}
+    train_acc, val_acc = (last.get(k, {}).get("step_accuracy", float("nan")) for k in ("train", "val"))
+    print(
+        f"run {cfg.out}: {result.train_episodes} train / {result.val_episodes} validation episodes "
+        f"({result.excluded} unsuccessful left out); step accuracy {train_acc:.3f} train, {val_acc:.3f} validation"
+    )
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from jaxnav.eval.closed_loop import (
+        EvalConfig,
+        draw_episodes,
+        evaluate_closed_loop,
+        save_report,
+        training_seed_overlap,
+    )
+
+    cfg = EvalConfig(
+        run=args.run,
+        scene=args.scene,
+        episodes=args.episodes,
+        seed=args.seed,
+        workers=args.workers,
+        agents=tuple(args.agents.split(",")),
+        which=args.which,
+        encoder=args.encoder,
+    )
+    if args.run:
+        overlap = training_seed_overlap(args.run, args.scene, range(args.seed, args.seed + args.episodes))
+        if overlap:
+            warnings.warn(
+                f"{len(overlap)} evaluation seeds ({overlap[:5]}...) also seeded training episodes of {args.scene}: "
+                "the evaluation is not on held-out episodes; choose another --seed",
+                stacklevel=1,
+            )
+    report = evaluate_closed_loop(cfg)
+    print(format_report(report))
+    if args.out:
+        save_report(report, args.out)
+        print(f"report in {args.out}")
+    if args.pictures and "policy" in cfg.agents:
+        folder = args.pictures
+        paths = draw_episodes(cfg, report, folder)
+        print(f"{len(paths)} pictures in {folder}")
+    return 0
+
+
+def format_report(report: dict) -> str:
+    """A plain table: agents x (success, SPL, decisions, ms), then success by task template."""
+    agents = [a for a in ("policy", "random", "expert") if a in report]
+    rows = [f"{report['scene']}: {report['episodes']} episodes from seed {report['seed']}"]
+    rows.append(f"{'agent':8} {'success':>8} {'SPL':>6} {'collisions':>10} {'decisions':>9} {'ms/decision':>11}")
+    for a in agents:
+        r = report[a]
+        rows.append(
+            f"{a:8} {r['success_rate']:8.2f} {r['spl']:6.2f} {r['collisions']:10d} {r['decisions']:9.1f} "
+            f"{r['decision_ms']:11.1f}"
+        )
+    templates = sorted({t for a in agents for t in report[a]["by_template"]})
+    rows.append("success by template: " + "  ".join(f"{t}" for t in templates))
+    for a in agents:
+        by = report[a]["by_template"]
+        cells = [f"{by[t]['success_rate']:.2f} ({by[t]['episodes']})" if t in by else "-" for t in templates]
+        rows.append(f"  {a:8} " + "  ".join(cells))
+    return "\n".join(rows)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from jaxnav.demo import DemoConfig, run_demo
+
+    cfg = DemoConfig(out=args.out, encoder=args.encoder, workers=args.workers, quick=args.quick)
+    run_demo(cfg)
+    return 0
+
+
+def _add(parser: argparse.ArgumentParser, flags: dict[str, type], defaults: object) -> None:
+    for name, kind in flags.items():
+        default = getattr(defaults, name)
+        parser.add_argument(
+            "--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {default}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="jaxnav", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="the expert on a built-in scene, then the policy on the synthetic task")
-    demo.add_argument("--scene", default="office-real")
-    demo.add_argument("--episodes", type=int, default=3)
-    demo.add_argument("--head", choices=["attention", "cosine"], default="attention")
-    demo.add_argument("--epochs", type=int, default=6)
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--out", default="checkpoints")
-    demo.add_argument("--fresh", action="store_true", default=True, help="start over (default)")
-    demo.add_argument("--resume", dest="fresh", action="store_false", help="resume the last run")
+
+    demo = sub.add_parser("demo", help="the whole loop: collect, build an encoder, encode, train, evaluate")
+    demo.add_argument("--out", default="checkpoints/demo")
+    demo.add_argument("--encoder", default="random:vilt-small", help="random:<preset>, a folder or a hub id")
+    demo.add_argument("--workers", type=int, default=2)
+    demo.add_argument("--quick", action="store_true", help="a tiny setting (a minute), for a smoke test")
     demo.set_defaults(func=_demo)
+
     collect = sub.add_parser("collect", help="collect expert demonstrations in closed loop (resumable)")
     collect.add_argument("--scene", default="office-real")
     collect.add_argument("--episodes", type=int, required=True)
     collect.add_argument("--out", required=True)
     collect.add_argument("--seed", type=int, default=0)
+    collect.add_argument("--workers", type=int, default=1)
     collect.set_defaults(func=_collect)
+
+    encoder = sub.add_parser("encoder", help="encoder tools")
+    encoder_sub = encoder.add_subparsers(dest="encoder_command", required=True)
+    init = encoder_sub.add_parser("init", help="write a random-init encoder folder that transformers loads")
+    init.add_argument("--preset", required=True)
+    init.add_argument("--out", required=True)
+    init.add_argument("--seed", type=int, default=0)
+    init.set_defaults(func=_encoder_init)
+
+    encode = sub.add_parser("encode", help="encode a dataset's states and options once (cached)")
+    encode.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
+    encode.add_argument("--encoder", required=True, help="random:<preset>[:<seed>], a folder or a hub id")
+    encode.add_argument("--cache", default=None, help="cache folder (default: <data>/tokens)")
+    encode.add_argument("--batch-size", type=int, default=16)
+    encode.set_defaults(func=_encode)
+
+    from jaxnav.train.demonstrations import DemoTrainConfig
+
+    train = sub.add_parser("train", help="train the policy on demonstrations (behaviour cloning)")
+    train.add_argument("--data", help="dataset folder(s), comma-separated")
+    train.add_argument("--encoder", help=f"default {DemoTrainConfig.encoder}")
+    train.add_argument("--out", required=True)
+    train.add_argument("--config", help="a JSON/YAML file of DemoTrainConfig fields; flags override it")
+    train.add_argument("--resume", action="store_true", help="continue the run in --out")
+    train.add_argument("--no-standardize", action="store_true", help="feed raw encoder tokens")
+    _add(train, TRAIN_FLAGS, DemoTrainConfig(data=("x",)))
+    train.set_defaults(func=_train)
+
+    ev = sub.add_parser("eval", help="closed-loop evaluation of a run beside a random policy and the expert")
+    ev.add_argument("--run", help="a training run folder")
+    ev.add_argument("--scene", default="office-real")
+    ev.add_argument("--episodes", type=int, default=20)
+    ev.add_argument("--seed", type=int, default=10_000)
+    ev.add_argument("--workers", type=int, default=1)
+    ev.add_argument("--agents", default="policy,random,expert")
+    ev.add_argument("--which", choices=["best", "last"], default="best")
+    ev.add_argument("--encoder", help="the run's encoder from another place (same weights)")
+    ev.add_argument("--out", help="write the report (JSON) here, and one line per episode beside it")
+    ev.add_argument("--pictures", help="a folder for the decision and trajectory pictures")
+    ev.set_defaults(func=_eval)
+
     args = parser.parse_args(argv)
     return args.func(args)
 

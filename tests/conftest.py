@@ -8,3 +8,24 @@ import sys  # noqa: E402
 
 # The tiny Hugging Face fixtures are shared by the encoder tests and the data tests.
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "encoders"))
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def tiny_encoder_folder(tmp_path_factory):
+    """A random-init vilt-tiny written as HF writes a model (needs transformers)."""
+    pytest.importorskip("transformers")
+    from jaxnav.encoders.random_init import write_random_encoder
+
+    return write_random_encoder("vilt-tiny", str(tmp_path_factory.mktemp("encoders") / "vilt-tiny"), seed=0)
+
+
+@pytest.fixture(scope="session")
+def virtual_dataset_folder(tmp_path_factory):
+    """Six expert episodes of office-virtual (seeds 0..5)."""
+    from jaxnav.data.episodes import collect
+
+    folder = str(tmp_path_factory.mktemp("data") / "virtual")
+    collect("office-virtual", 6, folder, seed=0, progress=False)
+    return folder

@@ -118,8 +118,9 @@ def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray
     os.replace(tmp, final)
 
 
-def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool = True) -> Dataset:
-    """Run the expert in closed loop for `episodes` episodes; resumes an interrupted collection."""
+def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool = True, workers: int = 1) -> Dataset:
+    """Run the expert in closed loop for `episodes` episodes (episode i has seed seed + i), in `workers`
+    processes; resumes an interrupted collection. The dataset is the same for any number of workers."""
     from jaxnav.sim.env import make_env
 
     env = make_env(scene)
@@ -137,30 +138,23 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
         if name.endswith(".partial"):  # left by a killed run
             shutil.rmtree(os.path.join(out, "episodes", name))
     done = {int(n) for n in os.listdir(os.path.join(out, "episodes")) if n.isdigit()}
-    for i in tqdm(range(episodes), disable=not progress, desc=f"collect {env.scene.name}"):
-        if i in done:
-            continue
-        obs, info = env.reset(seed=seed + i)
-        images, actions, poses = [obs["image"]], [], [info["pose"].tolist()]
-        while True:
-            action = info["expert_action"]
-            obs, _, terminated, truncated, info = env.step(action)
-            actions.append(int(action))
-            if terminated or truncated:
-                break
-            images.append(obs["image"])
-            poses.append(info["pose"].tolist())
-        record = {
-            "id": i,
-            "seed": seed + i,
-            "prompt": env.task.prompt,
-            "template": env.task.template,
-            "actions": actions,
-            "poses": poses,
-            "hidden": info["hidden"],
-            "success": bool(info["success"]),
-        }
-        write_episode(out, record, images)
+    todo = [i for i in range(episodes) if i not in done]
+    bar = tqdm(total=episodes, initial=episodes - len(todo), disable=not progress, desc=f"collect {env.scene.name}")
+    if workers <= 1:
+        for i in todo:
+            write_expert_episode(env, out, i, seed)
+            bar.update(1)
+    else:
+        import concurrent.futures
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")  # JAX and fork do not mix
+        with concurrent.futures.ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_collector, initargs=(scene,)
+        ) as pool:
+            for _ in pool.map(_collect_in_worker, todo, [out] * len(todo), [seed] * len(todo)):
+                bar.update(1)
+    bar.close()
     write_json(
         manifest_path,
         {
@@ -172,6 +166,44 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
         },
     )
     return read_dataset(out)
+
+
+def write_expert_episode(env, out: str, i: int, seed: int) -> None:
+    """Drive episode i (seed + i) with the expert and write its folder."""
+    obs, info = env.reset(seed=seed + i)
+    images, actions, poses = [obs["image"]], [], [info["pose"].tolist()]
+    while True:
+        action = info["expert_action"]
+        obs, _, terminated, truncated, info = env.step(action)
+        actions.append(int(action))
+        if terminated or truncated:
+            break
+        images.append(obs["image"])
+        poses.append(info["pose"].tolist())
+    record = {
+        "id": i,
+        "seed": seed + i,
+        "prompt": env.task.prompt,
+        "template": env.task.template,
+        "actions": actions,
+        "poses": poses,
+        "hidden": info["hidden"],
+        "success": bool(info["success"]),
+    }
+    write_episode(out, record, images)
+
+
+_COLLECTOR: dict[str, Any] = {}
+
+
+def _init_collector(scene: str) -> None:
+    from jaxnav.sim.env import make_env
+
+    _COLLECTOR["env"] = make_env(scene)
+
+
+def _collect_in_worker(i: int, out: str, seed: int) -> None:
+    write_expert_episode(_COLLECTOR["env"], out, i, seed)
 
 
 def read_dataset(root: str) -> Dataset:
@@ -237,23 +269,3 @@ def read_dataset(root: str) -> Dataset:
             )
         )
     return Dataset(root, scene, options, episodes)
-
-
-def embed_dataset(dataset: Dataset, encoder, batch_size: int = 8):
-    """TokenEpisodes for the policy: each state is (state image, prompt), each option (its image, its
-    description), each encoded once into one token by `encoder.embed`."""
-    from jaxnav.data.batching import TokenEpisode
-
-    def embed(images, texts):
-        out = [
-            np.asarray(encoder.embed(images[i : i + batch_size], texts[i : i + batch_size]))
-            for i in range(0, len(images), batch_size)
-        ]
-        return np.concatenate(out).astype(np.float32)
-
-    options = embed([o.image() for o in dataset.options], [o.description for o in dataset.options])
-    tokens = []
-    for e in dataset.episodes:
-        states = embed(e.images(), [e.prompt] * len(e.actions))
-        tokens.append(TokenEpisode(states, options, np.asarray(e.actions, np.int32)))
-    return tokens

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import os
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import traverse_util
 
 from jaxnav.encoders.checkpoint import (
     params_from_state_dict,
@@ -31,6 +33,7 @@ from jaxnav.encoders.flava import FlavaConfig, FlavaModel
 from jaxnav.encoders.vilt import ViltConfig, ViltModel
 
 TEXT_KEYS = ("input_ids", "attention_mask", "token_type_ids")
+TEXT_BUCKETS = (16, 32, 64, 128, 256, 512)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,19 +96,26 @@ class Encoder:
         arrays, static = self._spec.prepare(self.config, inputs, patch_key)
         return self._apply(self.params if params is None else params, arrays, tuple(sorted(static.items())))
 
-    def preprocess(self, images: Sequence[Any], texts: Sequence[str]) -> dict[str, np.ndarray]:
-        """PIL images + strings -> model inputs, through HF's processor (text truncated to the positions)."""
+    def preprocess(
+        self, images: Sequence[Any], texts: Sequence[str], text_buckets: Sequence[int] = TEXT_BUCKETS
+    ) -> dict[str, np.ndarray]:
+        """PIL images + strings -> model inputs, through HF's processor. Text is padded to the smallest
+        of `text_buckets` that holds the longest (capped at, and truncated to, the model's positions),
+        so a jitted forward compiles once per bucket rather than once per prompt length."""
         if self.processor is None:
             raise RuntimeError(f"no processor was loaded (the folder {self.folder} has no tokenizer/processor files)")
         if len(images) != len(texts):
             raise ValueError(f"got {len(images)} images but {len(texts)} texts")
+        positions = self.config.max_position_embeddings
+        longest = max(len(ids) for ids in self.processor.tokenizer(list(texts))["input_ids"])
+        length = min([b for b in text_buckets if b >= longest] + [positions])
         out = self.processor(
             images=list(images),
             text=list(texts),
             return_tensors="np",
-            padding=True,
+            padding="max_length",
             truncation=True,
-            max_length=self.config.max_position_embeddings,
+            max_length=min(length, positions),
         )
         return {key: np.asarray(v) for key, v in out.items() if key in self._spec.input_keys}
 
@@ -114,6 +124,14 @@ class Encoder:
         return self._spec.embeddings[self.embedding](
             self.forward(patch_key=patch_key, **self.preprocess(images, texts))
         )
+
+    def fingerprint(self) -> str:
+        """sha256 of what decides the tokens: kind, config, embedding choice, dtype and every weight."""
+        h = hashlib.sha256(repr((self.kind, self.config, self.embedding, jnp.dtype(self.module.dtype).name)).encode())
+        for path, value in sorted(traverse_util.flatten_dict(self.params).items()):
+            h.update("/".join(path).encode())
+            h.update(np.ascontiguousarray(np.asarray(value)).tobytes())
+        return h.hexdigest()
 
 
 def text_inputs(inputs: dict[str, Any], max_positions: int) -> tuple[dict[str, jax.Array], int]:
@@ -231,8 +249,13 @@ def load_processor(folder: str, kind: str):
 def load_encoder(
     name_or_path: str, embedding: str | None = None, dtype=jnp.float32, require_processor: bool = False
 ) -> Encoder:
-    """A save_pretrained folder (or hub id) -> Encoder. The checkpoint may be the bare model or a task
-    model (e.g. ViltForQuestionAnswering); task heads are ignored."""
+    """A save_pretrained folder, a hub id, or 'random:<preset>[:<seed>]' (see `random_init`) -> Encoder.
+    The checkpoint may be the bare model or a task model (e.g. ViltForQuestionAnswering); task heads are
+    ignored."""
+    if name_or_path.startswith("random:"):
+        from jaxnav.encoders.random_init import random_encoder_folder
+
+        name_or_path = random_encoder_folder(name_or_path)
     folder = resolve_folder(name_or_path)
     hf_config = read_config(folder)
     kind = hf_config.get("model_type")

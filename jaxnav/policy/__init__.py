@@ -2,7 +2,7 @@
 
 policy = Policy(PolicyConfig(d_model=64, n_layers=2, n_heads=4, max_steps=32))
 logits = policy.apply(variables, states, actions, options, option_mask, step_mask)  # [B, T, K + 1]
-dec = Decoder(policy, variables, options[0], option_mask[0])  # one episode, incremental
+dec = Decoder(policy.config, variables, options[0], option_mask[0])  # one episode, incremental
 """
 
 from jaxnav.policy.config import PolicyConfig

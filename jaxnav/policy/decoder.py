@@ -44,28 +44,32 @@ def _compiled(config: PolicyConfig):
 def new_cache(config: PolicyConfig, batch: int = 1) -> Cache:
     """Key/value buffers for a whole episode of `max_steps` state/action pairs."""
     head_dim = config.d_model // config.n_heads
-    return empty_cache(config.n_layers, batch, 2 * config.max_steps, config.n_heads, head_dim)
+    cache = empty_cache(config.n_layers, batch, 2 * config.max_steps, config.n_heads, head_dim)
+    # Committed to a device like the caches the steps return, so the first step compiles the only version.
+    return jax.device_put(cache, jax.devices()[0])
 
 
 class Decoder:
     """Runs a trained Policy on one episode, one decision at a time.
 
-    dec = Decoder(policy, variables, options [K, D], option_mask [K])
+    dec = Decoder(policy.config, variables, options [K, D], option_mask [K])
     logits = dec.observe(state [D])   # [K + 1], column K is EOS
     dec.act(k)                         # the option taken; k == K ends the episode
     """
 
-    def __init__(self, policy: Policy, variables: Any, options: Any, option_mask: Any | None = None):
+    def __init__(self, config: PolicyConfig, variables: Any, options: Any, option_mask: Any | None = None):
         options = jnp.asarray(options)
         if options.ndim != 2:
             raise ValueError(f"Decoder takes one episode's options [K, D], got shape {options.shape}")
-        self.config = policy.config
+        self.config = config
         self.variables = variables
         self.options = options
         k = options.shape[0]
         mask = np.ones(k, bool) if option_mask is None else np.asarray(option_mask, bool)
         if mask.shape != (k,):
             raise ValueError(f"option_mask must have shape ({k},), got {mask.shape}")
+        self._mask = mask
+        self._options = np.asarray(options)  # host copies: indexing them compiles nothing
         self.option_mask = jnp.asarray(mask)[None]
         self._keys_fn, self._observe_fn, self._act_fn = _compiled(self.config)
         self._keys = self._keys_fn(variables, options[None])
@@ -106,7 +110,7 @@ class Decoder:
         if k == self.num_options:
             self.done = True
             return
-        if not bool(self.option_mask[0, k]):
+        if not self._mask[k]:
             raise ValueError(f"action {k} is a padded option")
-        self._cache = self._act_fn(self.variables, self._cache, jnp.int32(self.step), self.options[k][None])
+        self._cache = self._act_fn(self.variables, self._cache, jnp.int32(self.step), self._options[k][None])
         self.step += 1

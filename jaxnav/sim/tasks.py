@@ -9,6 +9,7 @@ cannot tell their branches apart.
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 
@@ -55,6 +56,17 @@ def scene_tasks(scene: Scene) -> list[Task]:
         prompt = "Go outside the office, but if the door is closed, go back to the start."
         tasks.append(Task("door", prompt, (), start_facing="door"))
     return tasks
+
+
+def builtin_scene_texts() -> list[str]:
+    """Every prompt the built-in scenes can give and every waypoint sentence they hold."""
+    from jaxnav.sim.scene import BUILTIN, load_scene
+
+    texts = []
+    for name in sorted(os.listdir(BUILTIN)):
+        scene = load_scene(name)
+        texts += [t.prompt for t in scene_tasks(scene)] + [w.description for w in scene.waypoints]
+    return texts
 
 
 def sample_task(scene: Scene, rng: np.random.Generator) -> Task:

@@ -28,28 +28,34 @@ class Checkpointer:
 
     def __init__(self, run_dir: str, every_steps: int = 1000, keep: int = 3):
         self.run_dir = run_dir
-        self.last = _manager(os.path.join(run_dir, "last"), max_to_keep=keep, save_interval_steps=every_steps)
+        self.every_steps = every_steps
+        self.last = _manager(os.path.join(run_dir, "last"), max_to_keep=keep)
+        self._last_saved = self.last.latest_step()
         self.best = _manager(
             os.path.join(run_dir, "best"), max_to_keep=1, best_fn=lambda m: m["val_loss"], best_mode="min"
         )
 
     @staticmethod
-    def _args(state, meta: dict[str, Any]) -> ocp.args.Composite:
+    def _args(state, meta: dict[str, Any], step: int) -> ocp.args.Composite:
         return ocp.args.Composite(
             params=ocp.args.StandardSave(state.params),
             opt_state=ocp.args.StandardSave(state.opt_state),
-            meta=ocp.args.JsonSave({**meta, "step": int(state.step)}),
+            meta=ocp.args.JsonSave({**meta, "step": step}),
         )
 
-    def save(self, state, meta: dict[str, Any], force: bool = False) -> bool:
-        """Save under last/ when the step is due (or force); returns whether it saved."""
-        if self.last.latest_step() == int(state.step):
-            return False
-        return self.last.save(int(state.step), args=self._args(state, meta), force=force)
+    def due(self, step: int) -> bool:
+        return step % self.every_steps == 0
 
-    def save_best(self, state, meta: dict[str, Any], val_loss: float) -> None:
+    def save(self, state, meta: dict[str, Any], step: int, force: bool = False) -> bool:
+        """Save under last/ when `step` (the host's count, so no device sync) is due, or when forced."""
+        if self._last_saved == step or not (force or self.due(step)):
+            return False
+        self._last_saved = step
+        return self.last.save(step, args=self._args(state, meta, step), force=True)
+
+    def save_best(self, state, meta: dict[str, Any], val_loss: float, step: int) -> None:
         """Offer a checkpoint to best/, which keeps only the lowest val_loss."""
-        self.best.save(int(state.step), args=self._args(state, meta), metrics={"val_loss": float(val_loss)})
+        self.best.save(step, args=self._args(state, meta, step), metrics={"val_loss": float(val_loss)})
 
     def latest_step(self) -> int | None:
         return self.last.latest_step()
@@ -75,6 +81,17 @@ class Checkpointer:
         self.best.wait_until_finished()
         self.last.close()
         self.best.close()
+
+
+def load_run_meta(run_dir: str) -> dict[str, Any]:
+    """What a run was trained on (fit's run_meta: encoder, data, token statistics), from its config.json."""
+    import json
+
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{run_dir} holds no config.json: not a training run")
+    with open(path) as f:
+        return json.load(f).get("run", {})
 
 
 def load_policy(run_dir: str, which: str = "best", step: int | None = None) -> tuple[Policy, dict, dict]:

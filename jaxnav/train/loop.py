@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -17,7 +18,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from jaxnav.atomic import write_json
+from jaxnav.atomic import write_json, write_text
 from jaxnav.data.batching import (
     DEFAULT_OPTION_BUCKETS,
     DEFAULT_STEP_BUCKETS,
@@ -26,7 +27,6 @@ from jaxnav.data.batching import (
     num_batches,
     pad_batch,
 )
-from jaxnav.eval.teacher_forced import evaluate
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.train.checkpoint import Checkpointer
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
@@ -37,16 +37,28 @@ from jaxnav.train.steps import TrainState, init_params, summarize, train_step
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     batch_size: int = 32
-    epochs: int = 100
+    epochs: int | None = None  # None: as long as the schedule (warmup + cosine, every round)
     max_train_steps: int | None = None  # stop early at this global step (the run stays resumable)
     seed: int = 0
     optimizer: OptimizerConfig = OptimizerConfig()
+    loss_average: str = "episode"  # or "step"; see TrainState
     checkpoint_every: int = 500  # steps
     keep_checkpoints: int = 3
     eval_every: int = 1  # epochs
     step_buckets: tuple[int, ...] = DEFAULT_STEP_BUCKETS
     option_buckets: tuple[int, ...] = DEFAULT_OPTION_BUCKETS
     progress: bool = True
+
+    @property
+    def total_epochs(self) -> int:
+        if self.epochs is not None:
+            return self.epochs
+        s = self.optimizer.schedule
+        return int(math.ceil(s.rounds * (s.warmup + s.cosine) + (s.rounds - 1) * s.constant))
+
+
+# Fields a resumed run may change: they do not alter what the finished run computes.
+RESUMABLE_CHANGES = ("train_config.max_train_steps", "train_config.progress")
 
 
 @dataclasses.dataclass
@@ -56,6 +68,11 @@ class FitResult:
     run_dir: str
 
 
+def capped_buckets(buckets: Sequence[int], max_steps: int) -> tuple[int, ...]:
+    """Step buckets below max_steps, then max_steps itself, so no batch outgrows the policy's positions."""
+    return tuple(sorted({b for b in buckets if b < max_steps} | {max_steps}))
+
+
 def fit(
     policy_config: PolicyConfig,
     config: TrainConfig,
@@ -63,60 +80,125 @@ def fit(
     val: Sequence[TokenEpisode],
     run_dir: str,
     resume: bool = True,
+    run_meta: dict[str, Any] | None = None,
 ) -> FitResult:
-    """Behaviour cloning of the policy on token episodes; resumes from run_dir/last when it can."""
+    """Behaviour cloning of the policy on token episodes; resumes from run_dir/last when it can.
+
+    `run_meta` (JSON: the data, token statistics, ...) is stored with every checkpoint and compared,
+    with the configs, against the stored run on resume: a mismatch is refused, naming the fields."""
+    from jaxnav.eval.teacher_forced import evaluate  # eval builds on train's steps: import it late
+
     if not train:
         raise ValueError("fit needs at least one training episode")
+    too_long = [(i, e.num_steps) for i, e in enumerate([*train, *val]) if e.num_steps > policy_config.max_steps]
+    if too_long:
+        raise ValueError(
+            f"episodes longer than PolicyConfig.max_steps={policy_config.max_steps} (index, steps): {too_long[:5]}"
+        )
+    step_buckets = capped_buckets(config.step_buckets, policy_config.max_steps)
+    buckets = (step_buckets, config.option_buckets)
     os.makedirs(run_dir, exist_ok=True)
     steps_per_epoch = num_batches(len(train), config.batch_size)
-    total_steps = config.epochs * steps_per_epoch
+    total_steps = config.total_epochs * steps_per_epoch
     if config.max_train_steps is not None:
         total_steps = min(total_steps, config.max_train_steps)
 
     init_key, dropout_key = jax.random.split(jax.random.key(config.seed))
     policy = Policy(policy_config)
-    example = pad_batch(train[: config.batch_size], config.step_buckets, config.option_buckets, config.batch_size)
+    example = pad_batch(train[: config.batch_size], *buckets, config.batch_size)
     params = init_params(policy, example, init_key)
     tx = make_optimizer(config.optimizer, params, steps_per_epoch)
-    state = TrainState.create(apply_fn=policy.apply, params=params, tx=tx)
+    state = TrainState.create(apply_fn=policy.apply, params=params, tx=tx, loss_average=config.loss_average)
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
-    meta = {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config)}
-    write_json(os.path.join(run_dir, "config.json"), meta)
+    meta = {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config), "run": run_meta or {}}
     ckpt = Checkpointer(run_dir, config.checkpoint_every, config.keep_checkpoints)
-    if resume and ckpt.latest_step() is not None:
-        state, _ = ckpt.restore(state)
-
-    history: list[dict[str, Any]] = []
+    epoch_sums: dict[str, float] = {}  # metric sums of the current epoch's steps before the restored step
+    if ckpt.latest_step() is not None:
+        if not resume:
+            raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
+        check_resumable(os.path.join(run_dir, "config.json"), meta)
+        state, restored = ckpt.restore(state)
+        epoch_sums = restored.get("epoch_sums", {})
+    write_json(os.path.join(run_dir, "config.json"), meta)
     step = int(state.step)
+    log = MetricsLog(os.path.join(run_dir, "metrics.jsonl"), keep_epochs_before=step // steps_per_epoch)
+
     bar = tqdm(total=total_steps, initial=step, disable=not config.progress, desc="train")
     while step < total_steps:
         epoch, first = divmod(step, steps_per_epoch)
-        batches = iterate_batches(
-            train, config.batch_size, config.seed, epoch, config.step_buckets, config.option_buckets
-        )
-        sums = []
+        batches = iterate_batches(train, config.batch_size, config.seed, epoch, *buckets)
+        sums: list[dict[str, Any]] = [epoch_sums] if epoch_sums else []
+        epoch_sums = {}
         stop = min(steps_per_epoch, first + total_steps - step)
         for batch in itertools.islice(batches, first, stop):
             state, metrics = train_step(state, batch, dropout_key)
             sums.append(metrics)
             step += 1
             bar.update(1)
-            ckpt.save(state, meta)
+            if ckpt.due(step) and step % steps_per_epoch:
+                ckpt.save(state, {**meta, "epoch_sums": _host_sums(sums)}, step)
+        if step % steps_per_epoch:  # stopped inside an epoch (max_train_steps): no epoch row yet
+            ckpt.save(state, {**meta, "epoch_sums": _host_sums(sums)}, step, force=True)
+            break
         record: dict[str, Any] = {"epoch": epoch, "step": step, "lr": float(schedule(step - 1))}
         record["train"] = summarize(sums)
-        epoch_done = step % steps_per_epoch == 0
-        if val and epoch_done and (epoch + 1) % config.eval_every == 0:
-            record["val"] = evaluate(state, val, config.batch_size, config.step_buckets, config.option_buckets)
-            ckpt.save_best(state, meta, record["val"]["loss"])
+        if val and (epoch + 1) % config.eval_every == 0:
+            record["val"] = evaluate(state, val, config.batch_size, *buckets)
+            ckpt.save_best(state, meta, record["val"]["loss"], step)
         bar.set_postfix(loss=f"{record['train']['loss']:.3f}", acc=f"{record['train']['step_accuracy']:.3f}")
-        history.append(record)
-        with open(os.path.join(run_dir, "metrics.jsonl"), "a") as f:
-            f.write(json.dumps(record) + "\n")
+        log.append(record)  # before the checkpoint: a row whose checkpoint is lost is dropped on resume
+        ckpt.save(state, meta, step, force=step == total_steps)
     bar.close()
-    ckpt.save(state, meta, force=True)
     ckpt.close()
-    return FitResult(state, history, run_dir)
+    return FitResult(state, log.rows, run_dir)
+
+
+class MetricsLog:
+    """metrics.jsonl with one row per finished epoch; on resume, rows of epochs the checkpoint had not
+    finished are dropped (they are trained again), so each epoch appears once."""
+
+    def __init__(self, path: str, keep_epochs_before: int):
+        self.path = path
+        self.rows: list[dict[str, Any]] = []
+        if os.path.isfile(path):
+            with open(path) as f:
+                rows = [json.loads(line) for line in f if line.strip()]
+            self.rows = [r for r in rows if r["epoch"] < keep_epochs_before]
+        write_text(path, "".join(json.dumps(r) + "\n" for r in self.rows))
+
+    def append(self, record: dict[str, Any]) -> None:
+        self.rows.append(record)
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+
+def check_resumable(config_path: str, meta: dict[str, Any]) -> None:
+    """Refuse to resume a run whose stored configs or data differ from this command's."""
+    if not os.path.isfile(config_path):
+        return
+    with open(config_path) as f:
+        stored = _flatten(json.load(f))
+    new = _flatten(json.loads(json.dumps(meta)))
+    differ = sorted(k for k in set(stored) | set(new) if stored.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
+    if differ:
+        shown = ", ".join(f"{k}: {stored.get(k)!r} -> {new.get(k)!r}" for k in differ[:8])
+        raise ValueError(
+            f"cannot resume {os.path.dirname(config_path)}: the command differs from the stored run in {shown}"
+        )
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def _host_sums(sums: list[dict[str, Any]]) -> dict[str, float]:
+    return {k: float(sum(float(m[k]) for m in sums)) for k in sums[0]} if sums else {}
 
 
 def _jsonable(obj: Any) -> Any:

@@ -12,14 +12,22 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
 from flax.training import train_state
 
 Batch = dict[str, jax.Array]
 Metrics = dict[str, jax.Array]
 
 
+LOSS_AVERAGES = ("episode", "step")
+
+
 class TrainState(train_state.TrainState):
-    """params, opt_state, step, and the module's apply_fn / optimizer (static)."""
+    """params, opt_state, step, and (static) the module's apply_fn, the optimizer and the loss average:
+    "episode" (each episode's mean over its steps, then the mean over episodes: the paper's batch-1 loss
+    at any batch size) or "step" (the mean over all valid steps of the batch, so long episodes weigh more)."""
+
+    loss_average: str = struct.field(pytree_node=False, default="episode")
 
 
 def init_params(policy, batch: Batch, key: jax.Array):
@@ -31,8 +39,11 @@ def model_inputs(batch: Batch) -> tuple[jax.Array, ...]:
     return batch["states"], batch["actions"], batch["options"], batch["option_mask"], batch["step_mask"]
 
 
-def loss_and_metrics(logits: jax.Array, batch: Batch) -> tuple[jax.Array, Metrics]:
-    """Softmax cross-entropy over the valid options at the valid steps; logits [B, T, K + 1]."""
+def loss_and_metrics(logits: jax.Array, batch: Batch, average: str = "episode") -> tuple[jax.Array, Metrics]:
+    """Softmax cross-entropy over the valid options at the valid steps; logits [B, T, K + 1].
+    `average` is "episode" or "step" (see TrainState); the metrics are sums either way."""
+    if average not in LOSS_AVERAGES:
+        raise ValueError(f"loss average must be one of {LOSS_AVERAGES}, got {average!r}")
     step_mask = batch["step_mask"]
     option_mask = batch["option_mask"]
     valid_options = jnp.concatenate([option_mask, jnp.ones_like(option_mask[:, :1])], axis=1)
@@ -50,7 +61,10 @@ def loss_and_metrics(logits: jax.Array, batch: Batch) -> tuple[jax.Array, Metric
         "episodes": has_steps.sum(),
         "episodes_correct": (jnp.all(correct | ~step_mask, axis=1) & has_steps).sum(),
     }
-    return ce.sum() / jnp.maximum(n_steps, 1), metrics
+    if average == "step":
+        return ce.sum() / jnp.maximum(n_steps, 1), metrics
+    per_episode = ce.sum(axis=1) / jnp.maximum(step_mask.sum(axis=1), 1)  # [B]; empty rows are 0
+    return per_episode.sum() / jnp.maximum(has_steps.sum(), 1), metrics
 
 
 @functools.partial(jax.jit, donate_argnums=(0,))
@@ -60,7 +74,7 @@ def train_step(state: TrainState, batch: Batch, rng: jax.Array) -> tuple[TrainSt
 
     def loss_fn(params):
         logits = state.apply_fn({"params": params}, *model_inputs(batch), train=True, rngs={"dropout": dropout_rng})
-        return loss_and_metrics(logits, batch)
+        return loss_and_metrics(logits, batch, state.loss_average)
 
     (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
     return state.apply_gradients(grads=grads), metrics

@@ -5,7 +5,7 @@ import shutil
 import numpy as np
 import pytest
 
-from jaxnav.data.episodes import DatasetError, collect, embed_dataset, read_dataset
+from jaxnav.data.episodes import DatasetError, collect, read_dataset
 
 
 @pytest.fixture(scope="module")
@@ -71,15 +71,11 @@ def test_a_killed_collection_resumes_without_duplicates(dataset, tmp_path):
         collect("office-real", 1, root, seed=10, progress=False)
 
 
-def test_embedding_a_dataset_gives_token_episodes(dataset, tmp_path):
-    pytest.importorskip("torch")
-    from hf_fixtures import save_vilt
-
-    from jaxnav.encoders import load_encoder
-
-    save_vilt(tmp_path / "vilt", image_size=224, patch_size=32)
-    tokens = embed_dataset(dataset, load_encoder(str(tmp_path / "vilt")), batch_size=4)
-    assert len(tokens) == 3
-    for t, e in zip(tokens, dataset.episodes, strict=True):
-        assert t.states.shape == (len(e.actions), 32) and t.options.shape == (2, 32)
-        np.testing.assert_array_equal(t.labels, e.actions)
+def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tmp_path):
+    root = str(tmp_path / "parallel")
+    parallel = collect("office-virtual", 3, root, seed=10, progress=False, workers=2)
+    for a, b in zip(parallel.episodes, dataset.episodes, strict=True):
+        assert (a.seed, a.prompt, a.actions, a.success) == (b.seed, b.prompt, b.actions, b.success)
+        np.testing.assert_array_equal(a.poses, b.poses)
+        for pa, pb in zip(a.state_paths, b.state_paths, strict=True):
+            assert open(pa, "rb").read() == open(pb, "rb").read()

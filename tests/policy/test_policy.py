@@ -102,7 +102,7 @@ def test_decoder_reproduces_apply_step_by_step(model):
     labels[0] = np.minimum(labels[0], 3)
     a[0] = o[0, labels[0]]
     full = np.asarray(policy.apply(v, s, a, o, om, sm))
-    dec = Decoder(policy, v, o[0], om[0])
+    dec = Decoder(policy.config, v, o[0], om[0])
     for t in range(T):
         logits = np.asarray(dec.observe(s[0, t]))
         np.testing.assert_allclose(logits, full[0, t], atol=1e-5)
@@ -113,11 +113,11 @@ def test_decoder_reproduces_apply_step_by_step(model):
 def test_decoder_compiles_once_however_long_the_history(model):
     policy, v = model
     s, _, o, *_ = make_inputs()
-    dec = Decoder(policy, v, o[0])
+    dec = Decoder(policy.config, v, o[0])
     for t in range(T):
         dec.observe(s[0, t])
         dec.act(t % K)
-    dec2 = Decoder(policy, v, o[1])  # a new episode reuses the compiled steps
+    dec2 = Decoder(policy.config, v, o[1])  # a new episode reuses the compiled steps
     dec2.observe(s[1, 0])
     assert dec._observe_fn is dec2._observe_fn
     assert dec._observe_fn._cache_size() == 1
@@ -127,7 +127,7 @@ def test_decoder_compiles_once_however_long_the_history(model):
 def test_decoder_rejects_misuse(model):
     policy, v = model
     s, _, o, *_ = make_inputs()
-    dec = Decoder(policy, v, o[0])
+    dec = Decoder(policy.config, v, o[0])
     with pytest.raises(RuntimeError, match="needs a preceding observe"):
         dec.act(0)
     dec.observe(s[0, 0])
@@ -140,7 +140,7 @@ def test_decoder_rejects_misuse(model):
     with pytest.raises(RuntimeError, match="ended"):
         dec.observe(s[0, 1])
     with pytest.raises(ValueError, match="shape"):
-        Decoder(policy, v, o)
+        Decoder(policy.config, v, o)
 
 
 def test_no_parameter_depends_on_the_number_of_options(model):

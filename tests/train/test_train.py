@@ -44,8 +44,9 @@ def test_loss_and_metrics_match_a_brute_force_computation():
     r = np.random.default_rng(0)
     batch = pad_batch(episodes(4, 0), (8,), (8,))
     logits = r.normal(size=(4, 8, 9)).astype(np.float32)
-    loss, m = loss_and_metrics(logits, batch)
-    ce, correct, ep_ok = [], 0, 0
+    loss, m = loss_and_metrics(logits, batch, "step")
+    episode_loss, _ = loss_and_metrics(logits, batch, "episode")
+    ce, correct, ep_ok, per_episode = [], 0, 0, []
     for i in range(4):
         valid = np.append(batch["option_mask"][i], True)
         all_right = True
@@ -58,7 +59,10 @@ def test_loss_and_metrics_match_a_brute_force_computation():
             correct += ok
             all_right &= ok
         ep_ok += all_right
+        per_episode.append(np.mean(ce[len(ce) - int(batch["step_mask"][i].sum()) :]))
     assert float(loss) == pytest.approx(np.mean(ce), rel=1e-5)
+    assert float(episode_loss) == pytest.approx(np.mean(per_episode), rel=1e-5)
+    assert abs(np.mean(per_episode) - np.mean(ce)) > 1e-3  # the two averages really differ here
     assert int(m["steps"]) == len(ce) and int(m["correct"]) == correct
     assert int(m["episodes"]) == 4 and int(m["episodes_correct"]) == ep_ok
 
@@ -107,6 +111,10 @@ def test_stopping_and_resuming_is_bitwise_identical(tmp_path):
     assert int(first.state.step) == 7
     resumed = fit(POLICY, TRAIN, train, val, str(tmp_path / "resumed"))
     assert int(resumed.state.step) == int(straight.state.step) == total
+    # Each epoch logged once, with the same numbers as the run that never stopped (epoch 1 was split).
+    rows = [[json.loads(x) for x in open(tmp_path / name / "metrics.jsonl")] for name in ("straight", "resumed")]
+    assert [r["epoch"] for r in rows[1]] == [0, 1, 2]
+    assert rows[0] == rows[1] == straight.history
     for a, b in zip(_flat(straight.state.params), _flat(resumed.state.params), strict=True):
         np.testing.assert_array_equal(a, b)
     for a, b in zip(_flat(straight.state.opt_state), _flat(resumed.state.opt_state), strict=True):
@@ -138,3 +146,52 @@ def test_run_folder_has_log_checkpoints_and_a_loadable_policy(tmp_path):
 def test_fit_rejects_an_empty_dataset(tmp_path):
     with pytest.raises(ValueError, match="at least one training episode"):
         fit(POLICY, TRAIN, [], [], str(tmp_path))
+
+
+def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
+    run = str(tmp_path / "run")
+    train, val = episodes(16, 0), episodes(4, 1)
+    fit(POLICY, dataclasses.replace(TRAIN, max_train_steps=3), train, val, run, run_meta={"data": "a"})
+    with pytest.raises(ValueError, match=r"policy_config.n_layers: 1 -> 2"):
+        fit(dataclasses.replace(POLICY, n_layers=2), TRAIN, train, val, run, run_meta={"data": "a"})
+    with pytest.raises(ValueError, match=r"run.data: 'a' -> 'b'"):
+        fit(POLICY, TRAIN, train, val, run, run_meta={"data": "b"})
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        fit(POLICY, TRAIN, train, val, run, resume=False, run_meta={"data": "a"})
+    assert int(fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"}).state.step) == TRAIN.epochs * 2
+
+
+def test_step_buckets_are_capped_at_max_steps_and_longer_episodes_refused(tmp_path):
+    from jaxnav.data import TokenEpisode
+    from jaxnav.train.loop import capped_buckets
+
+    assert capped_buckets((2, 4, 8, 16, 32, 64, 128), 70) == (2, 4, 8, 16, 32, 64, 70)
+    assert capped_buckets((8, 16), 8) == (8,)
+    r = np.random.default_rng(0)
+    long = TokenEpisode(
+        r.normal(size=(9, 16)).astype(np.float32), r.normal(size=(3, 16)).astype(np.float32), np.array([0] * 8 + [3])
+    )
+    fits = TokenEpisode(long.states[:7], long.options, np.array([0] * 6 + [3]))
+    wide = dataclasses.replace(TRAIN, step_buckets=(2, 4, 16, 128), epochs=1)
+    result = fit(POLICY, wide, [fits], [], str(tmp_path / "ok"))  # a 7-step episode pads to 8, not 16
+    assert int(result.state.step) == 1
+    with pytest.raises(ValueError, match=r"max_steps=8 \(index, steps\): \[\(1, 9\)\]"):
+        fit(POLICY, wide, [fits, long], [], str(tmp_path / "long"))
+
+
+def test_default_epochs_cover_the_schedule():
+    schedule = ScheduleConfig(warmup=10, cosine=100, constant=5, rounds=2)
+    assert TrainConfig(optimizer=OptimizerConfig(schedule=schedule)).total_epochs == 225
+    assert TrainConfig(epochs=3).total_epochs == 3
+
+
+def test_checkpoints_take_the_step_from_the_host(tmp_path):
+    from jaxnav.train import Checkpointer
+
+    state, _ = _state()
+    ckpt = Checkpointer(str(tmp_path), every_steps=5)
+    no_device_step = state.replace(step=None)  # reading state.step would fail
+    assert not ckpt.save(no_device_step, {}, 3)
+    assert ckpt.save(no_device_step, {}, 5) and ckpt.save(no_device_step, {}, 7, force=True)
+    ckpt.close()
+    assert sorted(os.listdir(tmp_path / "last")) == ["5", "7"]

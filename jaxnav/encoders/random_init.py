@@ -1,0 +1,210 @@
+"""Random-init encoders of named sizes, written as folders that `transformers` itself loads.
+
+    folder = write_random_encoder("vilt-small", "out/vilt-small", seed=0)
+    enc = load_encoder("random:vilt-small")      # the same, cached under ~/.cache/jaxnav (or $JAXNAV_CACHE)
+
+Nothing can be downloaded here, so a random encoder brings its own tokenizer: a WordPiece vocabulary
+trained (the `tokenizers` library) on the built-in scenes' prompts and waypoint sentences plus a base
+word list, with every printable ASCII character as a fallback piece, so no word becomes [UNK].
+
+The init. HF's (normal, std 0.02, LayerNorms (1, 0)) makes the residual stream so small against the
+LayerNorms that the pooled output is nearly the same for every input. Here every kernel is drawn
+N(0, 1/fan_in) (variance-preserving, as a trained network roughly is), embedding tables and the free
+token/position arrays N(0, 1), biases 0 and LayerNorms (1, 0): different prompts and images then give
+tokens that differ by a sizeable fraction of their norm (tests/encoders/test_random_init.py measures it).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import string
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import traverse_util
+
+SPECIAL_TOKENS = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"]
+
+# Words a navigation prompt is likely to use beyond the built-in scenes' own.
+BASE_WORDS = """
+a an the to go drive move turn stop wait then and or but if else otherwise when while until there here is are
+be not no yes of in on at into onto out outside inside from by near next behind front back left right
+forward backward straight ahead around through past along toward towards up down first second third last
+again once twice room office lab kitchen hall hallway corridor door doors window wall floor desk table chair
+sofa bed shelf rack fridge sink bin box cone cones person people robot charger station elevator stairs exit
+entrance start home goal position place spot corner end side middle center facing face open closed red
+green blue yellow pink orange purple black white grey gray brown small big large one two three four five
+this that these those it its me you please find reach visit return come stay with without
+""".split()
+
+
+def _tower(hidden: int, layers: int, heads: int, **extra: Any) -> dict[str, Any]:
+    return dict(
+        hidden_size=hidden, num_hidden_layers=layers, num_attention_heads=heads, intermediate_size=4 * hidden, **extra
+    )
+
+
+# HF config fields per preset; "base" is HF's default config (and its 30522-row vocabulary).
+PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
+    "vilt-tiny": ("vilt", _tower(64, 2, 4, image_size=224, patch_size=32)),
+    "vilt-small": ("vilt", _tower(192, 3, 3, image_size=224, patch_size=32)),
+    "vilt-base": ("vilt", {}),
+    "flava-tiny": ("flava", {"tower": _tower(64, 2, 4), "image": dict(image_size=224, patch_size=32), "mm_layers": 1}),
+    "flava-small": (
+        "flava",
+        {"tower": _tower(192, 3, 3), "image": dict(image_size=224, patch_size=32), "mm_layers": 2},
+    ),
+    "flava-base": ("flava", {}),
+}
+
+
+def train_wordpiece(texts: list[str], vocab_size: int = 2000):
+    """A lower-casing BERT WordPiece `tokenizers.Tokenizer` trained on texts + BASE_WORDS."""
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors, trainers
+
+    tok = Tokenizer(models.WordPiece(unk_token="[UNK]"))
+    tok.normalizer = normalizers.BertNormalizer(lowercase=True)
+    tok.pre_tokenizer = pre_tokenizers.BertPreTokenizer()
+    alphabet = sorted(set(string.printable.lower()) - set(string.whitespace))
+    trainer = trainers.WordPieceTrainer(
+        vocab_size=vocab_size, min_frequency=1, special_tokens=SPECIAL_TOKENS, initial_alphabet=alphabet
+    )
+    # Repeating each text makes every one of its words frequent enough to become a whole token.
+    tok.train_from_iterator([*texts * 3, " ".join(BASE_WORDS)] * 2, trainer)
+    cls, sep = tok.token_to_id("[CLS]"), tok.token_to_id("[SEP]")
+    tok.post_processor = processors.TemplateProcessing(
+        single="[CLS] $A [SEP]", pair="[CLS] $A [SEP] $B:1 [SEP]:1", special_tokens=[("[CLS]", cls), ("[SEP]", sep)]
+    )
+    return tok
+
+
+def _hf_config(preset: str, vocab_size: int):
+    """A transformers config object for a preset."""
+    import transformers
+
+    kind, fields = PRESETS[preset]
+    if kind == "vilt":
+        if not fields:
+            return transformers.ViltConfig()
+        return transformers.ViltConfig(vocab_size=vocab_size, max_position_embeddings=40, **fields)
+    if not fields:
+        return transformers.FlavaConfig()
+    tower = fields["tower"]
+    return transformers.FlavaConfig(
+        image_config=dict(tower, **fields["image"]),
+        text_config=dict(tower, vocab_size=vocab_size, max_position_embeddings=40),
+        multimodal_config=dict(tower, num_hidden_layers=fields["mm_layers"]),
+        hidden_size=tower["hidden_size"],
+        projection_dim=tower["hidden_size"],
+    )
+
+
+def informative_params(params: Any, key: jax.Array) -> Any:
+    """Redraw a parameter tree with the module docstring's init; each leaf gets its own key."""
+    flat = traverse_util.flatten_dict(params)
+    out = {}
+    for i, (path, value) in enumerate(sorted(flat.items())):
+        leaf, shape = path[-1], np.shape(value)
+        k = jax.random.fold_in(key, i)
+        if leaf == "kernel":
+            fan_in = math.prod(shape[:-1])
+            out[path] = jax.random.normal(k, shape) / math.sqrt(fan_in)
+        elif leaf == "bias" or leaf == "mask_token":
+            out[path] = jnp.zeros(shape)
+        elif leaf == "scale":
+            out[path] = jnp.ones(shape)
+        elif len(shape) == 0:  # FLAVA's logit_scale keeps HF's value
+            out[path] = jnp.asarray(value)
+        else:
+            out[path] = jax.random.normal(k, shape)
+    return traverse_util.unflatten_dict(out)
+
+
+def write_random_encoder(preset: str, folder: str, seed: int = 0, texts: list[str] | None = None) -> str:
+    """Write a random-init encoder of a preset as a save_pretrained folder (config, safetensors weights,
+    tokenizer and image-processor files); returns the folder. Written beside it and renamed into place.
+    The tokenizer is trained on `texts` (default: every text of the built-in scenes) + BASE_WORDS."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown encoder preset {preset!r}; choose from {sorted(PRESETS)}")
+    import shutil
+
+    from safetensors.numpy import save_file
+    from transformers import BertTokenizerFast
+
+    from jaxnav.encoders.checkpoint import hf_state_dict_from_params
+    from jaxnav.encoders.encoder import KINDS, init_params
+    from jaxnav.sim.tasks import builtin_scene_texts  # the default corpus only; the model knows no scene
+
+    kind = PRESETS[preset][0]
+    tokenizer = BertTokenizerFast(
+        tokenizer_object=train_wordpiece(builtin_scene_texts() if texts is None else texts),
+        unk_token="[UNK]",
+        pad_token="[PAD]",
+        cls_token="[CLS]",
+        sep_token="[SEP]",
+        mask_token="[MASK]",
+        do_lower_case=True,
+    )
+    hf_config = _hf_config(preset, len(tokenizer))
+    if len(tokenizer) > (hf_config.vocab_size if kind == "vilt" else hf_config.text_config.vocab_size):
+        raise ValueError(f"the tokenizer has {len(tokenizer)} tokens, more than the preset's vocabulary")
+    config = KINDS[kind].config_from_hf(hf_config.to_dict())
+    abstract = jax.eval_shape(lambda: init_params(kind, config))
+    params = informative_params(abstract, jax.random.key(seed))
+
+    tmp = f"{folder.rstrip('/')}.partial{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    hf_config.save_pretrained(tmp)
+    state = {k: np.ascontiguousarray(v, np.float32) for k, v in hf_state_dict_from_params(params).items()}
+    save_file(state, os.path.join(tmp, "model.safetensors"), metadata={"format": "pt"})
+    _processor(kind, config, tokenizer).save_pretrained(tmp)
+    shutil.rmtree(folder, ignore_errors=True)
+    os.replace(tmp, folder)
+    return folder
+
+
+def _processor(kind: str, config: Any, tokenizer):
+    """HF's processor for the preset's image size (PIL image processors: no torch needed)."""
+    if kind == "vilt":
+        from transformers import ViltProcessor
+        from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
+
+        image = ViltImageProcessorPil(size={"shortest_edge": config.image_size})
+        return ViltProcessor(image_processor=image, tokenizer=tokenizer)
+    from transformers import FlavaProcessor
+    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
+
+    size = {"height": config.image_size, "width": config.image_size}
+    return FlavaProcessor(image_processor=FlavaImageProcessorPil(size=size, crop_size=size), tokenizer=tokenizer)
+
+
+def cache_root() -> str:
+    return os.environ.get("JAXNAV_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "jaxnav")
+
+
+def parse_random_spec(spec: str) -> tuple[str, int]:
+    """'random:vilt-small' -> ('vilt-small', 0); 'random:vilt-small:3' -> ('vilt-small', 3)."""
+    parts = spec.split(":")
+    if parts[0] != "random" or len(parts) not in (2, 3) or parts[1] not in PRESETS:
+        raise ValueError(
+            f"a random encoder is 'random:<preset>[:<seed>]' with a preset in {sorted(PRESETS)}, got {spec!r}"
+        )
+    try:
+        seed = int(parts[2]) if len(parts) == 3 else 0
+    except ValueError as e:
+        raise ValueError(f"the seed of {spec!r} must be an integer") from e
+    return parts[1], seed
+
+
+def random_encoder_folder(spec: str) -> str:
+    """The folder of a 'random:<preset>[:<seed>]' encoder, written into the cache the first time."""
+    preset, seed = parse_random_spec(spec)
+    folder = os.path.join(cache_root(), "encoders", f"{preset}-seed{seed}")
+    if not os.path.isfile(os.path.join(folder, "model.safetensors")):
+        os.makedirs(os.path.dirname(folder), exist_ok=True)
+        write_random_encoder(preset, folder, seed)
+    return folder

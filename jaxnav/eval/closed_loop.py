@@ -1,0 +1,298 @@
+"""Closed-loop evaluation: an agent picks waypoints in the gymnasium env and the robot drives there.
+
+    report = evaluate_closed_loop(EvalConfig(run="checkpoints/real", scene="office-real", episodes=20))
+    report["policy"]["success_rate"], report["random"]["spl"], report["expert"]["by_template"]
+
+Agents: the trained policy (options encoded once per episode, each state encoded once when it is
+observed and fed to the key/value-cache `Decoder`, argmax over options + EOS), a uniformly random
+policy, and the expert; all on the same seeds. Success is the env's (the expert's waypoints in order,
+each reached, then EOS). SPL is the mean over episodes of success x expert path / max(policy path,
+expert path) (Anderson et al., 2018), so failures count as 0. Episodes run in `workers` processes;
+each episode depends only on its seed, so the report is the same for any number of workers.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import multiprocessing
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+AGENTS = ("policy", "random", "expert")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Everything `jaxnav eval` takes."""
+
+    run: str | None = None  # a training run folder (needed for the "policy" agent)
+    scene: str = "office-real"
+    episodes: int = 20
+    seed: int = 10_000  # episode i has seed seed + i; keep clear of the collection seeds
+    workers: int = 1
+    agents: tuple[str, ...] = AGENTS
+    which: str = "best"  # the run's "best" (lowest validation loss) or "last" checkpoint
+    encoder: str | None = None  # load the run's encoder from here instead (its fingerprint must match)
+    progress: bool = True
+
+
+class PolicyAgent:
+    """A trained run: encoder + Decoder, with the run's token statistics."""
+
+    name = "policy"
+
+    def __init__(self, run_dir: str, which: str = "best", encoder: str | None = None):
+        from jaxnav.data.tokens import TokenStats
+        from jaxnav.encoders import load_encoder
+        from jaxnav.train.checkpoint import load_policy
+
+        policy, self.variables, meta = load_policy(run_dir, which)
+        self.config = policy.config
+        run = meta.get("run", {})
+        if "encoder" not in run:
+            raise ValueError(f"{run_dir} was not trained on demonstrations (its checkpoint names no encoder)")
+        self.encoder = load_encoder(encoder or run["encoder"], require_processor=True)
+        if self.encoder.fingerprint() != run["encoder_fingerprint"]:
+            raise ValueError(f"the encoder {encoder or run['encoder']!r} is not the one {run_dir} was trained with")
+        self.stats = TokenStats.from_dict(run["token_stats"]) if run.get("token_stats") else None
+
+    def _embed(self, images: Sequence[np.ndarray], texts: Sequence[str]) -> np.ndarray:
+        from PIL import Image
+
+        tokens = np.asarray(self.encoder.embed([Image.fromarray(i) for i in images], list(texts)), np.float32)
+        return self.stats.apply(tokens) if self.stats is not None else tokens
+
+    def begin(self, env: Any, seed: int) -> None:
+        from jaxnav.policy import Decoder
+
+        options = self._embed([o.image for o in env.options], [o.description for o in env.options])
+        # One untimed decision first, so that compiling (a new prompt length, a new vocabulary size)
+        # is not counted as decision latency.
+        warm = Decoder(self.config, self.variables, options)
+        warm.observe(self._embed([env.render()], [env.task.prompt])[0])
+        warm.act(0)
+        self.decoder = Decoder(self.config, self.variables, options)
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:
+        logits = np.asarray(self.decoder.observe(self._embed([obs["image"]], [obs["prompt"]])[0]), np.float64)
+        p = np.exp(logits - logits.max())
+        k = int(np.argmax(logits))
+        self.decoder.act(k)
+        return k, (p / p.sum()).tolist()
+
+
+class RandomAgent:
+    """Uniform over the options and EOS, from a generator seeded by the episode."""
+
+    name = "random"
+
+    def begin(self, env: Any, seed: int) -> None:
+        self.rng, self.n = np.random.default_rng([seed, 1]), env.eos + 1
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:
+        return int(self.rng.integers(self.n)), [1.0 / self.n] * self.n
+
+
+class ExpertAgent:
+    name = "expert"
+
+    def begin(self, env: Any, seed: int) -> None:
+        self.n = env.eos + 1
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:
+        k = int(info["expert_action"])
+        return k, [float(j == k) for j in range(self.n)]
+
+
+def make_agent(name: str, config: EvalConfig):
+    if name == "policy":
+        if config.run is None:
+            raise ValueError("the policy agent needs a run folder (EvalConfig.run / --run)")
+        return PolicyAgent(config.run, config.which, config.encoder)
+    if name == "random":
+        return RandomAgent()
+    if name == "expert":
+        return ExpertAgent()
+    raise ValueError(f"unknown agent {name!r}; the agents are {AGENTS}")
+
+
+def run_episode(env: Any, agent: Any, seed: int, keep_frames: bool = False) -> dict[str, Any]:
+    """One episode; its record (JSON) and, with keep_frames, "frames" and "trajectory" (not JSON)."""
+    obs, info = env.reset(seed=seed)
+    agent.begin(env, seed)
+    names = [o.name for o in env.options] + ["EOS"]
+    record: dict[str, Any] = {
+        "seed": seed,
+        "prompt": env.task.prompt,
+        "template": env.task.template,
+        "expert_plan": info["plan"],
+        "choices": [],
+    }
+    frames, trajectory = [], [np.asarray(info["pose"])]
+    while True:
+        start = time.perf_counter()
+        k, probabilities = agent.act(obs, info)
+        ms = 1e3 * (time.perf_counter() - start)
+        record["choices"].append(
+            {"option": names[k], "index": k, "probabilities": np.round(probabilities, 4).tolist(), "ms": ms}
+        )
+        if keep_frames:
+            frames.append(obs["image"])
+        obs, _, terminated, truncated, info = env.step(k)
+        if "nav" in info:
+            trajectory.extend(info["nav"].trajectory)
+        if terminated or truncated:
+            break
+    record.update(
+        success=bool(info["success"]),
+        truncated=bool(truncated),
+        path_length=float(sum(r.path_length for r in env.nav_results)),
+        collisions=int(sum(r.collisions for r in env.nav_results)),
+        decisions=len(record["choices"]),
+        hidden=info["hidden"],
+    )
+    if keep_frames:
+        record.update(frames=frames, trajectory=np.asarray(trajectory), option_names=names[:-1])
+    return record
+
+
+# One environment per worker process, and its agents built on first use.
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(config: EvalConfig) -> None:
+    from jaxnav.sim import make_env
+
+    _WORKER.clear()
+    _WORKER.update(config=config, env=make_env(config.scene), agents={})
+
+
+def _worker_episode(agent: str, seed: int) -> dict[str, Any]:
+    agents = _WORKER["agents"]
+    if agent not in agents:
+        agents[agent] = make_agent(agent, _WORKER["config"])
+    return run_episode(_WORKER["env"], agents[agent], seed)
+
+
+def run_agents(config: EvalConfig, agents: Sequence[str], seeds: Sequence[int]) -> dict[str, list[dict[str, Any]]]:
+    """Each agent's records on the seeds, in order, in config.workers processes (spawned: JAX and
+    fork do not mix)."""
+    jobs = [(a, s) for a in agents for s in seeds]
+    bar = tqdm(total=len(jobs), disable=not config.progress, desc=f"eval {config.scene}")
+    results = []
+    if config.workers <= 1:
+        _init_worker(config)
+        for a, s in jobs:
+            results.append(_worker_episode(a, s))
+            bar.update(1)
+        _WORKER.clear()
+    else:
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(
+            config.workers, mp_context=context, initializer=_init_worker, initargs=(config,)
+        ) as pool:
+            for r in pool.map(_worker_episode, *zip(*jobs, strict=True)):
+                results.append(r)
+                bar.update(1)
+    bar.close()
+    return {a: results[i * len(seeds) : (i + 1) * len(seeds)] for i, a in enumerate(agents)}
+
+
+def summarize_agent(records: Sequence[dict[str, Any]], expert: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate, SPL against the expert's path on the same seed, path length, collisions,
+    decisions, decision latency, and success by task template."""
+    expert_length = {r["seed"]: r["path_length"] for r in expert}
+    spl = []
+    for r in records:
+        shortest = expert_length.get(r["seed"], r["path_length"])
+        spl.append(float(r["success"]) * (shortest / max(r["path_length"], shortest, 1e-9) if shortest > 0 else 1.0))
+    by_template: dict[str, dict[str, Any]] = {}
+    for r in records:
+        t = by_template.setdefault(r["template"], {"episodes": 0, "successes": 0})
+        t["episodes"] += 1
+        t["successes"] += int(r["success"])
+    for t in by_template.values():
+        t["success_rate"] = t.pop("successes") / t["episodes"]
+    ms = [c["ms"] for r in records for c in r["choices"]]
+    return {
+        "episodes": len(records),
+        "success_rate": float(np.mean([r["success"] for r in records])),
+        "spl": float(np.mean(spl)),
+        "path_length": float(np.mean([r["path_length"] for r in records])),
+        "collisions": int(sum(r["collisions"] for r in records)),
+        "decisions": float(np.mean([r["decisions"] for r in records])),
+        "decision_ms": float(np.mean(ms)) if ms else 0.0,
+        "by_template": dict(sorted(by_template.items())),
+    }
+
+
+def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
+    """The report: {"scene", "episodes", "seed", <agent>: summary, ...} with each agent's per-episode
+    records under report["records"][agent]."""
+    unknown = set(config.agents) - set(AGENTS)
+    if unknown or not config.agents:
+        raise ValueError(f"agents must be a non-empty subset of {AGENTS}, got {config.agents}")
+    if config.episodes < 1:
+        raise ValueError(f"episodes must be positive, got {config.episodes}")
+    seeds = [config.seed + i for i in range(config.episodes)]
+    records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)
+    report: dict[str, Any] = {"scene": config.scene, "episodes": config.episodes, "seed": config.seed}
+    for a in config.agents:
+        report[a] = summarize_agent(records[a], records["expert"])
+    report["records"] = {a: records[a] for a in config.agents}
+    return report
+
+
+def training_seed_overlap(run_dir: str, scene: str, seeds: Sequence[int]) -> list[int]:
+    """The evaluation seeds that also seeded the run's training episodes of this scene."""
+    from jaxnav.sim.scene import load_scene
+    from jaxnav.train.checkpoint import load_run_meta
+
+    name = load_scene(scene).name
+    used = {s for d in load_run_meta(run_dir).get("data", []) if d.get("scene") == name for s in d["seeds"]}
+    return sorted(used & set(seeds))
+
+
+def save_report(report: dict[str, Any], path: str) -> None:
+    """The summary as JSON at path, and one JSON line per (agent, episode) beside it (.episodes.jsonl)."""
+    import json
+    import os
+
+    from jaxnav.atomic import write_json, write_text
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_json(path, {k: v for k, v in report.items() if k != "records"})
+    lines = [json.dumps({"agent": a, **r}) for a, rs in report["records"].items() for r in rs]
+    write_text(os.path.splitext(path)[0] + ".episodes.jsonl", "\n".join(lines) + "\n")
+
+
+def draw_episodes(config: EvalConfig, report: dict[str, Any], folder: str, agent: str = "policy") -> list[str]:
+    """For the first episode of each task template: the decisions (state image beside the softmax)
+    and the trajectory on the map, replayed from its seed (episodes are deterministic). Returns paths."""
+    import os
+
+    from jaxnav.eval.pictures import plot_decisions, plot_trajectory
+    from jaxnav.sim import make_env
+
+    os.makedirs(folder, exist_ok=True)
+    env, actor = make_env(config.scene), make_agent(agent, config)
+    firsts = {}
+    for r in report["records"][agent]:
+        firsts.setdefault(r["template"], r["seed"])
+    paths = []
+    for template, seed in sorted(firsts.items()):
+        r = run_episode(env, actor, seed, keep_frames=True)
+        outcome = "success" if r["success"] else "failure"
+        stem = os.path.join(folder, f"{agent}_{template}_seed{seed}")
+        chosen = [c["index"] for c in r["choices"]]
+        probabilities = [c["probabilities"] for c in r["choices"]]
+        plot_decisions(r["frames"], probabilities, chosen, r["option_names"], r["prompt"], stem + "_decisions.png")
+        title = f"{r['prompt']}\n{agent}: {' -> '.join(c['option'] for c in r['choices'])} ({outcome})"
+        plot_trajectory(env.scene, env.world.grid, r["trajectory"], title, stem + "_trajectory.png")
+        paths += [stem + "_decisions.png", stem + "_trajectory.png"]
+    return paths

@@ -1,0 +1,170 @@
+"""Training on demonstration datasets: encode (cached), split, standardize, fit. `jaxnav train` is this.
+
+    result = train_on_demonstrations(DemoTrainConfig(data=("data/real",), out="checkpoints/real"))
+
+The split is by episode and seeded, per dataset (val_fraction of each; 80/20 as the paper). Episodes
+the expert did not finish are left out and counted. With `standardize`, every token dimension is
+shifted and scaled by the training tokens' mean and std (see `jaxnav.data.tokens`); the statistics are
+stored in the run, so `jaxnav eval` applies the same ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from jaxnav.data.episodes import read_dataset
+from jaxnav.data.tokens import TokenStats, encode_dataset
+from jaxnav.policy import PolicyConfig
+from jaxnav.train.loop import FitResult, TrainConfig, fit
+from jaxnav.train.optim import OptimizerConfig
+from jaxnav.train.schedule import ScheduleConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoTrainConfig:
+    """Everything `jaxnav train` takes; the defaults work for the built-in scenes with a small encoder."""
+
+    data: tuple[str, ...] = ()
+    encoder: str = "random:vilt-small"
+    out: str = "checkpoints/run"
+    cache: str | None = None  # token cache folder (default: beside each dataset)
+    epochs: int = 120
+    warmup: int = 5  # epochs of linear warmup; the cosine decay to lr/10 takes the rest
+    layers: int = 3
+    heads: int = 4
+    d_model: int = 128
+    head: str = "attention"
+    max_steps: int = 16  # the longest episode the policy can hold
+    dropout: float = 0.0
+    batch_size: int = 8
+    lr: float = 2e-3
+    weight_decay: float = 0.01
+    loss_average: str = "episode"
+    standardize: bool = True
+    val_fraction: float = 0.2
+    seed: int = 0
+    checkpoint_every: int = 200
+    resume: bool = False
+    max_train_steps: int | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.data:
+            raise ValueError("DemoTrainConfig.data names no dataset")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.epochs <= self.warmup:
+            raise ValueError(f"epochs ({self.epochs}) must exceed the warmup ({self.warmup})")
+
+    def policy_config(self) -> PolicyConfig:
+        return PolicyConfig(
+            d_model=self.d_model,
+            n_layers=self.layers,
+            n_heads=self.heads,
+            max_steps=self.max_steps,
+            head=self.head,
+            dropout=self.dropout,
+        )
+
+    def train_config(self) -> TrainConfig:
+        schedule = ScheduleConfig(peak_lr=self.lr, warmup=self.warmup, cosine=self.epochs - self.warmup)
+        return TrainConfig(
+            batch_size=self.batch_size,
+            epochs=self.epochs,
+            max_train_steps=self.max_train_steps,
+            seed=self.seed,
+            optimizer=OptimizerConfig(schedule=schedule, weight_decay=self.weight_decay),
+            loss_average=self.loss_average,
+            checkpoint_every=self.checkpoint_every,
+            progress=self.progress,
+        )
+
+    @classmethod
+    def from_file(cls, path: str, **overrides: Any) -> DemoTrainConfig:
+        """A JSON or YAML file of these fields, then `overrides` (the command line) on top."""
+        with open(path) as f:
+            if path.endswith((".yaml", ".yml")):
+                import yaml
+
+                doc = yaml.safe_load(f) or {}
+            else:
+                doc = json.load(f)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(doc) - names
+        if unknown:
+            raise ValueError(f"{path}: unknown fields {sorted(unknown)}; the fields are {sorted(names)}")
+        merged = {**doc, **overrides}
+        if isinstance(merged.get("data"), str):
+            merged["data"] = (merged["data"],)
+        return cls(**{**merged, "data": tuple(merged.get("data", ()))})
+
+
+# Not compared on resume: they do not change what the finished run computes.
+_RUNTIME_FIELDS = ("out", "resume", "progress", "max_train_steps", "cache")
+
+
+@dataclasses.dataclass
+class DemoTrainResult:
+    fit: FitResult
+    train_episodes: int
+    val_episodes: int
+    excluded: int  # unsuccessful expert episodes left out
+
+
+def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(train, val) indices of n episodes, a seeded permutation cut at val_fraction (at least one train)."""
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = min(int(round(n * val_fraction)), n - 1)
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTrainResult:
+    """Encode every dataset (cached), split, standardize and fit; the run folder is cfg.out."""
+    from jaxnav.encoders import load_encoder
+
+    encoder = encoder or load_encoder(cfg.encoder, require_processor=True)
+    splits, data_meta, excluded = [], [], 0
+    for i, path in enumerate(cfg.data):
+        tokens = encode_dataset(read_dataset(path), encoder, cfg.cache, progress=cfg.progress)
+        ok = [j for j, e in enumerate(tokens.episodes) if e.success]
+        excluded += len(tokens.episodes) - len(ok)
+        if not ok:
+            raise ValueError(f"{path}: no episode the expert finished; nothing to train on")
+        train_idx, val_idx = split_episodes(len(ok), cfg.val_fraction, cfg.seed + i)
+        train_ids, val_ids = [ok[j] for j in train_idx], [ok[j] for j in val_idx]
+        splits.append((tokens, train_ids, val_ids))
+        data_meta.append(
+            {
+                "path": os.path.abspath(path),
+                "scene": tokens.dataset.scene,
+                "token_cache": tokens.cache_dir,
+                "seeds": sorted({e.seed for e in tokens.episodes}),
+                "train": train_ids,
+                "val": val_ids,
+                "excluded": len(tokens.episodes) - len(ok),
+            }
+        )
+    train_raw = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids)]
+    stats = TokenStats.of(train_raw) if cfg.standardize else None
+    train = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids, stats)]
+    val = [e for tokens, _, ids in splits for e in tokens.token_episodes(ids, stats)]
+    if cfg.progress:
+        print(f"train: {len(train)} episodes, validation: {len(val)}, left out (expert failed): {excluded}")
+    command = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RUNTIME_FIELDS}
+    run_meta = {
+        "command": json.loads(json.dumps(command)),
+        "encoder": cfg.encoder,
+        "encoder_fingerprint": encoder.fingerprint(),
+        "data": data_meta,
+        "token_stats": stats.to_dict() if stats is not None else None,
+    }
+    result = fit(cfg.policy_config(), cfg.train_config(), train, val, cfg.out, resume=cfg.resume, run_meta=run_meta)
+    from jaxnav.eval.pictures import plot_curves
+
+    plot_curves(result.history, os.path.join(cfg.out, "curves.png"))
+    return DemoTrainResult(result, len(train), len(val), excluded)

@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop, summarize_agent
+
+
+def _record(seed, success, length, template="goto"):
+    return {
+        "seed": seed,
+        "success": success,
+        "path_length": length,
+        "template": template,
+        "collisions": 0,
+        "decisions": 2,
+        "choices": [{"ms": 1.0}, {"ms": 3.0}],
+    }
+
+
+def test_summaries_follow_the_definitions():
+    expert = [_record(0, True, 4.0), _record(1, True, 2.0), _record(2, True, 5.0, "cone")]
+    policy = [_record(0, True, 8.0), _record(1, False, 1.0), _record(2, True, 5.0, "cone")]
+    s = summarize_agent(policy, expert)
+    assert s["success_rate"] == pytest.approx(2 / 3)
+    assert s["spl"] == pytest.approx((4.0 / 8.0 + 0.0 + 1.0) / 3)  # failures count 0
+    assert s["decision_ms"] == pytest.approx(2.0) and s["decisions"] == 2
+    assert s["by_template"] == {
+        "cone": {"episodes": 1, "success_rate": 1.0},
+        "goto": {"episodes": 2, "success_rate": 0.5},
+    }
+
+
+def test_random_and_expert_on_the_same_seeds_serial_and_parallel():
+    cfg = EvalConfig(scene="office-virtual", episodes=4, seed=500, agents=("random", "expert"), progress=False)
+    serial = evaluate_closed_loop(cfg)
+    assert serial["expert"]["success_rate"] == 1.0 and serial["expert"]["spl"] == 1.0
+    assert serial["random"]["success_rate"] < 1.0
+    assert set(serial) == {"scene", "episodes", "seed", "random", "expert", "records"}
+    parallel = evaluate_closed_loop(EvalConfig(**{**cfg.__dict__, "workers": 2}))
+
+    def strip(report):
+        return [
+            {k: v for k, v in r.items() if k != "choices"} | {"chosen": [c["index"] for c in r["choices"]]}
+            for a in ("random", "expert")
+            for r in report["records"][a]
+        ]
+
+    assert strip(parallel) == strip(serial)
+    assert [r["seed"] for r in serial["records"]["random"]] == [500, 501, 502, 503]
+
+
+def test_bad_configs_are_refused():
+    with pytest.raises(ValueError, match="agents"):
+        evaluate_closed_loop(EvalConfig(agents=("oracle",)))
+    with pytest.raises(ValueError, match="needs a run"):
+        evaluate_closed_loop(EvalConfig(scene="office-virtual", episodes=1, agents=("policy",), progress=False))
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate_closed_loop(EvalConfig(episodes=0))
+
+
+def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
+    """Collect (fixture), encode, train, evaluate on held-out seeds: far above the random policy."""
+    from jaxnav.data.episodes import collect
+    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+    data = str(tmp_path / "virtual")
+    collect("office-virtual", 16, data, seed=0, progress=False, workers=1)
+    cfg = DemoTrainConfig(
+        data=(data,),
+        encoder=tiny_encoder_folder,
+        out=str(tmp_path / "run"),
+        epochs=40,
+        layers=2,
+        d_model=64,
+        batch_size=8,
+        progress=False,
+    )
+    result = train_on_demonstrations(cfg)
+    assert result.train_episodes + result.val_episodes == 16
+    assert result.fit.history[-1]["train"]["step_accuracy"] > 0.9
+    report = evaluate_closed_loop(
+        EvalConfig(run=cfg.out, scene="office-virtual", episodes=8, seed=9000, progress=False)
+    )
+    assert report["policy"]["success_rate"] >= report["random"]["success_rate"] + 0.5, report
+    assert report["policy"]["decision_ms"] > 0
+    chosen = report["records"]["policy"][0]["choices"]
+    assert chosen[-1]["option"] == "EOS" or report["records"]["policy"][0]["truncated"]
+    assert all(abs(sum(c["probabilities"]) - 1) < 1e-3 for c in chosen)
+    assert np.isfinite(report["policy"]["spl"])

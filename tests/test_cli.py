@@ -1,0 +1,117 @@
+"""The command line as a user runs it: subprocesses in a temporary folder."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("transformers")
+
+
+def jaxnav(*args, cwd, check=True, **kw):
+    env = {**os.environ, "JAXNAV_CACHE": str(cwd / "cache")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxnav.cli", *args], cwd=cwd, env=env, capture_output=True, text=True, **kw
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"jaxnav {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+TRAIN = [
+    "train",
+    "--data",
+    "data",
+    "--encoder",
+    "random:vilt-tiny",
+    "--epochs",
+    "30",
+    "--warmup",
+    "2",
+    "--layers",
+    "1",
+    "--d-model",
+    "32",
+    "--batch-size",
+    "2",
+    "--checkpoint-every",
+    "5",
+]
+
+
+def _rows(run):
+    with open(run / "metrics.jsonl") as f:
+        return [json.loads(line) for line in f]
+
+
+def test_collect_encode_train_kill_resume_and_eval(tmp_path):
+    jaxnav("collect", "--scene", "office-virtual", "--episodes", "5", "--out", "data", cwd=tmp_path)
+    out = jaxnav("encode", "--data", "data", "--encoder", "random:vilt-tiny", cwd=tmp_path).stdout
+    assert "2 options" in out and os.listdir(tmp_path / "data" / "tokens")
+    jaxnav(*TRAIN, "--out", "straight", cwd=tmp_path)
+
+    env = {**os.environ, "JAXNAV_CACHE": str(tmp_path / "cache")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxnav.cli", *TRAIN, "--out", "killed"],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    last = tmp_path / "killed" / "last"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (last.is_dir() and any(n.isdigit() for n in os.listdir(last))):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL  # killed mid-run, not finished
+    steps = sorted(int(n) for n in os.listdir(last) if n.isdigit())
+    assert steps and steps[-1] < 60
+    jaxnav(*TRAIN, "--out", "killed", "--resume", cwd=tmp_path)
+    assert _rows(tmp_path / "killed") == _rows(tmp_path / "straight")
+    assert [r["epoch"] for r in _rows(tmp_path / "killed")] == list(range(30))
+
+    refused = jaxnav(*TRAIN, "--out", "killed", "--resume", "--layers", "2", cwd=tmp_path, check=False)
+    assert refused.returncode != 0 and "command.layers: 1 -> 2" in refused.stderr
+    again = jaxnav(*TRAIN, "--out", "killed", cwd=tmp_path, check=False)
+    assert again.returncode != 0 and "already holds a run" in again.stderr
+
+    ev = jaxnav(
+        "eval",
+        "--run",
+        "straight",
+        "--scene",
+        "office-virtual",
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        "eval.json",
+        "--pictures",
+        "pictures",
+        cwd=tmp_path,
+    )
+    assert "also seeded training episodes" in ev.stderr  # seeds 3, 4 were collected
+    report = json.load(open(tmp_path / "eval.json"))
+    assert {"scene", "episodes", "seed", "policy", "random", "expert"} <= set(report)
+    for agent in ("policy", "random", "expert"):
+        assert {"success_rate", "spl", "decision_ms", "by_template"} <= set(report[agent])
+        for t in report[agent]["by_template"].values():
+            assert set(t) == {"episodes", "success_rate"}
+    lines = open(tmp_path / "eval.episodes.jsonl").read().splitlines()
+    assert len(lines) == 6 and {"seed", "prompt", "choices", "expert_plan", "success"} <= set(json.loads(lines[0]))
+    assert any(p.endswith("_decisions.png") for p in os.listdir(tmp_path / "pictures"))
+    assert (tmp_path / "straight" / "curves.png").is_file()
+
+
+def test_encoder_init_and_bad_input_messages(tmp_path):
+    bad = jaxnav("encoder", "init", "--preset", "vilt-huge", "--out", "x", cwd=tmp_path, check=False)
+    assert bad.returncode != 0 and "unknown encoder preset 'vilt-huge'" in bad.stderr
+    missing = jaxnav(
+        "train", "--data", "nowhere", "--out", "run", "--encoder", "random:vilt-tiny", cwd=tmp_path, check=False
+    )
+    assert missing.returncode != 0 and "nowhere/manifest.json: missing" in missing.stderr
