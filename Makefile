@@ -8,15 +8,20 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-.PHONY: install install-dev demo test lint
+.PHONY: install install-hf install-dev demo test lint
 install: $(BIN)/python
 	$(BIN)/pip install -q -e .
+
+# The demo's random-init encoder uses HF's tokenizer and image processor (transformers, no weights).
+install-hf: $(BIN)/python
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[hf]'
 
 install-dev: $(BIN)/python
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[hf,dev]'
 
-demo: install
+demo: install-hf
 	$(BIN)/jaxnav demo
 
 test: install-dev

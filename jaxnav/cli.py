@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 
@@ -115,8 +116,8 @@ def _eval(args: argparse.Namespace) -> int:
     if args.out:
         save_report(report, args.out)
         print(f"report in {args.out}")
-    if args.pictures and "policy" in cfg.agents:
-        folder = args.pictures
+    if not args.no_pictures and "policy" in cfg.agents:
+        folder = args.pictures or os.path.join(args.run, "pictures", args.scene)
         paths = draw_episodes(cfg, report, folder)
         print(f"{len(paths)} pictures in {folder}")
     return 0
@@ -211,10 +212,13 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--seed", type=int, default=10_000)
     ev.add_argument("--workers", type=int, default=1)
     ev.add_argument("--agents", default="policy,random,expert")
-    ev.add_argument("--which", choices=["best", "last"], default="best")
+    ev.add_argument("--which", choices=["best", "last"], default="last", help="checkpoint (default: last)")
     ev.add_argument("--encoder", help="the run's encoder from another place (same weights)")
     ev.add_argument("--out", help="write the report (JSON) here, and one line per episode beside it")
-    ev.add_argument("--pictures", help="a folder for the decision and trajectory pictures")
+    ev.add_argument(
+        "--pictures", help="folder for the decision and trajectory pictures (default <run>/pictures/<scene>)"
+    )
+    ev.add_argument("--no-pictures", action="store_true", help="skip the pictures (they replay one episode a template)")
     ev.set_defaults(func=_eval)
 
     args = parser.parse_args(argv)

@@ -34,6 +34,14 @@ from jaxnav.encoders.vilt import ViltConfig, ViltModel
 
 TEXT_KEYS = ("input_ids", "attention_mask", "token_type_ids")
 TEXT_BUCKETS = (16, 32, 64, 128, 256, 512)
+PROCESSOR_FILES = (
+    "tokenizer.json",
+    "vocab.txt",
+    "tokenizer_config.json",
+    "preprocessor_config.json",
+    "processor_config.json",
+    "special_tokens_map.json",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,8 +134,14 @@ class Encoder:
         )
 
     def fingerprint(self) -> str:
-        """sha256 of what decides the tokens: kind, config, embedding choice, dtype and every weight."""
+        """sha256 of what decides the tokens: kind, config, embedding choice, dtype, the processor's
+        files (tokenizer vocabulary, image settings) and every weight."""
         h = hashlib.sha256(repr((self.kind, self.config, self.embedding, jnp.dtype(self.module.dtype).name)).encode())
+        for name in PROCESSOR_FILES:
+            path = os.path.join(self.folder or "", name)
+            if self.folder and os.path.isfile(path):
+                with open(path, "rb") as f:
+                    h.update(name.encode() + f.read())
         for path, value in sorted(traverse_util.flatten_dict(self.params).items()):
             h.update("/".join(path).encode())
             h.update(np.ascontiguousarray(np.asarray(value)).tobytes())

@@ -116,8 +116,8 @@ def informative_params(params: Any, key: jax.Array) -> Any:
             out[path] = jnp.zeros(shape)
         elif leaf == "scale":
             out[path] = jnp.ones(shape)
-        elif len(shape) == 0:  # FLAVA's logit_scale keeps HF's value
-            out[path] = jnp.asarray(value)
+        elif leaf == "logit_scale":  # FLAVA's contrastive temperature: HF's (and CLIP's) log(1 / 0.07)
+            out[path] = jnp.full(shape, math.log(1 / 0.07))
         else:
             out[path] = jax.random.normal(k, shape)
     return traverse_util.unflatten_dict(out)
@@ -159,7 +159,7 @@ def write_random_encoder(preset: str, folder: str, seed: int = 0, texts: list[st
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(tmp)
     hf_config.save_pretrained(tmp)
-    state = {k: np.ascontiguousarray(v, np.float32) for k, v in hf_state_dict_from_params(params).items()}
+    state = {k: np.array(v, np.float32, order="C") for k, v in hf_state_dict_from_params(params).items()}
     save_file(state, os.path.join(tmp, "model.safetensors"), metadata={"format": "pt"})
     _processor(kind, config, tokenizer).save_pretrained(tmp)
     shutil.rmtree(folder, ignore_errors=True)

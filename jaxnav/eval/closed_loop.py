@@ -36,7 +36,10 @@ class EvalConfig:
     seed: int = 10_000  # episode i has seed seed + i; keep clear of the collection seeds
     workers: int = 1
     agents: tuple[str, ...] = AGENTS
-    which: str = "best"  # the run's "best" (lowest validation loss) or "last" checkpoint
+    # The run's final weights ("last") or those of the lowest validation loss ("best"). "last" is the
+    # default: once the policy is confident its validation loss grows on its few mistakes while its
+    # accuracy holds, so "best" is often an early epoch (office-virtual: 100% success last, 85% best).
+    which: str = "last"
     encoder: str | None = None  # load the run's encoder from here instead (its fingerprint must match)
     progress: bool = True
 

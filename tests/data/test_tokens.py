@@ -2,6 +2,7 @@ import json
 import os
 import shutil
 
+import jax
 import numpy as np
 import pytest
 
@@ -57,7 +58,7 @@ def test_another_encoder_gets_its_own_cache(virtual_dataset_folder, encoder, tmp
     dataset = read_dataset(virtual_dataset_folder)
     a = encode_dataset(dataset, encoder, str(tmp_path), batch_size=8, progress=False)
     other = load_encoder(encoder.folder, require_processor=True)
-    other.params = {**other.params, "pooler": {k: v * 2 for k, v in other.params["pooler"].items()}}
+    other.params = jax.tree.map(lambda v: v * 1.5, other.params)  # fine-tuned weights, the same config
     b = encode_dataset(dataset, other, str(tmp_path), batch_size=8, progress=False)
     assert a.cache_dir != b.cache_dir and sorted(os.listdir(tmp_path)) == sorted(
         os.path.basename(d) for d in (a.cache_dir, b.cache_dir)

@@ -63,7 +63,7 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
     data = str(tmp_path / "virtual")
-    collect("office-virtual", 16, data, seed=0, progress=False, workers=1)
+    collect("office-virtual", 40, data, seed=0, progress=False, workers=1)
     cfg = DemoTrainConfig(
         data=(data,),
         encoder=tiny_encoder_folder,
@@ -75,7 +75,7 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
         progress=False,
     )
     result = train_on_demonstrations(cfg)
-    assert result.train_episodes + result.val_episodes == 16
+    assert result.train_episodes + result.val_episodes == 40
     assert result.fit.history[-1]["train"]["step_accuracy"] > 0.9
     report = evaluate_closed_loop(
         EvalConfig(run=cfg.out, scene="office-virtual", episodes=8, seed=9000, progress=False)

@@ -1,4 +1,9 @@
-from jaxnav.train.synthetic import SyntheticTask, run_synthetic
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "experiments"))
+
+from synthetic_task import SyntheticTask, run_synthetic  # noqa: E402
 
 
 def test_attention_policy_learns_the_synthetic_task_and_transfers_to_unseen_vocabularies(tmp_path):
