@@ -26,7 +26,7 @@ class DemoConfig:
     encoder: str = "random:vilt-small"
     workers: int = 2
     quick: bool = False
-    train_episodes: tuple[tuple[str, int], ...] = (("office-virtual", 100), ("office-real", 150))
+    train_episodes: tuple[tuple[str, int], ...] = (("office-virtual", 100), ("office-real", 600))
     eval_episodes: tuple[tuple[str, int], ...] = (("office-virtual", 20), ("office-real", 40))
     eval_seed: int = 10_000  # collection uses seeds 0..N-1: these are held out
     epochs: int = 120

@@ -1,8 +1,10 @@
 """A 2D LIDAR: sphere tracing on a distance transform, with an exact grid traversal at the end.
 
-Far from obstacles a beam jumps by the distance to the nearest occupied cell (minus half a cell's
-diagonal, so it never jumps into one); close to them it steps cell boundary by cell boundary, so the
-range it returns is where the beam enters the first occupied cell. Occupied cells reflect; free and
+Far from obstacles a beam jumps by the distance to the nearest occupied cell (minus a cell's diagonal:
+half for where the beam is inside its cell, half for the extent of the occupied one, so it never jumps
+into one); close to them it steps cell boundary by cell boundary, so the range it returns is where the
+beam enters the first occupied cell. A beam through a cell corner enters both side cells there, so it
+cannot slip between two occupied cells that touch only at that corner. Occupied cells reflect; free and
 unknown cells do not. The per-beam loop is compiled with numba (`_cast.py_func` is the same code
 uncompiled).
 """
@@ -29,9 +31,10 @@ class Raycaster:
         self.clearance = (
             ndimage.distance_transform_edt(free) * self.resolution if self.occupied.any() else np.full(free.shape, 1e9)
         )
-        # Distance to the nearest occupied cell's boundary is at least centre distance - half a diagonal;
-        # kept in cells, the unit the kernel steps in, so no scan rescales the whole grid.
-        self.safe_cells = np.maximum(self.clearance / self.resolution - math.sqrt(2) / 2, 0.0)
+        # From any point of a cell, the nearest occupied cell's boundary is at least the centre distance
+        # minus a whole diagonal (half for the point, half for the other cell); kept in cells, the unit
+        # the kernel steps in, so no scan rescales the whole grid.
+        self.safe_cells = np.maximum(self.clearance / self.resolution - math.sqrt(2), 0.0)
 
     @classmethod
     def from_grid(cls, grid: OccupancyGrid) -> Raycaster:
@@ -72,6 +75,12 @@ def _cast(occupied, safe, px, py, ux, uy, limit):
                 continue
             bx = ((col + 1 - x) / ux[i] if ux[i] > 0 else (col - x) / ux[i]) if abs(ux[i]) > 1e-12 else np.inf
             by = ((row + 1 - y) / uy[i] if uy[i] > 0 else (row - y) / uy[i]) if abs(uy[i]) > 1e-12 else np.inf
+            if abs(bx - by) < 2e-7:  # through a corner (within the step's nudge): the side cells count
+                c2, r2 = col + (1 if ux[i] > 0 else -1), row + (1 if uy[i] > 0 else -1)
+                side = (0 <= c2 < w and occupied[row, c2]) or (0 <= r2 < h and occupied[r2, col])
+                if side and t + min(bx, by) <= limit:
+                    out[i] = t + min(bx, by)
+                    break
             t += min(bx, by) + 1e-7
     return out
 

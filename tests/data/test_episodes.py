@@ -42,6 +42,11 @@ def test_corrupted_files_name_file_and_field(dataset, tmp_path):
     expect({**doc, "actions": [2, *doc["actions"]][: len(doc["actions"])]}, "EOS")
     expect({k: v for k, v in doc.items() if k != "prompt"}, "missing field 'prompt'")
     expect({**doc, "states": doc["states"][:-1]}, "states and")
+    # Exactly at the boundaries: one pose short or long, one past EOS, one below the first option.
+    expect({**doc, "poses": doc["poses"][:-1]}, "poses for")
+    expect({**doc, "poses": [*doc["poses"], doc["poses"][-1]]}, "poses for")
+    expect({**doc, "actions": [*doc["actions"][:-1], 3]}, "field 'actions' must be option ids in 0..2")
+    expect({**doc, "actions": [-1, *doc["actions"][1:]]}, "field 'actions' must be option ids in 0..2")
     open(path, "w").write("{not json")
     with pytest.raises(DatasetError, match="not valid JSON"):
         read_dataset(root)

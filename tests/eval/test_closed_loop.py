@@ -63,23 +63,15 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
     data = str(tmp_path / "virtual")
-    collect("office-virtual", 40, data, seed=0, progress=False, workers=1)
+    collect("office-virtual", 80, data, seed=0, progress=False)
     cfg = DemoTrainConfig(
-        data=(data,),
-        encoder=tiny_encoder_folder,
-        out=str(tmp_path / "run"),
-        epochs=40,
-        layers=2,
-        d_model=64,
-        batch_size=8,
-        progress=False,
+        data=(data,), encoder=tiny_encoder_folder, out=str(tmp_path / "run"), epochs=40, progress=False
     )
     result = train_on_demonstrations(cfg)
-    assert result.train_episodes + result.val_episodes == 40
+    assert result.train_episodes + result.val_episodes == 80
     assert result.fit.history[-1]["train"]["step_accuracy"] > 0.9
-    report = evaluate_closed_loop(
-        EvalConfig(run=cfg.out, scene="office-virtual", episodes=8, seed=9000, progress=False)
-    )
+    held_out = EvalConfig(run=cfg.out, scene="office-virtual", episodes=8, seed=9000, progress=False)
+    report = evaluate_closed_loop(held_out)
     assert report["policy"]["success_rate"] >= report["random"]["success_rate"] + 0.5, report
     assert report["policy"]["decision_ms"] > 0
     chosen = report["records"]["policy"][0]["choices"]

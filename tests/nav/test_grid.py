@@ -122,3 +122,15 @@ def test_bad_files_name_the_problem(tmp_path):
         OccupancyGrid.from_yaml(path)
     with pytest.raises(ValueError, match="resolution"):
         OccupancyGrid(np.zeros((2, 2)), 0.0)
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale"])
+def test_thresholds_are_strict_at_exact_ties(tmp_path, mode):
+    # 51 -> occ = 204/255 = 0.8 exactly, 204 -> occ = 0.2 exactly: ties with the yaml's thresholds.
+    pixels = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    grid = OccupancyGrid.from_yaml(write_map(tmp_path, pixels, mode=mode, occupied_thresh=0.8, free_thresh=0.2))
+    expected = np.array([[ros_value(float(p), 0, 0.8, 0.2, mode) for p in row] for row in pixels])
+    np.testing.assert_array_equal(grid.data, np.flipud(expected))
+    data = np.flipud(grid.data).ravel()
+    assert data[50] == 100 and data[51] != 100  # occ 0.804 is occupied, the tie 0.8 is not
+    assert data[205] == 0 and data[204] != 0  # occ 0.196 is free, the tie 0.2 is not

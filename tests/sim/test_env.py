@@ -64,3 +64,21 @@ def test_bad_actions_and_order_of_calls():
         env.step(5)
     obs, reward, terminated, truncated, info = env.step(env.unwrapped.eos)
     assert terminated and reward == 0.0 and info["success"] is False
+
+
+def test_expert_success_is_exactly_the_plan_then_eos():
+    from jaxnav.sim import Expert, load_scene, scene_tasks
+    from jaxnav.sim.world import HiddenState
+
+    scene = load_scene("office-real")
+    task = next(t for t in scene_tasks(scene) if t.template == "sequence")
+    expert = Expert(scene, task, HiddenState(door_open=True, cone_present=False))
+    plan, eos = expert.plan, expert.eos
+    assert len(plan) == 2 and expert.success([*plan, eos])
+    other = next(i for i in range(eos) if i not in plan)
+    assert not expert.success([*plan, other, eos])  # an extra waypoint after the plan
+    assert not expert.success([*plan, plan[-1], eos])  # the last one again
+    assert not expert.success([plan[0], eos])  # stopped early
+    assert not expert.success(plan[::-1] + [eos])  # the wrong order
+    assert not expert.success(plan)  # no EOS
+    assert expert.action([*plan]) == eos and expert.action([*plan, other]) == eos

@@ -66,3 +66,64 @@ def test_uncompiled_kernel_agrees():
     px, py = np.full(90, 40.0), np.full(90, 20.0)
     args = (occ, rc.safe_cells, px, py, np.cos(a), np.sin(a), 120.0)
     np.testing.assert_allclose(_cast(*args), _cast.py_func(*args))
+
+
+def exact_traversal(occupied, px, py, ux, uy, limit):
+    """Amanatides-Woo grid traversal in grid units: the exact distance at which the ray enters its first
+    occupied cell. Where it passes exactly through a corner it enters both side cells there, so it
+    cannot slip between two occupied cells that touch only at that corner."""
+    h, w = occupied.shape
+    col, row = math.floor(px), math.floor(py)
+    step_c, step_r = (1 if ux > 0 else -1), (1 if uy > 0 else -1)
+    t_c = ((col + (ux > 0)) - px) / ux if ux != 0 else math.inf
+    t_r = ((row + (uy > 0)) - py) / uy if uy != 0 else math.inf
+    dt_c, dt_r = (abs(1 / ux) if ux else math.inf), (abs(1 / uy) if uy else math.inf)
+    t = 0.0
+    while t <= limit:
+        if not (0 <= row < h and 0 <= col < w):
+            return math.inf
+        if occupied[row, col]:
+            return t
+        if abs(t_c - t_r) < 1e-12:  # through a corner: the two side cells are entered too
+            t = t_c
+            for r, c in ((row, col + step_c), (row + step_r, col)):
+                if 0 <= r < h and 0 <= c < w and occupied[r, c]:
+                    return t if t <= limit else math.inf
+            col, row, t_c, t_r = col + step_c, row + step_r, t_c + dt_c, t_r + dt_r
+        elif t_c < t_r:
+            t, col, t_c = t_c, col + step_c, t_c + dt_c
+        else:
+            t, row, t_r = t_r, row + step_r, t_r + dt_r
+    return math.inf
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_ranges_are_exact_against_a_grid_traversal(seed):
+    """Within a thousandth of a cell of the exact entry point, not one cell: overshoot would show."""
+    grid = office_map(seed)
+    rng = np.random.default_rng(seed)
+    free = np.argwhere(grid.data == 0)
+    for cell in free[rng.choice(len(free), 8, replace=False)]:
+        pose = (*grid.cell_to_world(cell) + rng.uniform(-0.02, 0.02, 2), rng.uniform(-math.pi, math.pi))
+        ours = lidar_scan(grid, pose, 360, 6.0) / grid.resolution
+        px, py = (np.asarray(pose[:2]) - np.asarray(grid.origin[:2])) / grid.resolution
+        ref = np.array(
+            [
+                exact_traversal(grid.occupied, px, py, math.cos(a), math.sin(a), 6.0 / grid.resolution)
+                for a in beam_angles(pose[2], 360)
+            ]
+        )
+        np.testing.assert_array_equal(np.isfinite(ours), np.isfinite(ref))
+        finite = np.isfinite(ref)
+        np.testing.assert_allclose(ours[finite], ref[finite], atol=1e-3, rtol=0)
+
+
+def test_a_beam_through_a_corner_does_not_leak_between_diagonal_cells():
+    data = np.zeros((20, 20), np.int8)
+    for i in range(20):
+        data[i, 19 - i] = 100  # a diagonal wall of cells touching only at their corners
+    grid = OccupancyGrid(data, 1.0)
+    # From cell (2, 2)'s centre at 45 degrees the beam runs exactly through the wall's cell corners.
+    r = lidar_scan(grid, (2.5, 2.5, math.pi / 4), n_beams=4, max_range=30.0)[2]
+    ref = exact_traversal(grid.occupied, 2.5, 2.5, math.cos(math.pi / 4), math.sin(math.pi / 4), 30.0)
+    assert np.isfinite(r) and r == pytest.approx(ref, abs=1e-6)

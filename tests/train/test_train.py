@@ -195,3 +195,18 @@ def test_checkpoints_take_the_step_from_the_host(tmp_path):
     assert ckpt.save(no_device_step, {}, 5) and ckpt.save(no_device_step, {}, 7, force=True)
     ckpt.close()
     assert sorted(os.listdir(tmp_path / "last")) == ["5", "7"]
+
+
+def test_episode_accuracy_counts_only_real_episodes_and_their_valid_steps():
+    eps = episodes(3, 5)
+    batch = pad_batch(eps, (8,), (8,), batch_size=5)  # two empty rows
+    labels, step_mask = batch["labels"], batch["step_mask"]
+    logits = np.full((5, 8, 9), -5.0, np.float32)
+    np.put_along_axis(logits, labels[..., None], 5.0, axis=-1)  # every step right...
+    last = int(step_mask[1].sum()) - 1
+    logits[1, last] = -logits[1, last]  # ...but episode 1's last valid step
+    logits[0, int(step_mask[0].sum()) :] = -logits[0, int(step_mask[0].sum()) :]  # wrong only on padding
+    _, m = loss_and_metrics(logits, batch)
+    assert int(m["episodes"]) == 3  # the empty rows are not episodes
+    assert int(m["episodes_correct"]) == 2  # 0 (padding ignored) and 2; not 1
+    assert int(m["steps"]) == int(step_mask.sum()) and int(m["correct"]) == int(step_mask.sum()) - 1
