@@ -55,6 +55,7 @@ TRAIN_FLAGS = {
     "weight_decay": float,
     "loss_average": str,
     "val_fraction": float,
+    "max_episodes": int,
     "seed": int,
     "checkpoint_every": int,
     "max_train_steps": int,

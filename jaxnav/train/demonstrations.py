@@ -47,6 +47,7 @@ class DemoTrainConfig:
     loss_average: str = "episode"
     standardize: bool = True
     val_fraction: float = 0.2
+    max_episodes: int | None = None  # use only the first N episodes of each dataset (data-scaling studies)
     seed: int = 0
     checkpoint_every: int = 200
     resume: bool = False
@@ -58,6 +59,8 @@ class DemoTrainConfig:
             raise ValueError("DemoTrainConfig.data names no dataset")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.max_episodes is not None and self.max_episodes < 1:
+            raise ValueError(f"max_episodes must be positive, got {self.max_episodes}")
         if self.epochs <= self.warmup:
             raise ValueError(f"epochs ({self.epochs}) must exceed the warmup ({self.warmup})")
 
@@ -131,8 +134,9 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
     splits, data_meta, excluded = [], [], 0
     for i, path in enumerate(cfg.data):
         tokens = encode_dataset(read_dataset(path), encoder, cfg.cache, progress=cfg.progress)
-        ok = [j for j, e in enumerate(tokens.episodes) if e.success]
-        excluded += len(tokens.episodes) - len(ok)
+        usable = tokens.episodes[: cfg.max_episodes]
+        ok = [j for j, e in enumerate(usable) if e.success]
+        excluded += len(usable) - len(ok)
         if not ok:
             raise ValueError(f"{path}: no episode the expert finished; nothing to train on")
         train_idx, val_idx = split_episodes(len(ok), cfg.val_fraction, cfg.seed + i)
@@ -146,7 +150,7 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
                 "seeds": sorted({e.seed for e in tokens.episodes}),
                 "train": train_ids,
                 "val": val_ids,
-                "excluded": len(tokens.episodes) - len(ok),
+                "excluded": len(usable) - len(ok),
             }
         )
     train_raw = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids)]

@@ -1,0 +1,87 @@
+"""Closed-loop success against the number of demonstration episodes (frozen random-init encoder).
+
+python experiments/data_scaling.py            # office-real, 75/150/300/600 episodes: ~15 min on 2 cores
+python experiments/data_scaling.py --quick    # a smoke-test size (a minute)
+
+Writes experiments/results/data_scaling.{md,json}. Every size trains on the first N episodes of one
+collection (seeds 0..N-1; 80/20 split), with the demo's policy settings, and is evaluated on the same
+held-out seeds (10000...) against the expert. The encoder is random-init (no weights can be
+downloaded here), so the token carries the prompt only as well as a random ViLT mixes it in.
+"""
+
+import argparse
+import json
+import os
+import platform
+import shutil
+
+from common import RESULTS, save_table
+
+from jaxnav.atomic import write_json
+from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--scene", default="office-real")
+    parser.add_argument("--encoder", default="random:vilt-small")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "data_scaling"))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    sizes, epochs, episodes = ((10, 20), 10, 4) if args.quick else ((75, 150, 300, 600), 120, 40)
+    encoder = "random:vilt-tiny" if args.quick else args.encoder
+    data = os.path.join(args.out, "data", args.scene)
+    collect(args.scene, max(sizes), data, seed=0, workers=args.workers)
+    rows = []
+    for n in sizes:
+        run = os.path.join(args.out, f"run-{n}")
+        shutil.rmtree(run, ignore_errors=True)
+        cfg = DemoTrainConfig(data=(data,), encoder=encoder, out=run, epochs=epochs, max_episodes=n, progress=False)
+        trained = train_on_demonstrations(cfg)
+        ev = EvalConfig(run=run, scene=args.scene, episodes=episodes, seed=10_000, workers=args.workers, progress=False)
+        report = evaluate_closed_loop(ev)
+        by = report["policy"]["by_template"]
+        unconditional = [t for t in ("goto", "sequence") if t in by]
+        n_unc = sum(by[t]["episodes"] for t in unconditional)
+        rows.append(
+            {
+                "episodes": n,
+                "train_episodes": trained.train_episodes,
+                "val_step_accuracy": trained.fit.history[-1].get("val", {}).get("step_accuracy"),
+                "success_rate": report["policy"]["success_rate"],
+                "unconditional_success": sum(by[t]["success_rate"] * by[t]["episodes"] for t in unconditional) / n_unc,
+                "by_template": by,
+            }
+        )
+        print(rows[-1], flush=True)
+    setting = {
+        "scene": args.scene,
+        "encoder": encoder,
+        "epochs": epochs,
+        "eval_episodes": episodes,
+        "eval_seed": 10_000,
+        "device": f"CPU {platform.machine()}, {os.cpu_count()} cores",
+    }
+    templates = sorted({t for r in rows for t in r["by_template"]})
+    lines = [
+        f"Setting: {json.dumps(setting)}",
+        "",
+        "| episodes | val step acc | success | unconditional (goto + sequence) | " + " | ".join(templates) + " |",
+        "|---|---|---|---|" + "---|" * len(templates),
+    ]
+    for r in rows:
+        cells = [f"{r['by_template'][t]['success_rate']:.2f}" if t in r["by_template"] else "-" for t in templates]
+        lines.append(
+            f"| {r['episodes']} | {r['val_step_accuracy']:.3f} | {r['success_rate']:.2f} | "
+            f"{r['unconditional_success']:.2f} | " + " | ".join(cells) + " |"
+        )
+    name = "data_scaling_quick" if args.quick else "data_scaling"
+    save_table(name, lines)
+    write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
