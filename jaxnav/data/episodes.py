@@ -88,6 +88,17 @@ def _field(doc: dict, key: str, kind, path: str):
     return value
 
 
+def _poses(value: list, key: str, path: str) -> np.ndarray:
+    """[T, 3] finite float poses (x, y, yaw) from a JSON list of lists, or a DatasetError naming the field."""
+
+    def is_pose(p: Any) -> bool:
+        return isinstance(p, list) and len(p) == 3 and all(type(v) in (int, float) and np.isfinite(v) for v in p)
+
+    if not all(is_pose(p) for p in value):
+        raise DatasetError(f"{path}: field {key!r} must be finite [x, y, yaw] poses, got {value}")
+    return np.asarray(value, np.float64).reshape(len(value), 3)
+
+
 def _save_png(path: str, image: np.ndarray) -> None:
     Image.fromarray(image).save(path, format="PNG")
 
@@ -224,17 +235,12 @@ def read_dataset(root: str) -> Dataset:
     options = []
     for i, d in enumerate(docs):
         where = f"{vocab_path}[{i}]"
-        pose = _field(d, "pose", list, where)
+        pose = _poses([_field(d, "pose", list, where)], "pose", where)[0]
         image = os.path.join(root, "vocabulary", _field(d, "image", str, where))
-        if len(pose) != 3 or not os.path.isfile(image):
-            raise DatasetError(f"{where}: needs a pose [x, y, yaw] and an existing image, got {pose}, {image}")
+        if not os.path.isfile(image):
+            raise DatasetError(f"{where}: field 'image' names a missing file {image}")
         options.append(
-            OptionRecord(
-                _field(d, "name", str, where),
-                _field(d, "description", str, where),
-                tuple(float(v) for v in pose),
-                image,
-            )
+            OptionRecord(_field(d, "name", str, where), _field(d, "description", str, where), tuple(pose), image)
         )
     eos = len(options)
     episodes = []
@@ -245,12 +251,14 @@ def read_dataset(root: str) -> Dataset:
         actions = _field(doc, "actions", list, path)
         states = _field(doc, "states", list, path)
         poses = _field(doc, "poses", list, path)
-        if not actions or any(not isinstance(a, int) or not 0 <= a <= eos for a in actions):
+        if not actions or any(type(a) is not int or not 0 <= a <= eos for a in actions):
             raise DatasetError(f"{path}: field 'actions' must be option ids in 0..{eos} (EOS = {eos}), got {actions}")
         if eos in actions[:-1]:
             raise DatasetError(f"{path}: field 'actions' has EOS ({eos}) before the last step: {actions}")
         if len(states) != len(actions) or len(poses) != len(actions):
             raise DatasetError(f"{path}: {len(states)} states and {len(poses)} poses for {len(actions)} actions")
+        if any(not isinstance(s, str) for s in states):
+            raise DatasetError(f"{path}: field 'states' must be file names, got {states}")
         paths = tuple(os.path.join(folder, s) for s in states)
         missing = [p for p in paths if not os.path.isfile(p)]
         if missing:
@@ -262,7 +270,7 @@ def read_dataset(root: str) -> Dataset:
                 _field(doc, "prompt", str, path),
                 _field(doc, "template", str, path),
                 tuple(actions),
-                np.asarray(poses, np.float64),
+                _poses(poses, "poses", path),
                 paths,
                 _field(doc, "hidden", dict, path),
                 _field(doc, "success", bool, path),

@@ -182,10 +182,15 @@ def check_resumable(config_path: str, meta: dict[str, Any]) -> None:
     new = _flatten(json.loads(json.dumps(meta)))
     differ = sorted(k for k in set(stored) | set(new) if stored.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
     if differ:
-        shown = ", ".join(f"{k}: {stored.get(k)!r} -> {new.get(k)!r}" for k in differ[:8])
+        shown = ", ".join(f"{k}: {_short(stored.get(k))} -> {_short(new.get(k))}" for k in differ[:8])
         raise ValueError(
             f"cannot resume {os.path.dirname(config_path)}: the command differs from the stored run in {shown}"
         )
+
+
+def _short(value: Any, width: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:

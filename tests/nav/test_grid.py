@@ -3,6 +3,8 @@ import math
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from jaxnav.nav import MapFileError, OccupancyGrid
@@ -134,3 +136,21 @@ def test_thresholds_are_strict_at_exact_ties(tmp_path, mode):
     data = np.flipud(grid.data).ravel()
     assert data[50] == 100 and data[51] != 100  # occ 0.804 is occupied, the tie 0.8 is not
     assert data[205] == 0 and data[204] != 0  # occ 0.196 is free, the tie 0.2 is not
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    h=st.integers(1, 12),
+    w=st.integers(1, 12),
+    resolution=st.floats(0.01, 1.0),
+    origin=st.tuples(st.floats(-50, 50), st.floats(-50, 50)),
+    seed=st.integers(0, 2**31),
+)
+def test_a_trinary_map_round_trips_through_map_saver_files(tmp_path_factory, h, w, resolution, origin, seed):
+    data = np.random.default_rng(seed).choice(np.array([-1, 0, 100], np.int8), size=(h, w))
+    grid = OccupancyGrid(data, resolution, (*origin, 0.0))
+    folder = tmp_path_factory.mktemp("map")
+    grid.to_yaml(str(folder / "map.yaml"))
+    again = OccupancyGrid.from_yaml(str(folder / "map.yaml"))
+    np.testing.assert_array_equal(again.data, grid.data)
+    assert again.resolution == resolution and again.origin[:2] == pytest.approx(origin)
