@@ -1,54 +1,39 @@
-"""The expert and a random policy in closed loop on both built-in scenes.
+"""The expert and a random policy in closed loop on both built-in scenes (the closed-loop evaluator's
+"expert" and "random" agents, seeds 0..N-1).
 
 python experiments/expert_success.py [episodes]   # writes experiments/results/expert_success.json
 """
 
-import json
 import os
 import sys
 from collections import Counter
 
-import numpy as np
 from common import RESULTS
 
-from jaxnav.sim import make_env
-
-
-def rollout(env, seed, policy):
-    obs, info = env.reset(seed=seed)
-    rng = np.random.default_rng(seed + 10_000)
-    while True:
-        obs, _, terminated, truncated, info = env.step(policy(info, rng))
-        if terminated or truncated:
-            return info
+from jaxnav.atomic import write_json
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
 
 
 def main(episodes: int = 50) -> None:
     summary = {}
     for scene in ("office-virtual", "office-real"):
-        env = make_env(scene)
-        expert, branches, collisions = 0, Counter(), 0
-        for seed in range(episodes):
-            info = rollout(env, seed, lambda info, rng: info["expert_action"])
-            expert += info["success"]
-            collisions += sum(r.collisions for r in env.nav_results)
-            if env.task.template in ("cone", "door"):
-                branches[f"{env.task.template}: {info['plan'][-1]}"] += 1
-        random = sum(
-            rollout(env, seed, lambda info, rng, n=env.action_space.n: int(rng.integers(n)))["success"]
-            for seed in range(episodes)
+        config = EvalConfig(scene=scene, episodes=episodes, seed=0, agents=("random", "expert"), progress=False)
+        report = evaluate_closed_loop(config)
+        branches = Counter(
+            f"{r['template']}: {r['expert_plan'][-1]}"
+            for r in report["records"]["expert"]
+            if r["template"] in ("cone", "door")
         )
         summary[scene] = {
             "episodes": episodes,
-            "expert_success": expert / episodes,
-            "random_success": random / episodes,
-            "expert_collisions": collisions,
+            "expert_success": report["expert"]["success_rate"],
+            "random_success": report["random"]["success_rate"],
+            "expert_collisions": report["expert"]["collisions"],
             "conditional_branches": dict(branches),
         }
         print(scene, summary[scene])
     os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "expert_success.json"), "w") as f:
-        json.dump(summary, f, indent=2)
+    write_json(os.path.join(RESULTS, "expert_success.json"), summary)
 
 
 if __name__ == "__main__":
