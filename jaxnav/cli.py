@@ -90,6 +90,7 @@ def _eval(args: argparse.Namespace) -> int:
         EvalConfig,
         draw_episodes,
         evaluate_closed_loop,
+        format_report,
         save_report,
         training_seed_overlap,
     )
@@ -122,26 +123,6 @@ def _eval(args: argparse.Namespace) -> int:
         paths = draw_episodes(cfg, report, folder)
         print(f"{len(paths)} pictures in {folder}")
     return 0
-
-
-def format_report(report: dict) -> str:
-    """A plain table: agents x (success, SPL, decisions, ms), then success by task template."""
-    agents = [a for a in ("policy", "random", "expert") if a in report]
-    rows = [f"{report['scene']}: {report['episodes']} episodes from seed {report['seed']}"]
-    rows.append(f"{'agent':8} {'success':>8} {'SPL':>6} {'collisions':>10} {'decisions':>9} {'ms/decision':>11}")
-    for a in agents:
-        r = report[a]
-        rows.append(
-            f"{a:8} {r['success_rate']:8.2f} {r['spl']:6.2f} {r['collisions']:10d} {r['decisions']:9.1f} "
-            f"{r['decision_ms']:11.1f}"
-        )
-    templates = sorted({t for a in agents for t in report[a]["by_template"]})
-    rows.append("success by template: " + "  ".join(f"{t}" for t in templates))
-    for a in agents:
-        by = report[a]["by_template"]
-        cells = [f"{by[t]['success_rate']:.2f} ({by[t]['episodes']})" if t in by else "-" for t in templates]
-        rows.append(f"  {a:8} " + "  ".join(cells))
-    return "\n".join(rows)
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -47,9 +47,8 @@ class DemoConfig:
 
 def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
     """Runs the whole loop; prints the tables and returns the per-scene reports."""
-    from jaxnav.cli import format_report
     from jaxnav.data.episodes import collect
-    from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, save_report
+    from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
     from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
     cfg = cfg.sized()
@@ -84,17 +83,18 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
         draw_episodes(ev, report, os.path.join(cfg.out, "pictures", scene))
         timings["evaluate_s"] += time.perf_counter() - start
         last = trained.fit.history[-1]
+        train_acc, val_acc = last["train"]["step_accuracy"], last.get("val", {}).get("step_accuracy")
         reports[scene] = {k: v for k, v in report.items() if k != "records"}
         reports[scene]["training"] = {
             "episodes": trained.train_episodes,
             "validation_episodes": trained.val_episodes,
-            "train_step_accuracy": last["train"]["step_accuracy"],
-            "val_step_accuracy": last.get("val", {}).get("step_accuracy"),
+            "train_step_accuracy": train_acc,
+            "val_step_accuracy": val_acc,
         }
         tables.append(
             f"{scene}: policy trained on {trained.train_episodes} episodes ({trained.val_episodes} validation), "
-            f"{cfg.epochs} epochs, step accuracy {last['train']['step_accuracy']:.3f} train, "
-            f"{last.get('val', {}).get('step_accuracy', float('nan')):.3f} validation\n" + format_report(report)
+            f"{cfg.epochs} epochs, step accuracy {train_acc:.3f} train, "
+            f"{float('nan') if val_acc is None else val_acc:.3f} validation\n" + format_report(report)
         )
     header = f"encoder {cfg.encoder} (frozen); one policy per scene; held-out evaluation seeds from {cfg.eval_seed}"
     text = "\n\n".join([header, *tables, "seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items())])

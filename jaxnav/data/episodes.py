@@ -57,8 +57,12 @@ class EpisodeRecord:
     hidden: dict[str, Any]
     success: bool
 
+    def image(self, t: int) -> Image.Image:
+        """The state image before action t."""
+        return Image.open(self.state_paths[t]).convert("RGB")
+
     def images(self) -> list[Image.Image]:
-        return [Image.open(p).convert("RGB") for p in self.state_paths]
+        return [self.image(t) for t in range(len(self.state_paths))]
 
 
 @dataclasses.dataclass

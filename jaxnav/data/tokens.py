@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 import os
 from collections.abc import Sequence
@@ -129,7 +128,7 @@ def encode_dataset(
 
     items = [(o.image, o.description) for o in dataset.options]
     for e in dataset.episodes:
-        items += [(lambda p=p: _open(p), e.prompt) for p in e.state_paths]
+        items += [(lambda e=e, t=t: e.image(t), e.prompt) for t in range(len(e.state_paths))]
     tokens = []
     for start in tqdm(range(0, len(items), batch_size), disable=not progress, desc="encode"):
         chunk = items[start : start + batch_size]
@@ -142,7 +141,7 @@ def encode_dataset(
     options, flat = tokens[:k], tokens[k:]
     os.makedirs(folder, exist_ok=True)
     atomic_write(
-        os.path.join(folder, "tokens.npz"), lambda f: _save_npz(f, options=options, states=flat, lengths=lengths)
+        os.path.join(folder, "tokens.npz"), lambda f: np.savez(f, options=options, states=flat, lengths=lengths)
     )
     write_json(
         os.path.join(folder, "meta.json"),
@@ -155,18 +154,6 @@ def encode_dataset(
         },
     )
     return TokenDataset(dataset, options, _split(flat, lengths), folder)
-
-
-def _open(path: str):
-    from PIL import Image
-
-    return Image.open(path).convert("RGB")
-
-
-def _save_npz(f, **arrays: np.ndarray) -> None:
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    f.write(buf.getvalue())
 
 
 def _split(flat: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import json
 import multiprocessing
+import os
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -261,11 +263,28 @@ def training_seed_overlap(run_dir: str, scene: str, seeds: Sequence[int]) -> lis
     return sorted(used & set(seeds))
 
 
+def format_report(report: dict[str, Any]) -> str:
+    """A plain table: agents x (success, SPL, decisions, ms), then success by task template."""
+    agents = [a for a in ("policy", "random", "expert") if a in report]
+    rows = [f"{report['scene']}: {report['episodes']} episodes from seed {report['seed']}"]
+    rows.append(f"{'agent':8} {'success':>8} {'SPL':>6} {'collisions':>10} {'decisions':>9} {'ms/decision':>11}")
+    for a in agents:
+        r = report[a]
+        rows.append(
+            f"{a:8} {r['success_rate']:8.2f} {r['spl']:6.2f} {r['collisions']:10d} {r['decisions']:9.1f} "
+            f"{r['decision_ms']:11.1f}"
+        )
+    templates = sorted({t for a in agents for t in report[a]["by_template"]})
+    rows.append("success by template: " + "  ".join(f"{t}" for t in templates))
+    for a in agents:
+        by = report[a]["by_template"]
+        cells = [f"{by[t]['success_rate']:.2f} ({by[t]['episodes']})" if t in by else "-" for t in templates]
+        rows.append(f"  {a:8} " + "  ".join(cells))
+    return "\n".join(rows)
+
+
 def save_report(report: dict[str, Any], path: str) -> None:
     """The summary as JSON at path, and one JSON line per (agent, episode) beside it (.episodes.jsonl)."""
-    import json
-    import os
-
     from jaxnav.atomic import write_json, write_text
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -277,8 +296,6 @@ def save_report(report: dict[str, Any], path: str) -> None:
 def draw_episodes(config: EvalConfig, report: dict[str, Any], folder: str, agent: str = "policy") -> list[str]:
     """For the first episode of each task template: the decisions (state image beside the softmax)
     and the trajectory on the map, replayed from its seed (episodes are deterministic). Returns paths."""
-    import os
-
     from jaxnav.eval.pictures import plot_decisions, plot_trajectory
     from jaxnav.sim import make_env
 
