@@ -11,6 +11,7 @@ import dataclasses
 import math
 
 import numpy as np
+from PIL import Image
 
 from jaxnav.nav.costmap import CostmapConfig, inflate
 from jaxnav.nav.grid import OccupancyGrid
@@ -100,11 +101,22 @@ class World:
 
     def state_image(self, pose, rng: np.random.Generator | None = None) -> np.ndarray:
         """uint8 [224, 224, 3]: camera frame above the LIDAR map panel."""
-        return np.vstack([self.camera_image(pose, rng), self.lidar_panel(pose, self.scan(pose))])
+        return stack_state_image(self.camera_image(pose, rng), self.lidar_panel(pose, self.scan(pose)))
 
 
-def lidar_panel(grid: OccupancyGrid, pose, ranges: np.ndarray) -> np.ndarray:
-    """The local map in the map frame, one pixel a cell, centred on the robot (north up)."""
+def stack_state_image(camera: np.ndarray, panel: np.ndarray) -> np.ndarray:
+    """uint8 [224, 224, 3]: a camera frame [h, w, 3] of any size, resized (bilinear) to [112, 224],
+    above a LIDAR map panel [112, 224, 3]."""
+    if camera.shape[:2] != PANEL:
+        camera = np.asarray(Image.fromarray(camera).resize(PANEL[::-1], Image.BILINEAR))
+    return np.vstack([camera, panel])
+
+
+def lidar_panel(grid: OccupancyGrid, pose, ranges: np.ndarray, angles: np.ndarray | None = None) -> np.ndarray:
+    """The local map in the map frame, one pixel a cell, centred on the robot (north up).
+
+    ranges: [N] metres (non-finite = no return); angles: [N] world-frame beam angles, by default the
+    simulator's beams (`beam_angles(yaw, N)`)."""
     h, w = PANEL
     x, y, yaw = (float(v) for v in pose)
     centre = grid.world_to_cell((x, y))
@@ -122,9 +134,13 @@ def lidar_panel(grid: OccupancyGrid, pose, ranges: np.ndarray) -> np.ndarray:
         ok = (pr >= 0) & (pr < h) & (pc >= 0) & (pc < w)
         panel[pr[ok], pc[ok], channel] = 255
 
+    ranges = np.asarray(ranges, np.float64)
+    angles = beam_angles(yaw, len(ranges)) if angles is None else np.asarray(angles, np.float64)
+    if angles.shape != ranges.shape:
+        raise ValueError(f"lidar_panel: {len(angles)} beam angles for {len(ranges)} ranges")
     finite = np.isfinite(ranges)
-    angles = beam_angles(yaw, len(ranges))[finite]
-    plot(np.stack([x + ranges[finite] * np.cos(angles), y + ranges[finite] * np.sin(angles)], -1), 2)
+    r, a = ranges[finite], angles[finite]
+    plot(np.stack([x + r * np.cos(a), y + r * np.sin(a)], -1), 2)
     shaft = np.linspace(0, 0.6, 25)
     barb = np.linspace(0, 0.25, 10)
     tip = (x + 0.6 * math.cos(yaw), y + 0.6 * math.sin(yaw))

@@ -1,0 +1,245 @@
+"""Record simulated expert episodes as a ROS bag, as a teleoperated robot's recording would be: a prompt
+on /task, camera frames, scans and poses while it drives, and a goal each time a waypoint is sent.
+
+It is the other half of `jaxnav.data.rosbag`: `jaxnav record-bag` makes a bag to try the import on
+(or to look at in rviz or Foxglove), and the tests import it back against the episodes it returns.
+
+    truth = record_bag("sim.mcap", "office-real", episodes=5, storage="mcap", image="compressed")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import os
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from jaxnav.data.rosbag import BagTopics
+from jaxnav.sim.env import make_env
+from jaxnav.sim.world import lidar_panel, stack_state_image
+
+STORAGES = ("ros1", "sqlite3", "mcap")
+
+
+@dataclasses.dataclass
+class RecordedEpisode:
+    """What the bag holds for one episode, to compare an import with."""
+
+    prompt: str
+    actions: list[int]  # the last is EOS
+    poses: list[list[float]]  # [T, 3] where each state was taken
+    images: list[np.ndarray]  # T x uint8 [224, 224, 3] state images as the simulator draws them
+
+
+def _quaternion(ts: Any, yaw: float) -> Any:
+    return ts.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def _inverse(p: np.ndarray) -> np.ndarray:
+    c, s = math.cos(p[2]), math.sin(p[2])
+    return np.array([-(c * p[0] + s * p[1]), s * p[0] - c * p[1], -p[2]])
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
+
+
+class _Messages:
+    """Builds messages of one typestore (ROS 1 headers have a seq field, ROS 2's do not)."""
+
+    def __init__(self, ros1: bool):
+        from rosbags.typesys import Stores, get_typestore
+
+        self.ros1 = ros1
+        self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        self.t = self.ts.types
+
+    def serialize(self, msg: Any) -> bytes:
+        return (self.ts.serialize_ros1 if self.ros1 else self.ts.serialize_cdr)(msg, msg.__msgtype__)
+
+    def header(self, time: float, frame: str) -> Any:
+        stamp = self.t["builtin_interfaces/msg/Time"](sec=int(time), nanosec=int(round((time % 1) * 1e9)) % 10**9)
+        extra = {"seq": 0} if self.ros1 else {}
+        return self.t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame, **extra)
+
+    def pose(self, p: np.ndarray) -> Any:
+        point = self.t["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=0.0)
+        return self.t["geometry_msgs/msg/Pose"](position=point, orientation=_quaternion(self.ts, float(p[2])))
+
+    def transform(self, time: float, parent: str, child: str, p: np.ndarray) -> Any:
+        tr = self.t["geometry_msgs/msg/Transform"](
+            translation=self.t["geometry_msgs/msg/Vector3"](x=float(p[0]), y=float(p[1]), z=0.0),
+            rotation=_quaternion(self.ts, float(p[2])),
+        )
+        return self.t["geometry_msgs/msg/TransformStamped"](
+            header=self.header(time, parent), child_frame_id=child, transform=tr
+        )
+
+
+def record_bag(
+    path: str,
+    scene: str = "office-real",
+    episodes: int = 3,
+    seed: int = 0,
+    storage: str = "ros1",
+    image: str = "raw",
+    pose_source: str = "amcl",
+    camera_size: tuple[int, int] = (224, 112),
+    topics: BagTopics = BagTopics(),
+) -> list[RecordedEpisode]:
+    """Drive `episodes` expert episodes (seeds seed, seed + 1, ...) and write them to a new bag at path.
+
+    storage: "ros1" (.bag), "sqlite3" or "mcap" (ROS 2 bag folders); image: "raw" (sensor_msgs/Image
+    rgb8), "compressed" (PNG) or "jpeg"; pose_source: "amcl" (PoseWithCovarianceStamped in the map
+    frame) or "odom" (nav_msgs/Odometry plus a drifting map -> odom transform on /tf); camera_size:
+    (width, height) the camera publishes, resized from the simulator's 224 x 112."""
+    if storage not in STORAGES:
+        raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+    if image not in ("raw", "compressed", "jpeg") or pose_source not in ("amcl", "odom"):
+        raise ValueError(f"image must be raw|compressed|jpeg and pose_source amcl|odom, got {image!r}, {pose_source!r}")
+    if os.path.exists(path):
+        raise FileExistsError(f"{path} exists; a bag is written only to a new path")
+    m = _Messages(storage == "ros1")
+    env = make_env(scene)
+    tmp = f"{path}.partial"
+    with _open_writer(tmp, storage) as writer:
+        conns: dict[str, Any] = {}
+
+        def write(topic: str, time: float, msg: Any) -> None:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=m.ts)
+            writer.write(conns[topic], int(round(time * 1e9)), m.serialize(msg))
+
+        truth, t = [], 1.0
+        for i in range(episodes):
+            episode, t = _record_episode(env, m, write, seed + i, t, image, pose_source, camera_size, topics)
+            truth.append(episode)
+    os.replace(tmp, path)
+    return truth
+
+
+def _open_writer(path: str, storage: str) -> Any:
+    if storage == "ros1":
+        from rosbags.rosbag1 import Writer
+
+        return Writer(path)
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    return Writer(path, version=9, storage_plugin=plugin)
+
+
+def _record_episode(
+    env: Any,
+    m: _Messages,
+    write: Callable[[str, float, Any], None],
+    seed: int,
+    t: float,
+    image: str,
+    pose_source: str,
+    camera_size: tuple[int, int],
+    topics: BagTopics,
+) -> tuple[RecordedEpisode, float]:
+    """Publish one episode from time t on; returns it and the time it ended."""
+    rng = np.random.default_rng(seed)
+    _, info = env.reset(seed=seed)
+    world = env.world
+    dt = 1.0 / env.navigator.config.dwa.controller_frequency
+
+    def publish_pose(time: float, pose: np.ndarray) -> None:
+        if pose_source == "amcl":
+            cov = m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(pose), covariance=np.zeros(36))
+            write(topics.pose, time, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(time, "map"), cov))
+            return
+        map_to_odom = np.array([0.5 + 1e-3 * time, -0.3, 0.2 + 5e-4 * time])  # a slowly drifting localisation
+        odom_pose = _compose(_inverse(map_to_odom), pose)
+        tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(time, "map", "odom", map_to_odom)])
+        write(topics.tf, time, tf)
+        zero = np.zeros(36)
+        twist = m.t["geometry_msgs/msg/TwistWithCovariance"](
+            twist=m.t["geometry_msgs/msg/Twist"](
+                linear=m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                angular=m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+            ),
+            covariance=zero,
+        )
+        odom = m.t["nav_msgs/msg/Odometry"](
+            header=m.header(time, "odom"),
+            child_frame_id="base_link",
+            pose=m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(odom_pose), covariance=zero),
+            twist=twist,
+        )
+        write(topics.pose, time, odom)
+
+    def publish_sensors(time: float, pose: np.ndarray) -> np.ndarray:
+        """Camera frame and scan at pose; returns the simulator's state image of that moment."""
+        frame = world.camera_image(pose, rng)
+        ranges = world.scan(pose)
+        published = (
+            frame
+            if camera_size == frame.shape[1::-1]
+            else np.asarray(Image.fromarray(frame).resize(camera_size, Image.BILINEAR))
+        )
+        write(topics.image, time, _image_msg(m, time, published, image))
+        n = len(ranges)
+        scan = m.t["sensor_msgs/msg/LaserScan"](
+            header=m.header(time + 0.01, "base_laser"),
+            angle_min=-math.pi,
+            angle_max=math.pi - 2 * math.pi / n,
+            angle_increment=2 * math.pi / n,
+            time_increment=0.0,
+            scan_time=0.1,
+            range_min=0.05,
+            range_max=8.0,
+            ranges=ranges.astype(np.float32),
+            intensities=np.zeros(0, np.float32),
+        )
+        write(topics.scan, time + 0.01, scan)
+        return stack_state_image(frame, lidar_panel(env.scene.grid, pose, ranges))
+
+    write(topics.task, t, m.t["std_msgs/msg/String"](data=env.task.prompt))
+    actions, poses, images = [], [], []
+    while True:
+        pose = info["pose"].copy()
+        publish_pose(t + 0.01, pose)
+        images.append(publish_sensors(t + 0.02, pose))
+        poses.append(pose.tolist())
+        action = int(info["expert_action"])
+        actions.append(action)
+        if action == env.eos:
+            break
+        goal = env.scene.waypoints[action].pose
+        write(topics.goal, t + 0.05, m.t["geometry_msgs/msg/PoseStamped"](m.header(t + 0.05, "map"), m.pose(goal)))
+        publish_pose(t + 0.05, pose)  # still there when the goal is sent; it moves from the next tick on
+        _, _, _, truncated, info = env.step(action)
+        trajectory = info["nav"].trajectory
+        for i, p in enumerate(trajectory):
+            time = t + 0.05 + (i + 1) * dt
+            publish_pose(time, p)
+            if i % 10 == 5:  # the camera and the laser keep streaming while the robot drives
+                publish_sensors(time, p)
+        t = t + 0.05 + len(trajectory) * dt + 0.2
+        if truncated:
+            raise RuntimeError(f"episode seed {seed}: the expert ran past the step limit")
+    return RecordedEpisode(env.task.prompt, actions, poses, images), t + 0.2
+
+
+def _image_msg(m: _Messages, time: float, frame: np.ndarray, image: str) -> Any:
+    header = m.header(time, "camera")
+    if image == "raw":
+        h, w, _ = frame.shape
+        return m.t["sensor_msgs/msg/Image"](
+            header=header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w, data=frame.reshape(-1)
+        )
+    buf = io.BytesIO()
+    Image.fromarray(frame).save(buf, format="PNG" if image == "compressed" else "JPEG", quality=95)
+    fmt = "png" if image == "compressed" else "jpeg"
+    return m.t["sensor_msgs/msg/CompressedImage"](
+        header=header, format=fmt, data=np.frombuffer(buf.getvalue(), np.uint8)
+    )

@@ -1,0 +1,278 @@
+import os
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+from scipy import ndimage
+
+pytest.importorskip("rosbags")
+
+from jaxnav.data.bag_recorder import _Messages, record_bag  # noqa: E402
+from jaxnav.data.episodes import DatasetError, read_dataset  # noqa: E402
+from jaxnav.data.rosbag import BagImportConfig, BagImportError, BagTopics, import_bags  # noqa: E402
+from jaxnav.sim.scene import BUILTIN  # noqa: E402
+
+REAL = os.path.join(BUILTIN, "office-real")
+VIRTUAL = os.path.join(BUILTIN, "office-virtual")
+
+
+def scene_map(scene: str) -> str:
+    return os.path.join(scene, "map.yaml")
+
+
+def assert_same_state(imported: np.ndarray, truth: np.ndarray, camera_exact: bool = True) -> None:
+    """Camera half equal (or close after a resize); map and pose arrow equal; scan points within one
+    pixel (a LIDAR hit lies on a cell boundary, and LaserScan carries float32 ranges)."""
+    imported, truth = imported.astype(int), truth.astype(int)
+    if camera_exact:
+        np.testing.assert_array_equal(imported[:112], truth[:112])
+    else:
+        assert np.abs(imported[:112] - truth[:112]).mean() < 6.0
+    np.testing.assert_array_equal(imported[112:, :, :2], truth[112:, :, :2])
+    a, b = imported[112:, :, 2] > 0, truth[112:, :, 2] > 0
+    near = np.ones((3, 3), bool)
+    assert not (a & ~ndimage.binary_dilation(b, near)).any() and not (b & ~ndimage.binary_dilation(a, near)).any()
+    assert b.any()
+
+
+def assert_matches(dataset, truth, camera_exact=True):
+    assert len(dataset.episodes) == len(truth)
+    for ep, tr in zip(dataset.episodes, truth, strict=True):
+        assert ep.prompt == tr.prompt
+        assert list(ep.actions) == tr.actions
+        np.testing.assert_allclose(ep.poses, tr.poses, atol=1e-9)
+        for t in range(len(tr.actions)):
+            assert_same_state(np.asarray(ep.image(t)), tr.images[t], camera_exact)
+
+
+@pytest.fixture(scope="module")
+def real_bag(tmp_path_factory):
+    """A ROS 1 bag of eight office-real expert episodes (raw rgb8 frames, AMCL poses); every waypoint is visited."""
+    path = str(tmp_path_factory.mktemp("bags") / "real.bag")
+    return path, record_bag(path, "office-real", episodes=8, seed=5, storage="ros1")
+
+
+def test_ros1_bag_round_trip(real_bag, tmp_path):
+    bag, truth = real_bag
+    report = import_bags([bag], scene_map(REAL), REAL, str(tmp_path / "data"))
+    assert report.episodes == 8 and not report.skipped and not report.unmatched_goals
+    dataset = read_dataset(str(tmp_path / "data"))
+    assert_matches(dataset, truth)
+    names = [o.name for o in dataset.options]
+    assert names == ["fridge", "outside", "hall_left", "hall_right", "start"]
+    # Each option's image is the first state taken at its pose (within 0.3 m and 0.5 rad).
+    for option in dataset.options:
+        x, y, yaw = option.pose
+        at = [
+            tr.images[t]
+            for tr in truth
+            for t, p in enumerate(tr.poses)
+            if np.hypot(p[0] - x, p[1] - y) <= 0.3 and abs(np.angle(np.exp(1j * (p[2] - yaw)))) <= 0.5
+        ]
+        assert_same_state(np.asarray(option.image()), at[0])
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_ros2_bags_with_compressed_frames_and_odometry(tmp_path, storage):
+    bag = str(tmp_path / storage)
+    truth = record_bag(
+        bag, "office-virtual", episodes=3, seed=1, storage=storage, image="compressed", pose_source="odom"
+    )
+    import_bags([bag], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "data"))
+    assert_matches(read_dataset(str(tmp_path / "data")), truth)
+
+
+def test_jpeg_frames_of_another_size_are_resized(tmp_path):
+    bag = str(tmp_path / "jpeg.bag")
+    truth = record_bag(bag, "office-virtual", episodes=2, seed=3, image="jpeg", camera_size=(448, 224))
+    dataset = import_bags([bag], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "data")).dataset
+    assert_matches(dataset, truth, camera_exact=False)
+
+
+def test_topics_by_flag(tmp_path):
+    topics = BagTopics(image="/front/compressed", pose="/localization", goal="/goal_pose", task="/instruction")
+    bag = str(tmp_path / "nav2")
+    truth = record_bag(bag, "office-virtual", episodes=2, seed=0, storage="mcap", image="compressed", topics=topics)
+    with pytest.raises(BagImportError, match=r"no image topic '/camera/image_raw'.*/front/compressed"):
+        import_bags([bag], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "a"))
+    dataset = import_bags([bag], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "b"), BagImportConfig(topics)).dataset
+    assert_matches(dataset, truth)
+
+
+def test_unmatched_goals_are_reported_and_skipped_or_kept(real_bag, tmp_path):
+    bag, truth = real_bag
+    doc = yaml.safe_load(open(os.path.join(REAL, "scene.yaml")))
+    doc["waypoints"] = [w for w in doc["waypoints"] if w["name"] != "hall_left"]
+    images = {}
+    for tr in truth:  # images for the waypoints from the truth, since fewer states match now
+        for t, a in enumerate(tr.actions[:-1]):
+            images.setdefault(a, tr.images[t + 1])
+    from PIL import Image
+
+    for w in doc["waypoints"]:
+        k = ["fridge", "outside", "hall_left", "hall_right", "start"].index(w["name"])
+        Image.fromarray(images[k]).save(tmp_path / f"{w['name']}.png")
+        w["image"] = f"{w['name']}.png"
+    vocab = str(tmp_path / "waypoints.yaml")
+    yaml.safe_dump({"waypoints": doc["waypoints"]}, open(vocab, "w"))
+    uses_left = [i for i, tr in enumerate(truth) if 2 in tr.actions]
+    assert uses_left and len(uses_left) < len(truth)
+
+    with pytest.warns(UserWarning, match="1 goals matched no waypoint"):
+        skipped = import_bags([bag], scene_map(REAL), vocab, str(tmp_path / "skip"))
+    assert skipped.episodes == len(truth) - len(uses_left)
+    assert len(skipped.skipped) == len(uses_left) and "matched no waypoint" in skipped.skipped[0]
+    assert "[7.0, 7.0, 1.571]" in skipped.unmatched_goals[0]  # the goal's pose, with its time
+    kept = import_bags([bag], scene_map(REAL), vocab, str(tmp_path / "keep"), BagImportConfig(keep_unmatched=True))
+    assert kept.episodes == len(truth)
+    ep = kept.dataset.episodes[uses_left[0]]
+    remap = {0: 0, 1: 1, 3: 2, 4: 3, 5: 4}  # hall_left removed: later ids shift down, EOS is 4
+    assert list(ep.actions) == [remap[a] for a in truth[uses_left[0]].actions if a != 2]
+
+
+def test_resume_keeps_finished_episodes_and_refuses_other_bags(real_bag, tmp_path):
+    bag, truth = real_bag
+    out = str(tmp_path / "data")
+    import_bags([bag], scene_map(REAL), REAL, out)
+    before = os.path.getmtime(os.path.join(out, "episodes", "000000", "episode.json"))
+    shutil.rmtree(os.path.join(out, "episodes", "000003"))  # as if killed while writing it
+    os.makedirs(os.path.join(out, "episodes", "000003.partial"))
+    import_bags([bag], scene_map(REAL), REAL, out)
+    assert_matches(read_dataset(out), truth)
+    assert os.path.getmtime(os.path.join(out, "episodes", "000000", "episode.json")) == before
+    assert not os.path.exists(os.path.join(out, "episodes", "000003.partial"))
+    other = str(tmp_path / "other.bag")
+    record_bag(other, "office-virtual", episodes=1, seed=0)
+    with pytest.raises(DatasetError, match="other files"):
+        import_bags([other], scene_map(VIRTUAL), VIRTUAL, out)
+
+
+def _hand_made_bag(path, events):
+    """A ROS 1 bag from (time, kind, value) events: task text, pose / goal (x, y, yaw[, frame]), sensors."""
+    from rosbags.rosbag1 import Writer
+
+    m = _Messages(ros1=True)
+    frame = np.full((112, 224, 3), 90, np.uint8)
+    with Writer(path) as w:
+        conns = {}
+
+        def write(topic, t, msg):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, msg.__msgtype__, typestore=m.ts)
+            w.write(conns[topic], int(t * 1e9), m.serialize(msg))
+
+        for t, kind, value in sorted(events, key=lambda e: e[0]):
+            if kind == "task":
+                write("/task", t, m.t["std_msgs/msg/String"](data=value))
+            elif kind == "pose":
+                cov = m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(np.array(value)), covariance=np.zeros(36))
+                write("/amcl_pose", t, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(t, "map"), cov))
+            elif kind == "goal":
+                msg = m.t["geometry_msgs/msg/PoseStamped"](m.header(t, value[3]), m.pose(np.array(value[:3])))
+                write("/move_base_simple/goal", t, msg)
+            elif kind == "sensors":
+                image = m.t["sensor_msgs/msg/Image"](
+                    header=m.header(t, "camera"), height=112, width=224, encoding="bgr8", is_bigendian=0,
+                    step=224 * 3, data=frame.reshape(-1),
+                )  # fmt: skip
+                write("/camera/image_raw", t, image)
+                scan = m.t["sensor_msgs/msg/LaserScan"](
+                    header=m.header(t, "laser"), angle_min=-1.0, angle_max=1.0, angle_increment=0.5,
+                    time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=5.0,
+                    ranges=np.array([1.0, np.nan, 9.0, 0.01, 2.0], np.float32), intensities=np.zeros(0, np.float32),
+                )  # fmt: skip
+                write("/scan", t, scan)
+
+
+def test_hand_made_bag_repeated_goals_frames_and_stale_sensors(tmp_path):
+    fridge, outside = (1.3, 6.6, 1.9198621771937625), (6.7, 4.0, 0.0)
+    events = [
+        (0.5, "goal", (*fridge, "map")),  # before any prompt: ignored
+        (1.0, "pose", (3.0, 3.5, 0.0)),
+        (1.0, "task", "Go to the fridge."),
+        (1.1, "sensors", None),
+        (1.25, "pose", (3.0, 3.5, 0.0)),
+        (1.2, "goal", (1.25, 6.62, 1.8, "map")),  # within the tolerances of the fridge
+        (1.3, "goal", (*fridge, "map")),  # a double click: one decision
+        (3.0, "pose", (1.3, 6.6, 1.9)),
+        (3.1, "sensors", None),
+        (3.5, "task", "Go to the hall outside the lab."),
+        (3.6, "sensors", None),
+        (3.7, "goal", (*outside, "odom")),  # in the wrong frame: unmatched
+        (4.0, "task", "Go to the fridge."),  # its sensors are all older than the tolerance
+        (6.0, "goal", (*fridge, "map")),
+    ]
+    bag = str(tmp_path / "hand.bag")
+    _hand_made_bag(bag, events)
+    vocab = str(tmp_path / "waypoints.yaml")
+    doc = yaml.safe_load(open(os.path.join(REAL, "scene.yaml")))
+    from PIL import Image
+
+    Image.new("RGB", (224, 224), (10, 20, 30)).save(tmp_path / "outside.png")  # never visited in this bag
+    waypoints = doc["waypoints"][:2]
+    waypoints[1]["image"] = "outside.png"
+    yaml.safe_dump({"name": "lab", "waypoints": waypoints}, open(vocab, "w"))
+    with pytest.warns(UserWarning, match="skipped"):
+        report = import_bags([bag], scene_map(REAL), vocab, str(tmp_path / "data"), BagImportConfig())
+    assert report.episodes == 1 and report.merged_goals == 1 and report.ignored_goals == 1
+    assert len(report.skipped) == 2
+    assert "frame 'odom'" in report.unmatched_goals[0]
+    assert "no camera frame within 0.5 s" in report.skipped[1]
+    ep = report.dataset.episodes[0]
+    assert report.dataset.scene == "lab" and list(ep.actions) == [0, 2]
+    np.testing.assert_allclose(ep.poses[1], (1.3, 6.6, 1.9), atol=1e-12)  # the newest pose at the end
+    np.testing.assert_allclose(ep.poses[0], (3.0, 3.5, 0.0), atol=1e-12)  # interpolated between equal samples
+    np.testing.assert_array_equal(np.asarray(report.dataset.options[1].image()), np.full((224, 224, 3), (10, 20, 30)))
+    image = np.asarray(ep.image(0))
+    np.testing.assert_array_equal(image[:112], 90)  # bgr8 of a grey frame
+    assert (image[112:, :, 2] > 0).sum() == 2  # only the in-range readings 1.0 and 2.0 are drawn
+
+
+def test_bad_bags_are_clear_errors(tmp_path, real_bag):
+    bag, _ = real_bag
+    out = str(tmp_path / "out")
+    with pytest.raises(BagImportError, match="no such bag"):
+        import_bags([str(tmp_path / "missing.bag")], scene_map(REAL), REAL, out)
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag at all")
+    with pytest.raises(BagImportError, match="not a readable ROS bag"):
+        import_bags([str(junk)], scene_map(REAL), REAL, out)
+    from rosbags.rosbag1 import Writer
+
+    empty = str(tmp_path / "empty.bag")
+    with Writer(empty):
+        pass
+    with pytest.raises(BagImportError, match="holds no messages"):
+        import_bags([empty], scene_map(REAL), REAL, out)
+    wrong = BagImportConfig(BagTopics(task="/scan"))
+    with pytest.raises(BagImportError, match="task topic /scan has type sensor_msgs/msg/LaserScan"):
+        import_bags([bag], scene_map(REAL), REAL, out, wrong)
+    with pytest.raises(BagImportError, match="every episode was skipped"):
+        import_bags([bag], scene_map(REAL), REAL, out, BagImportConfig(sensor_tolerance=1e-4))
+    with pytest.raises(ValueError, match="sensor_tolerance"):
+        BagImportConfig(sensor_tolerance=float("nan"))
+    assert not os.path.exists(os.path.join(out, "episodes"))
+
+
+def test_vocabulary_errors_name_the_entry(tmp_path, real_bag):
+    bag, _ = real_bag
+    cases = {
+        "needs a non-empty list 'waypoints'": {"waypoints": []},
+        r"waypoints\[1\]: field 'pose'": {"waypoints": [
+            {"name": "a", "description": "x", "pose": [0, 0, 0]},
+            {"name": "b", "description": "y", "pose": [0, float("nan"), 0]},
+        ]},
+        "must be unique, repeated: \\['a'\\]": {"waypoints": [
+            {"name": "a", "description": "x", "pose": [0, 0, 0]},
+            {"name": "a", "description": "y", "pose": [1, 0, 0]},
+        ]},
+        "names a missing file": {"waypoints": [
+            {"name": "a", "description": "x", "pose": [0, 0, 0], "image": "no.png"},
+        ]},
+    }  # fmt: skip
+    for message, doc in cases.items():
+        path = str(tmp_path / "w.yaml")
+        yaml.safe_dump(doc, open(path, "w"))
+        with pytest.raises(DatasetError, match=message):
+            import_bags([bag], scene_map(REAL), path, str(tmp_path / "out"))
