@@ -15,6 +15,7 @@ import hashlib
 import math
 import os
 import shutil
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -70,6 +71,32 @@ class ImportedEpisode:
     poses: list[list[float]]  # [T, 3] where each state was taken
     images: list[np.ndarray]  # T x uint8 [224, 224, 3]
     source: dict[str, Any]  # where in the recording it came from (file, times)
+
+
+@dataclasses.dataclass
+class ImportReport:
+    """What an import found: the episodes written and everything it skipped or merged, with times."""
+
+    dataset: Dataset
+    episodes: int
+    skipped: list[str]  # one line per skipped episode, naming why
+    unmatched_goals: list[str]  # time and pose of each goal that matched no waypoint
+    merged_goals: int = 0  # a goal repeated for the waypoint just sent (a double click) is one decision
+    ignored_goals: int = 0  # goals before the first prompt
+
+    def summary(self) -> str:
+        lines = [f"{self.episodes} episodes written to {self.dataset.root}"]
+        if self.skipped:
+            lines.append(f"{len(self.skipped)} episodes skipped:")
+            lines += [f"  {s}" for s in self.skipped]
+        if self.unmatched_goals:
+            lines.append(f"{len(self.unmatched_goals)} goals matched no waypoint:")
+            lines += [f"  {s}" for s in self.unmatched_goals]
+        if self.merged_goals:
+            lines.append(f"{self.merged_goals} repeated goals merged into the one before")
+        if self.ignored_goals:
+            lines.append(f"{self.ignored_goals} goals before the first prompt ignored")
+        return "\n".join(lines)
 
 
 def read_vocabulary(path: str) -> tuple[str, list[VocabularyEntry]]:
@@ -207,3 +234,38 @@ def write_imported(
         write_episode(out, record, ep.images)
     write_json(manifest_path, {**manifest, "episodes": len(episodes)})
     return read_dataset(out)
+
+
+def finish_import(
+    out: str,
+    vocabulary: str,
+    candidates: Sequence[tuple[ImportedEpisode, list[str]]],
+    skipped: list[str],
+    match: MatchConfig,
+    keep_unmatched: bool,
+    source_files: Sequence[str],
+    kind: str,
+) -> ImportReport:
+    """Keep or skip the episodes with unmatched goals, take the option images, write the dataset.
+
+    candidates: each episode with its unmatched goals (already left out of its actions)."""
+    scene, entries = read_vocabulary(vocabulary)
+    episodes, unmatched = [], []
+    for episode, bad in candidates:
+        unmatched += [f"{episode.prompt!r}: {b}" for b in bad]
+        if bad and not keep_unmatched:
+            skipped.append(f"{episode.prompt!r} ({episode.source}): {len(bad)} goals matched no waypoint")
+        else:
+            episodes.append(episode)
+    if not episodes:
+        raise DatasetError(f"{', '.join(source_files)}: every episode was skipped:\n" + "\n".join(skipped))
+    for line in skipped:
+        warnings.warn(f"import: skipped {line}", stacklevel=3)
+    images = option_images(entries, episodes, match)
+    source = {
+        "kind": kind,
+        "files": [os.path.abspath(f) for f in source_files],
+        "fingerprint": source_fingerprint([*source_files, vocabulary]),
+    }
+    dataset = write_imported(out, scene, entries, images, episodes, source)
+    return ImportReport(dataset, len(episodes), skipped, unmatched)

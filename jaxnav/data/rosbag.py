@@ -25,23 +25,21 @@ import heapq
 import io
 import math
 import os
-import warnings
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
-from jaxnav.data.episodes import Dataset, DatasetError
+from jaxnav.data.episodes import DatasetError
 from jaxnav.data.importing import (
     ImportedEpisode,
+    ImportReport,
     MatchConfig,
     VocabularyEntry,
+    finish_import,
     match_waypoint,
-    option_images,
     read_vocabulary,
-    source_fingerprint,
-    write_imported,
 )
 from jaxnav.nav.grid import OccupancyGrid
 from jaxnav.sim.world import lidar_panel, stack_state_image
@@ -86,32 +84,6 @@ class BagImportConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sensor_tolerance) and self.sensor_tolerance > 0):
             raise ValueError(f"BagImportConfig.sensor_tolerance must be positive seconds, got {self.sensor_tolerance}")
-
-
-@dataclasses.dataclass
-class BagImportReport:
-    """What an import found: episodes written and everything it skipped or merged, with times."""
-
-    dataset: Dataset
-    episodes: int
-    skipped: list[str]  # one line per skipped episode, naming why
-    unmatched_goals: list[str]  # time and pose of each goal that matched no waypoint
-    merged_goals: int  # a goal repeated for the waypoint just sent (a double click) is one decision
-    ignored_goals: int  # goals before the first prompt
-
-    def summary(self) -> str:
-        lines = [f"{self.episodes} episodes written to {self.dataset.root}"]
-        if self.skipped:
-            lines.append(f"{len(self.skipped)} episodes skipped:")
-            lines += [f"  {s}" for s in self.skipped]
-        if self.unmatched_goals:
-            lines.append(f"{len(self.unmatched_goals)} goals matched no waypoint:")
-            lines += [f"  {s}" for s in self.unmatched_goals]
-        if self.merged_goals:
-            lines.append(f"{self.merged_goals} repeated goals merged into the one before")
-        if self.ignored_goals:
-            lines.append(f"{self.ignored_goals} goals before the first prompt ignored")
-        return "\n".join(lines)
 
 
 # -- geometry ---------------------------------------------------------------------------------------------------
@@ -343,10 +315,10 @@ def build_episodes(
     entries: Sequence[VocabularyEntry],
     config: BagImportConfig,
     source: str,
-) -> tuple[list[ImportedEpisode], list[str], list[str], int]:
-    """Episodes from the prompts' decisions; (episodes, skipped, unmatched goals, merged goals)."""
+) -> tuple[list[tuple[ImportedEpisode, list[str]]], list[str], int]:
+    """Episodes from the prompts' decisions, each with its unmatched goals; the skipped; the merged goals."""
     eos = len(entries)
-    episodes, skipped, unmatched, merged = [], [], [], 0
+    candidates, skipped, merged = [], [], 0
     for start, prompt, decisions in recording.prompts:
         actions, poses, images, bad = [], [], [], []
         try:
@@ -371,15 +343,11 @@ def build_episodes(
                 poses.append([float(v) for v in pose])
                 images.append(_state_image(grid, pose, d, config.sensor_tolerance))
         except BagImportError as e:
-            skipped.append(f"prompt at t = {start:.3f} s ({prompt!r}): {e}")
+            skipped.append(f"{prompt!r} (prompt at t = {start:.3f} s): {e}")
             continue
-        unmatched += [f"prompt at t = {start:.3f} s: {b}" for b in bad]
-        if bad and not config.keep_unmatched:
-            skipped.append(f"prompt at t = {start:.3f} s ({prompt!r}): {len(bad)} goals matched no waypoint")
-            continue
-        end = decisions[-1].time
-        episodes.append(ImportedEpisode(prompt, actions, poses, images, {"bag": source, "start": start, "end": end}))
-    return episodes, skipped, unmatched, merged
+        where = {"bag": source, "start": start, "end": decisions[-1].time}
+        candidates.append((ImportedEpisode(prompt, actions, poses, images, where), bad))
+    return candidates, skipped, merged
 
 
 def import_bags(
@@ -388,23 +356,17 @@ def import_bags(
     waypoints: str,
     out: str,
     config: BagImportConfig = BagImportConfig(),
-) -> BagImportReport:
+) -> ImportReport:
     """Read the bags (in order; split recordings continue across files), write the dataset to out."""
     if not bags:
         raise BagImportError("no bags given")
     grid = OccupancyGrid.from_yaml(map_yaml)
-    scene, entries = read_vocabulary(waypoints)
+    _, entries = read_vocabulary(waypoints)
     recording = read_recording(bags, config)
     if not recording.prompts:
         raise BagImportError(f"{', '.join(bags)}: no prompt on {config.topics.task}, so no episode")
     source = ", ".join(os.path.basename(b) for b in bags)
-    episodes, skipped, unmatched, merged = build_episodes(recording, grid, entries, config, source)
-    if not episodes:
-        raise BagImportError(f"{source}: every episode was skipped:\n" + "\n".join(skipped))
-    for line in skipped:
-        warnings.warn(f"import-bag: skipped {line}", stacklevel=2)
-    images = option_images(entries, episodes, config.match)
-    fingerprint = source_fingerprint([*bags, map_yaml, waypoints])
-    files = {"files": [os.path.abspath(b) for b in bags], "fingerprint": fingerprint, "kind": "rosbag"}
-    dataset = write_imported(out, scene, entries, images, episodes, files)
-    return BagImportReport(dataset, len(episodes), skipped, unmatched, merged, recording.ignored_goals)
+    candidates, skipped, merged = build_episodes(recording, grid, entries, config, source)
+    report = finish_import(out, waypoints, candidates, skipped, config.match, config.keep_unmatched, bags, "rosbag")
+    report.merged_goals, report.ignored_goals = merged, recording.ignored_goals
+    return report

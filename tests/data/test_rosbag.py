@@ -218,7 +218,7 @@ def test_hand_made_bag_repeated_goals_frames_and_stale_sensors(tmp_path):
     assert report.episodes == 1 and report.merged_goals == 1 and report.ignored_goals == 1
     assert len(report.skipped) == 2
     assert "frame 'odom'" in report.unmatched_goals[0]
-    assert "no camera frame within 0.5 s" in report.skipped[1]
+    assert any("no camera frame within 0.5 s" in line for line in report.skipped)
     ep = report.dataset.episodes[0]
     assert report.dataset.scene == "lab" and list(ep.actions) == [0, 2]
     np.testing.assert_allclose(ep.poses[1], (1.3, 6.6, 1.9), atol=1e-12)  # the newest pose at the end
@@ -248,7 +248,7 @@ def test_bad_bags_are_clear_errors(tmp_path, real_bag):
     wrong = BagImportConfig(BagTopics(task="/scan"))
     with pytest.raises(BagImportError, match="task topic /scan has type sensor_msgs/msg/LaserScan"):
         import_bags([bag], scene_map(REAL), REAL, out, wrong)
-    with pytest.raises(BagImportError, match="every episode was skipped"):
+    with pytest.raises(DatasetError, match="every episode was skipped"):
         import_bags([bag], scene_map(REAL), REAL, out, BagImportConfig(sensor_tolerance=1e-4))
     with pytest.raises(ValueError, match="sensor_tolerance"):
         BagImportConfig(sensor_tolerance=float("nan"))

@@ -1,0 +1,134 @@
+import json
+import os
+
+import numpy as np
+import pytest
+
+h5py = pytest.importorskip("h5py")
+
+from jaxnav.data.episodes import DatasetError, read_dataset  # noqa: E402
+from jaxnav.data.hdf5 import Hdf5ImportConfig, import_hdf5  # noqa: E402
+from jaxnav.sim.scene import BUILTIN  # noqa: E402
+
+VIRTUAL = os.path.join(BUILTIN, "office-virtual")
+
+
+def write_seed_file(folder, dataset, channels_first=True, goal_rows="T-1"):
+    """The paper's layout from one of our datasets: camera frames, 2-channel float panels, quaternion
+    poses, goal poses per decision, tasks.txt and mapinfo.json."""
+    path = os.path.join(folder, "data.h5")
+    with h5py.File(path, "w") as f:
+        for i, ep in enumerate(dataset.episodes):
+            images = np.stack([np.asarray(im) for im in ep.images()])
+            panel = images[:, 112:, :, :2].astype(np.float32) / 255.0
+            f.create_dataset(f"states/data_{i}", data=images[:, :112])
+            f.create_dataset(f"maps/data_{i}", data=np.moveaxis(panel, -1, 1) if channels_first else panel)
+            yaw = ep.poses[:, 2]
+            f.create_dataset(
+                f"pose/data_{i}", data=np.stack([*ep.poses[:, :2].T, np.sin(yaw / 2), np.cos(yaw / 2)], -1)
+            )
+            goals = [dataset.options[a].pose for a in ep.actions[:-1]]
+            if goal_rows == "T":
+                goals.append(tuple(ep.poses[-1]))
+            g = np.array(goals, np.float64).reshape(-1, 3)
+            f.create_dataset(
+                f"actions/data_{i}", data=np.stack([*g[:, :2].T, np.sin(g[:, 2] / 2), np.cos(g[:, 2] / 2)], -1)
+            )
+            f.create_dataset(f"costmaps/data_{i}", data=np.zeros((len(images), 8, 8), np.uint8))
+    with open(os.path.join(folder, "tasks.txt"), "w") as fh:
+        fh.write("".join(ep.prompt + "\n" for ep in dataset.episodes))
+    json.dump({"resolution": 0.05, "origin": [0.0, 0.0, 0.0]}, open(os.path.join(folder, "mapinfo.json"), "w"))
+    return path
+
+
+@pytest.fixture(scope="module")
+def virtual(virtual_dataset_folder):
+    return read_dataset(virtual_dataset_folder)
+
+
+@pytest.mark.parametrize("channels_first, goal_rows", [(True, "T-1"), (False, "T")])
+def test_seed_layout_round_trip(virtual, tmp_path, channels_first, goal_rows):
+    path = write_seed_file(str(tmp_path), virtual, channels_first, goal_rows)
+    report = import_hdf5(path, VIRTUAL, str(tmp_path / "out"))
+    assert report.episodes == len(virtual.episodes) and not report.skipped
+    imported = read_dataset(str(tmp_path / "out"))
+    for a, b in zip(imported.episodes, virtual.episodes, strict=True):
+        assert a.prompt == b.prompt and a.actions == b.actions
+        np.testing.assert_allclose(a.poses, b.poses, atol=1e-12)
+        for t in range(len(a.actions)):
+            x, y = np.asarray(a.image(t)), np.asarray(b.image(t))
+            np.testing.assert_array_equal(x[..., :2], y[..., :2])  # camera, map and arrow as recorded
+            np.testing.assert_array_equal(x[:112], y[:112])
+            assert not x[112:, :, 2].any()  # the seed's panel has no scan channel
+
+
+def test_integer_actions_and_unmatched_goals(virtual, tmp_path):
+    path = write_seed_file(str(tmp_path), virtual)
+    with h5py.File(path, "a") as f:
+        del f["actions/data_0"]
+        f["actions/data_0"] = np.array(virtual.episodes[0].actions, np.int64)
+        goals = np.array(f["actions/data_1"])
+        goals[0, :2] += 2.0  # two metres from every waypoint
+        f["actions/data_1"][...] = goals
+    with pytest.warns(UserWarning, match="1 goals matched no waypoint"):
+        report = import_hdf5(path, VIRTUAL, str(tmp_path / "skip"))
+    assert report.episodes == len(virtual.episodes) - 1 and "matches no waypoint" in report.unmatched_goals[0]
+    assert read_dataset(str(tmp_path / "skip")).episodes[0].actions == virtual.episodes[0].actions
+    kept = import_hdf5(path, VIRTUAL, str(tmp_path / "keep"), Hdf5ImportConfig(keep_unmatched=True))
+    assert kept.dataset.episodes[1].actions == virtual.episodes[1].actions[1:]
+
+
+def test_bad_files_name_what_is_wrong(virtual, tmp_path):
+    path = write_seed_file(str(tmp_path), virtual)
+    out = str(tmp_path / "out")
+
+    def expect(message, edit):
+        with h5py.File(path, "a") as f:
+            undo = edit(f)
+        with pytest.raises(DatasetError, match=message):
+            import_hdf5(path, VIRTUAL, out)
+        with h5py.File(path, "a") as f:
+            undo(f)
+
+    def drop(name):
+        def edit(f):
+            data = np.array(f[name])
+            del f[name]
+            return lambda f: f.create_dataset(name, data=data)
+
+        return edit
+
+    def replace(name, value):
+        def edit(f):
+            data = np.array(f[name])
+            del f[name]
+            f[name] = value
+
+            def undo(f):
+                del f[name]
+                f[name] = data
+
+            return undo
+
+        return edit
+
+    expect("group 'maps' has episodes", drop("maps/data_2"))
+    expect("3 states, 2 map panels", replace("maps/data_0", np.zeros((2, 2, 112, 224), np.float32)))
+    expect("map panels must be", replace("maps/data_0", np.zeros((3, 2, 100, 224), np.float32)))
+    expect("data_0 pose: must be finite", replace("pose/data_0", np.full((3, 4), np.nan)))
+    expect("goal poses for", replace("actions/data_0", np.zeros((7, 4))))
+    expect("integer actions must be", replace("actions/data_0", np.array([0, 0, 0])))
+    expect("states must be uint8", replace("states/data_0", np.zeros((3, 112, 224, 3), np.float32)))
+    assert len(virtual.episodes[0].actions) == 3  # the shapes above are for this episode
+    with open(os.path.join(tmp_path, "tasks.txt"), "w") as fh:
+        fh.write("only one prompt\n")
+    with pytest.raises(DatasetError, match="1 prompts, but the file has episode data_5"):
+        import_hdf5(path, VIRTUAL, out)
+    os.remove(os.path.join(tmp_path, "tasks.txt"))
+    with pytest.raises(DatasetError, match="tasks.txt: missing"):
+        import_hdf5(path, VIRTUAL, out)
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"no hdf5 here")
+    (tmp_path / "t.txt").write_text("a prompt\n")
+    with pytest.raises(DatasetError, match="not a readable HDF5 file"):
+        import_hdf5(str(junk), VIRTUAL, out, Hdf5ImportConfig(tasks=str(tmp_path / "t.txt")))
