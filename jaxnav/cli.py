@@ -1,8 +1,10 @@
-"""The `jaxnav` command: collect demonstrations, build or encode with an encoder, train, evaluate, demo."""
+"""The `jaxnav` command: collect or import demonstrations, build or encode with an encoder, train, evaluate,
+export, demo."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import warnings
@@ -125,6 +127,49 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _match(args: argparse.Namespace):
+    from jaxnav.data.importing import MatchConfig
+
+    return MatchConfig(args.position_tolerance, args.yaw_tolerance)
+
+
+def _import_bag(args: argparse.Namespace) -> int:
+    from jaxnav.data.rosbag import BagImportConfig, BagTopics, import_bags
+
+    topics = BagTopics(
+        args.image_topic, args.scan_topic, args.pose_topic, args.goal_topic, args.task_topic, args.tf_topic
+    )
+    cfg = BagImportConfig(topics, _match(args), args.sensor_tolerance, args.keep_unmatched, args.map_frame)
+    print(import_bags(args.bags, args.map, args.waypoints, args.out, cfg).summary())
+    return 0
+
+
+def _import_hdf5(args: argparse.Namespace) -> int:
+    from jaxnav.data.hdf5 import Hdf5ImportConfig, import_hdf5
+
+    cfg = Hdf5ImportConfig(_match(args), args.keep_unmatched, args.tasks or "", args.mapinfo or "")
+    print(import_hdf5(args.file, args.waypoints, args.out, cfg).summary())
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from jaxnav.data.lerobot import export_lerobot
+
+    print(f"{args.format} dataset written to {export_lerobot(args.data, args.out, fps=args.fps)}")
+    return 0
+
+
+def _record_bag(args: argparse.Namespace) -> int:
+    from jaxnav.data.bag_recorder import record_bag
+
+    w, h = (int(v) for v in args.camera_size.split("x"))
+    episodes = record_bag(
+        args.out, args.scene, args.episodes, args.seed, args.storage, args.image, args.pose_source, (w, h)
+    )
+    print(f"{len(episodes)} expert episodes of {args.scene} recorded in {args.out} ({args.storage})")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from jaxnav.demo import DemoConfig, run_demo
 
@@ -159,6 +204,51 @@ def main(argv: list[str] | None = None) -> int:
     collect.add_argument("--seed", type=int, default=0)
     collect.add_argument("--workers", type=int, default=1)
     collect.set_defaults(func=_collect)
+
+    from jaxnav.data.importing import MatchConfig
+    from jaxnav.data.rosbag import BagImportConfig, BagTopics
+
+    def add_matching(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--waypoints", required=True, help="WAYPOINTS.yaml (the scene file's format) or a scene.yaml")
+        p.add_argument("--out", required=True, help="the dataset folder to write (resumable)")
+        p.add_argument("--position-tolerance", type=float, default=MatchConfig.position_tolerance, help="metres")
+        p.add_argument("--yaw-tolerance", type=float, default=MatchConfig.yaw_tolerance, help="radians")
+        p.add_argument("--keep-unmatched", action="store_true", help="keep episodes with a goal matching no waypoint")
+
+    bag = sub.add_parser("import-bag", help="ROS 1 / ROS 2 bags of a teleoperated robot -> a dataset")
+    bag.add_argument("bags", nargs="+", help=".bag files, or ROS 2 bag folders (sqlite3 or mcap)")
+    bag.add_argument("--map", required=True, help="the map_server map.yaml the robot was localised on")
+    add_matching(bag)
+    for role, topic in dataclasses.asdict(BagTopics()).items():
+        bag.add_argument(f"--{role}-topic", default=topic, help=f"default {topic}")
+    bag.add_argument("--sensor-tolerance", type=float, default=BagImportConfig.sensor_tolerance, help="seconds")
+    bag.add_argument("--map-frame", default=BagImportConfig.map_frame)
+    bag.set_defaults(func=_import_bag)
+
+    h5 = sub.add_parser("import-hdf5", help="the paper's HDF5 recordings -> a dataset")
+    h5.add_argument("file")
+    add_matching(h5)
+    h5.add_argument("--tasks", help="tasks.txt (default: beside the file)")
+    h5.add_argument("--mapinfo", help="mapinfo.json (default: beside the file)")
+    h5.set_defaults(func=_import_hdf5)
+
+    export = sub.add_parser("export", help="write a dataset in another ecosystem's layout")
+    export.add_argument("--format", choices=["lerobot"], required=True)
+    export.add_argument("--data", required=True)
+    export.add_argument("--out", required=True)
+    export.add_argument("--fps", type=int, default=1, help="decisions per second stated in the metadata")
+    export.set_defaults(func=_export)
+
+    record = sub.add_parser("record-bag", help="record simulated expert episodes as a ROS bag (to try import-bag)")
+    record.add_argument("--scene", default="office-real")
+    record.add_argument("--episodes", type=int, default=10)
+    record.add_argument("--seed", type=int, default=0)
+    record.add_argument("--out", required=True, help="a new .bag file, or a ROS 2 bag folder")
+    record.add_argument("--storage", choices=["ros1", "sqlite3", "mcap"], default="ros1")
+    record.add_argument("--image", choices=["raw", "compressed", "jpeg"], default="raw")
+    record.add_argument("--pose-source", choices=["amcl", "odom"], default="amcl")
+    record.add_argument("--camera-size", default="224x112", help="WxH the camera publishes")
+    record.set_defaults(func=_record_bag)
 
     encoder = sub.add_parser("encoder", help="encoder tools")
     encoder_sub = encoder.add_subparsers(dest="encoder_command", required=True)
