@@ -92,13 +92,15 @@ def record_bag(
     pose_source: str = "amcl",
     camera_size: tuple[int, int] = (224, 112),
     topics: BagTopics = BagTopics(),
+    start_time: float = 1.0,
 ) -> list[RecordedEpisode]:
     """Drive `episodes` expert episodes (seeds seed, seed + 1, ...) and write them to a new bag at path.
 
     storage: "ros1" (.bag), "sqlite3" or "mcap" (ROS 2 bag folders); image: "raw" (sensor_msgs/Image
     rgb8), "compressed" (PNG) or "jpeg"; pose_source: "amcl" (PoseWithCovarianceStamped in the map
     frame) or "odom" (nav_msgs/Odometry plus a drifting map -> odom transform on /tf); camera_size:
-    (width, height) the camera publishes, resized from the simulator's 224 x 112."""
+    (width, height) the camera publishes, resized from the simulator's 224 x 112; start_time: seconds
+    of the first message (a later one continues a recording in a second bag)."""
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
     if image not in ("raw", "compressed", "jpeg") or pose_source not in ("amcl", "odom"):
@@ -116,7 +118,7 @@ def record_bag(
                 conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=m.ts)
             writer.write(conns[topic], int(round(time * 1e9)), m.serialize(msg))
 
-        truth, t = [], 1.0
+        truth, t = [], start_time
         for i in range(episodes):
             episode, t = _record_episode(env, m, write, seed + i, t, image, pose_source, camera_size, topics)
             truth.append(episode)

@@ -357,7 +357,8 @@ def import_bags(
     out: str,
     config: BagImportConfig = BagImportConfig(),
 ) -> ImportReport:
-    """Read the bags (in order; split recordings continue across files), write the dataset to out."""
+    """Read the bags (merged in record-time order: a recording split over files continues across them),
+    write the dataset to out."""
     if not bags:
         raise BagImportError("no bags given")
     grid = OccupancyGrid.from_yaml(map_yaml)

@@ -90,6 +90,14 @@ def test_jpeg_frames_of_another_size_are_resized(tmp_path):
     assert_matches(dataset, truth, camera_exact=False)
 
 
+def test_a_recording_split_over_two_bags(tmp_path):
+    first, second = str(tmp_path / "a.bag"), str(tmp_path / "b.bag")
+    truth = record_bag(first, "office-virtual", episodes=2, seed=0)
+    truth += record_bag(second, "office-virtual", episodes=2, seed=2, start_time=10_000.0)
+    dataset = import_bags([second, first], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "data")).dataset
+    assert_matches(dataset, truth)  # in time order, whatever the order given
+
+
 def test_topics_by_flag(tmp_path):
     topics = BagTopics(image="/front/compressed", pose="/localization", goal="/goal_pose", task="/instruction")
     bag = str(tmp_path / "nav2")
