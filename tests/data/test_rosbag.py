@@ -92,8 +92,14 @@ def test_jpeg_frames_of_another_size_are_resized(tmp_path):
 
 def test_a_recording_split_over_two_bags(tmp_path):
     first, second = str(tmp_path / "a.bag"), str(tmp_path / "b.bag")
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+
     truth = record_bag(first, "office-virtual", episodes=2, seed=0)
-    truth += record_bag(second, "office-virtual", episodes=2, seed=2, start_time=10_000.0)
+    with AnyReader([Path(first)]) as reader:
+        end = reader.end_time * 1e-9
+    truth += record_bag(second, "office-virtual", episodes=2, seed=2, start_time=end + 0.1)  # the recorder split
     dataset = import_bags([second, first], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "data")).dataset
     assert_matches(dataset, truth)  # in time order, whatever the order given
 
