@@ -125,8 +125,8 @@ def main():
         while True:
             obs, _, terminated, truncated, info = env.step(info["expert_action"])
             if "nav" in info:
-                sim_time += info["nav"].time
-                trajectory.extend(info["nav"].trajectory)
+                sim_time += info["nav"]["time"]
+                trajectory.extend(info["nav"]["trajectory"])
             if terminated or truncated:
                 break
         wall += time.perf_counter() - t0

@@ -220,7 +220,7 @@ def _record_episode(
         write(topics.goal, t + 0.05, m.t["geometry_msgs/msg/PoseStamped"](m.header(t + 0.05, "map"), m.pose(goal)))
         publish_pose(t + 0.05, pose)  # still there when the goal is sent; it moves from the next tick on
         _, _, _, truncated, info = env.step(action)
-        trajectory = info["nav"].trajectory
+        trajectory = info["nav"]["trajectory"]
         for i, p in enumerate(trajectory):
             time = t + 0.05 + (i + 1) * dt
             publish_pose(time, p)

@@ -150,7 +150,7 @@ def run_episode(env: Any, agent: Any, seed: int, keep_frames: bool = False) -> d
             frames.append(obs["image"])
         obs, _, terminated, truncated, info = env.step(k)
         if "nav" in info:
-            trajectory.extend(info["nav"].trajectory)
+            trajectory.extend(info["nav"]["trajectory"])
         if terminated or truncated:
             break
     record.update(

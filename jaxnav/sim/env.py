@@ -6,12 +6,21 @@
     obs, reward, terminated, truncated, info = env.step(k)   # k == len(env.unwrapped.options) is EOS
 
 Reward is 1 at EOS when the expert judges the task done, else 0; info carries the expert's action at
-every state and, at the end, "success".
+every state, after a navigation its outcome (`info["nav"]`: reached, reason, time, path length,
+collisions, recoveries, trajectory [N, 3]) and, at the end, "success". Stepping an ended episode raises.
+
+The options (this scene's waypoints) are in `info["options"]` at reset, padded to `max_options` so
+wrappers and vector envs see one shape: {"image": uint8 [M, 224, 224, 3], "text": M strings, "mask":
+bool [M]}; `env.option_space` declares it. Registered as gymnasium ids:
+
+    gymnasium.make("jaxnav/OfficeReal-v0")      # after `import jaxnav.sim`
+    gymnasium.make("jaxnav.sim:jaxnav/OfficeVirtual-v0")   # imports it itself
 """
 
 from __future__ import annotations
 
 import dataclasses
+import string
 from typing import Any
 
 import gymnasium as gym
@@ -22,6 +31,19 @@ from jaxnav.nav.robot import KinematicRobot
 from jaxnav.sim.scene import Scene, load_scene, yaw_towards
 from jaxnav.sim.tasks import Expert, Task, sample_task
 from jaxnav.sim.world import HiddenState, World, sample_hidden
+
+PROMPT_LENGTH = 1024
+
+
+class PromptSpace(gym.spaces.Text):
+    """Task prompts: any printable text (Unicode too, and tabs and newlines) up to max_length characters.
+    Samples are drawn from printable ASCII; gymnasium's Text alone would hold only its finite charset."""
+
+    def __init__(self, max_length: int = PROMPT_LENGTH, seed: int | None = None):
+        super().__init__(max_length, min_length=0, charset=frozenset(string.printable) - set("\x0b\x0c"), seed=seed)
+
+    def contains(self, x: Any) -> bool:
+        return isinstance(x, str) and len(x) <= self.max_length and all(c.isprintable() or c in "\t\n\r" for c in x)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +57,7 @@ class Option:
 
 
 class NavEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}  # a frame per decision
 
     def __init__(
         self,
@@ -43,29 +65,45 @@ class NavEnv(gym.Env):
         max_steps: int = 8,
         navigator: NavigatorConfig = NavigatorConfig(),
         render_mode: str | None = None,
+        max_options: int = 16,
     ):
         self.scene = load_scene(scene) if isinstance(scene, str) else scene
         self.max_steps = max_steps
         self.navigator = Navigator(navigator)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         k = len(self.scene.waypoints)
+        if k > max_options:
+            raise ValueError(f"scene {self.scene.name!r} has {k} waypoints, more than max_options = {max_options}")
         self.action_space = gym.spaces.Discrete(k + 1)
+        text = PromptSpace()
         self.observation_space = gym.spaces.Dict(
+            {"image": gym.spaces.Box(0, 255, (224, 224, 3), np.uint8), "prompt": text}
+        )
+        self.option_space = gym.spaces.Dict(
             {
-                "image": gym.spaces.Box(0, 255, (224, 224, 3), np.uint8),
-                "prompt": gym.spaces.Text(
-                    max_length=512, charset=frozenset(gym.spaces.text.alphanumeric) | frozenset(" .,'")
-                ),
+                "image": gym.spaces.Box(0, 255, (max_options, 224, 224, 3), np.uint8),
+                "text": gym.spaces.Tuple([text] * max_options),
+                "mask": gym.spaces.MultiBinary(max_options),
             }
         )
         self.options = self._visit_waypoints()
+        self._padded_options = self._pad_options(max_options)
         self._world: World | None = None
+        self._ended = False
 
     def _visit_waypoints(self) -> list[Option]:
         """The robot visits each waypoint once, door open and no cone, to photograph it."""
         world = World(self.scene, sample_hidden(self.scene, np.random.default_rng(0), True, False))
         rng = np.random.default_rng(0)
         return [Option(w.name, w.description, w.pose, world.state_image(w.pose, rng)) for w in self.scene.waypoints]
+
+    def _pad_options(self, m: int) -> dict[str, Any]:
+        images = np.zeros((m, 224, 224, 3), np.uint8)
+        images[: len(self.options)] = [o.image for o in self.options]
+        texts = tuple(o.description for o in self.options) + ("",) * (m - len(self.options))
+        return {"image": images, "text": texts, "mask": np.arange(m) < len(self.options)}
 
     @property
     def eos(self) -> int:
@@ -92,11 +130,17 @@ class NavEnv(gym.Env):
         self.taken: list[int] = []
         self.poses = [self.robot.pose()]
         self.nav_results: list[NavResult] = []
-        return self._observation(), self._info()
+        self._ended = False
+        options = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._padded_options.items()}
+        return self._observation(), {**self._info(), "options": options}  # new arrays: users may keep and edit them
 
     def step(self, action: int):
         if self._world is None:
             raise RuntimeError("call reset() before step()")
+        if self._ended:
+            raise RuntimeError("the episode has ended (terminated or truncated): call reset() before step()")
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            raise TypeError(f"action must be an integer option id, got {action!r} ({type(action).__name__})")
         k = int(action)
         if not 0 <= k <= self.eos:
             raise ValueError(f"action {k} is outside 0..{self.eos} ({self.eos} options + EOS)")
@@ -104,17 +148,21 @@ class NavEnv(gym.Env):
         if k == self.eos:
             # Done means the expert's waypoints, in order, each actually reached, then EOS.
             success = self.expert.success(self.taken) and all(r.reached for r in self.nav_results)
+            self._ended = True
             return self._observation(), float(success), True, False, {**self._info(), "success": success}
         result = self.navigator.navigate(self.robot, self.scene.waypoints[k].pose)
         self.nav_results.append(result)
         self.poses.append(self.robot.pose())
         truncated = len(self.taken) >= self.max_steps
-        info = {**self._info(), "nav": result}
+        info = {**self._info(), "nav": nav_info(result)}
         if truncated:
             info["success"] = False
+            self._ended = True
         return self._observation(), 0.0, False, truncated, info
 
     def render(self):
+        if self._world is None:
+            raise RuntimeError("call reset() before render()")
         return self._last_image
 
     # -- helpers ----------------------------------------------------------------------------------------------
@@ -140,6 +188,25 @@ class NavEnv(gym.Env):
         }
 
 
+def nav_info(result: NavResult) -> dict[str, Any]:
+    """A NavResult as plain values (gymnasium compares and copies info; the plan object stays out)."""
+    return {
+        "reached": result.reached,
+        "reason": result.reason,
+        "time": result.time,
+        "path_length": result.path_length,
+        "collisions": result.collisions,
+        "recoveries": result.recoveries,
+        "trajectory": result.trajectory,
+    }
+
+
 def make_env(scene: str | Scene = "office-real", **kwargs: Any) -> NavEnv:
     """The environment for a built-in scene name ("office-virtual", "office-real") or a scene folder."""
     return NavEnv(scene, **kwargs)
+
+
+GYM_IDS = {"jaxnav/OfficeVirtual-v0": "office-virtual", "jaxnav/OfficeReal-v0": "office-real"}
+for _id, _scene in GYM_IDS.items():
+    if _id not in gym.registry:
+        gym.register(_id, entry_point="jaxnav.sim.env:NavEnv", kwargs={"scene": _scene})

@@ -82,3 +82,61 @@ def test_expert_success_is_exactly_the_plan_then_eos():
     assert not expert.success(plan[::-1] + [eos])  # the wrong order
     assert not expert.success(plan)  # no EOS
     assert expert.action([*plan]) == eos and expert.action([*plan, other]) == eos
+
+
+@pytest.mark.parametrize("scene", ["office-virtual", "office-real"])
+def test_gymnasium_env_checker_passes(scene):
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    ids = {"office-virtual": "jaxnav/OfficeVirtual-v0", "office-real": "jaxnav/OfficeReal-v0"}
+    check_env(gymnasium.make(ids[scene], render_mode="rgb_array").unwrapped, skip_render_check=False)
+
+
+def test_registered_ids_make_the_built_in_scenes():
+    import gymnasium
+
+    env = gymnasium.make("jaxnav/OfficeReal-v0")
+    assert env.unwrapped.scene.name == "office-real" and env.action_space.n == 6
+    env = gymnasium.make("jaxnav.sim:jaxnav/OfficeVirtual-v0", max_steps=3)
+    assert env.unwrapped.scene.name == "office-virtual" and env.unwrapped.max_steps == 3
+
+
+def test_ended_episodes_and_bad_actions_raise():
+    env = make_env("office-virtual", max_steps=1)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.render()
+    env.reset(seed=0)
+    for bad in (0.7, True, np.bool_(False), "0", None):
+        with pytest.raises(TypeError, match="integer option id"):
+            env.step(bad)
+    _, _, terminated, _, _ = env.step(np.int64(env.eos))
+    assert terminated
+    with pytest.raises(RuntimeError, match="ended"):
+        env.step(0)
+    env.reset(seed=1)
+    _, _, terminated, truncated, info = env.step(0)
+    assert truncated and not terminated and info["success"] is False
+    with pytest.raises(RuntimeError, match="ended"):
+        env.step(env.eos)
+    env.reset(seed=2)  # a reset starts a new episode
+    assert env.step(env.eos)[2]
+
+
+def test_options_are_padded_in_info_at_reset_and_prompts_of_any_printable_text_fit():
+    env = make_env("office-real", max_options=8)
+    _, info = env.reset(seed=0)
+    options = info["options"]
+    assert env.option_space.contains(options)
+    assert options["image"].shape == (8, 224, 224, 3) and options["mask"].tolist() == [True] * 5 + [False] * 3
+    for k, o in enumerate(env.options):
+        np.testing.assert_array_equal(options["image"][k], o.image)
+        assert options["text"][k] == o.description
+    assert not options["image"][5:].any() and options["text"][5:] == ("",) * 3
+    with pytest.raises(ValueError, match="more than max_options = 4"):
+        make_env("office-real", max_options=4)
+    prompt = env.observation_space["prompt"]
+    for text in ("Go to the fridge! (then: the hall #2; 50% faster?)", "Geh zur Küche — bitte.\tThen stop.\n", ""):
+        assert prompt.contains(text)
+    assert not prompt.contains("bell\x07") and not prompt.contains("x" * 2000) and not prompt.contains(3)
+    assert prompt.contains(prompt.sample())
