@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from jaxnav.data.rosbag import BagTopics
+from jaxnav.data.rosbag import BagTopics, compose_2d
 from jaxnav.sim.env import make_env
 from jaxnav.sim.world import lidar_panel, stack_state_image
 
@@ -43,11 +43,6 @@ def _quaternion(ts: Any, yaw: float) -> Any:
 def _inverse(p: np.ndarray) -> np.ndarray:
     c, s = math.cos(p[2]), math.sin(p[2])
     return np.array([-(c * p[0] + s * p[1]), s * p[0] - c * p[1], -p[2]])
-
-
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
 
 
 class _Messages:
@@ -160,7 +155,7 @@ def _record_episode(
             write(topics.pose, time, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(time, "map"), cov))
             return
         map_to_odom = np.array([0.5 + 1e-3 * time, -0.3, 0.2 + 5e-4 * time])  # a slowly drifting localisation
-        odom_pose = _compose(_inverse(map_to_odom), pose)
+        odom_pose = compose_2d(_inverse(map_to_odom), pose)
         tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(time, "map", "odom", map_to_odom)])
         write(topics.tf, time, tf)
         zero = np.zeros(36)

@@ -95,7 +95,7 @@ def _pose2d(p: Any) -> tuple[float, float, float]:
     return (float(p.position.x), float(p.position.y), _yaw(p.orientation))
 
 
-def _compose(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+def compose_2d(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
     """The 2D transform a then b: a's frame -> b's frame -> point."""
     c, s = math.cos(a[2]), math.sin(a[2])
     return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2])
@@ -296,7 +296,7 @@ def read_recording(paths: Sequence[str], config: BagImportConfig) -> _Recording:
             f"(it has {config.map_frame} -> {sorted(from_map)})"
         )
     tf_track = from_map[odom_frame]
-    return _Recording(prompts, lambda t, i=True: _compose(tf_track.at(t, i), odom_track.at(t, i)), ignored)
+    return _Recording(prompts, lambda t, i=True: compose_2d(tf_track.at(t, i), odom_track.at(t, i)), ignored)
 
 
 def _state_image(grid: OccupancyGrid, pose, d: _Decision, tolerance: float) -> np.ndarray:
