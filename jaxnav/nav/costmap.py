@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 from scipy import ndimage
 
+from jaxnav.nav.checks import check_fields
 from jaxnav.nav.grid import OccupancyGrid
 
 FREE_SPACE, INSCRIBED, LETHAL, NO_INFORMATION = 0, 253, 254, 255
@@ -26,7 +27,12 @@ class CostmapConfig:
     unknown_is_lethal: bool = False  # treat unknown cells as obstacles that inflate
 
     def __post_init__(self) -> None:
-        if self.inscribed_radius < 0 or self.inflation_radius < self.inscribed_radius:
+        check_fields(self, positive=("cost_scaling_factor",), nonnegative=("inscribed_radius", "inflation_radius"))
+        if not isinstance(self.lethal_threshold, int) or not 1 <= self.lethal_threshold <= 100:
+            raise ValueError(
+                f"CostmapConfig.lethal_threshold must be an occupancy in 1..100, got {self.lethal_threshold!r}"
+            )
+        if self.inflation_radius < self.inscribed_radius:
             raise ValueError(
                 f"need 0 <= inscribed_radius <= inflation_radius, got {self.inscribed_radius}, {self.inflation_radius}"
             )

@@ -15,6 +15,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from jaxnav.nav.checks import check_fields
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
 
 
@@ -42,10 +43,16 @@ class DWAConfig:
     lookahead: float = 1.0  # metres along the global path to the local goal
 
     def __post_init__(self) -> None:
-        if self.vx_samples < 1 or self.vth_samples < 1:
-            raise ValueError("DWAConfig needs at least one sample of v and of w")
-        if self.sim_time <= 0 or self.controller_frequency <= 0:
-            raise ValueError("DWAConfig.sim_time and controller_frequency must be positive")
+        check_fields(
+            self,
+            positive=("max_vel_x", "max_vel_theta", "acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity",
+                      "angular_sim_granularity", "controller_frequency"),
+            nonnegative=("min_vel_x", "path_distance_bias", "goal_distance_bias", "occdist_scale",
+                         "forward_point_distance", "oscillation_reset_dist", "oscillation_reset_angle", "lookahead"),
+            counts=("vx_samples", "vth_samples"),
+        )  # fmt: skip
+        if self.min_vel_x > self.max_vel_x:
+            raise ValueError(f"DWAConfig.min_vel_x ({self.min_vel_x}) is above max_vel_x ({self.max_vel_x})")
 
     @property
     def num_steps(self) -> int:

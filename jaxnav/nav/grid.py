@@ -77,13 +77,23 @@ class OccupancyGrid:
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        self.data = np.asarray(self.data, np.int8)
+        data = np.asarray(self.data)
+        if data.dtype != np.int8:
+            if not (np.issubdtype(data.dtype, np.integer) or np.issubdtype(data.dtype, np.floating)):
+                raise ValueError(f"OccupancyGrid.data must be numbers (occupancy -1..100), got dtype {data.dtype}")
+            bad = ~np.isin(data, np.arange(-1, 101)) if data.size else np.zeros(0, bool)
+            if bad.any():
+                raise ValueError(
+                    f"OccupancyGrid.data must hold occupancy values -1 (unknown) or 0..100, "
+                    f"got {np.unique(data[bad])[:8].tolist()} in {int(bad.sum())} cells"
+                )
+        self.data = data.astype(np.int8)
         if self.data.ndim != 2 or 0 in self.data.shape:
             raise ValueError(f"OccupancyGrid.data must be a non-empty [H, W] array, got shape {self.data.shape}")
         if not (isinstance(self.resolution, int | float) and math.isfinite(self.resolution)) or self.resolution <= 0:
             raise ValueError(f"OccupancyGrid.resolution must be a positive number of metres, got {self.resolution!r}")
-        if len(self.origin) != 3:
-            raise ValueError(f"OccupancyGrid.origin must be (x, y, yaw), got {self.origin!r}")
+        if len(self.origin) != 3 or not all(math.isfinite(float(v)) for v in self.origin):
+            raise ValueError(f"OccupancyGrid.origin must be finite (x, y, yaw), got {self.origin!r}")
         self.origin = tuple(float(v) for v in self.origin)
 
     @property
@@ -144,10 +154,13 @@ class OccupancyGrid:
         try:
             with Image.open(image_path) as img:
                 has_alpha = img.mode in ("LA", "RGBA", "PA")
-                if img.mode not in ("L", "LA", "RGB", "RGBA"):
-                    img = img.convert("RGBA" if has_alpha else ("L" if img.mode in ("1", "I", "I;16", "F") else "RGB"))
-                pixels = np.asarray(img)
-        except OSError as e:
+                if img.mode.startswith("I") or img.mode == "F":
+                    pixels = _wide_grey(img, image_path)
+                else:
+                    if img.mode not in ("L", "LA", "RGB", "RGBA"):
+                        img = img.convert("RGBA" if has_alpha else ("L" if img.mode == "1" else "RGB"))
+                    pixels = np.asarray(img)
+        except (OSError, ValueError) as e:  # ValueError: a PGM shorter than its header says
             raise MapFileError(f"{path}: cannot read image {image_path}: {e}") from e
         data = occupancy_from_pixels(
             pixels, meta["negate"], meta["occupied_thresh"], meta["free_thresh"], meta["mode"], has_alpha
@@ -179,6 +192,42 @@ class OccupancyGrid:
             "mode": "trinary",
         }
         atomic_write(path, lambda f: f.write(yaml.safe_dump(meta, sort_keys=False).encode()))
+
+
+def _wide_grey(img: Image.Image, path: str) -> np.ndarray:
+    """float [H, W] on 0..255 from a 16-bit (or 32-bit) grey image, scaled by its full range (a PGM's
+    maxval) as Nav2's map_io does (GraphicsMagick's quantum / max). PIL's convert("L") would clip every
+    value above 255 to white, so unknown and occupied cells of a 16-bit map would read as free."""
+    pgm = _read_wide_pgm(path)
+    if pgm is not None:  # read here: whether PIL rescales a PGM's maxval differs between versions
+        values, maxval = pgm
+    else:
+        values, maxval = np.asarray(img, np.float64), (65535.0 if img.mode.startswith("I") else 1.0)
+    return np.clip(values, 0.0, maxval) * (255.0 / maxval)
+
+
+def _read_wide_pgm(path: str) -> tuple[np.ndarray, float] | None:
+    """(values [H, W], maxval) of a binary PGM (P5) with maxval > 255, or None for any other file."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    if not raw.startswith(b"P5"):
+        return None
+    fields, i = [], 2
+    while len(fields) < 3:  # width, height, maxval, separated by whitespace and # comments
+        while raw[i : i + 1].isspace() or raw[i : i + 1] == b"#":
+            if raw[i : i + 1] == b"#":
+                i = raw.index(b"\n", i)
+            i += 1
+        j = i
+        while not raw[j : j + 1].isspace():
+            j += 1
+        fields.append(int(raw[i:j]))
+        i = j
+    w, h, maxval = fields
+    if maxval <= 255:
+        return None
+    data = np.frombuffer(raw, ">u2", count=w * h, offset=i + 1)
+    return data.reshape(h, w).astype(np.float64), float(maxval)
 
 
 def _format(name: str) -> str:
@@ -215,7 +264,7 @@ def _read_map_yaml(path: str) -> dict[str, Any]:
     if (
         not isinstance(origin, list | tuple)
         or len(origin) != 3
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in origin)
     ):
         raise MapFileError(f"{path}: 'origin' must be [x, y, yaw], got {origin!r}")
     negate = raw.get("negate", 0)

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from jaxnav.nav.checks import finite_pose
 from jaxnav.nav.control import DiffDriveConfig, WheelController, wrap_angle
 from jaxnav.nav.dwa import DWAConfig, DWAPlanner, local_goal
 from jaxnav.nav.planner import GlobalPlanner, Plan, PlannerConfig
@@ -59,7 +60,7 @@ class Navigator:
 
     def navigate(self, robot: Robot, goal) -> NavResult:
         """goal: (x, y) or (x, y, yaw)."""
-        return _Run(self.config, robot, np.asarray(goal, np.float64)).run()
+        return _Run(self.config, robot, finite_pose(goal, "navigation goal")).run()
 
 
 class _Run:

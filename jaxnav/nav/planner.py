@@ -16,6 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from jaxnav.nav.astar import astar_search
+from jaxnav.nav.checks import finite_pose
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
 from jaxnav.nav.search import descend, grid_search, path_cost
 
@@ -156,6 +157,7 @@ class GlobalPlanner:
     # -- planning ----------------------------------------------------------------------------------------------
     def plan(self, start, goal) -> Plan:
         """start, goal: (x, y) or (x, y, yaw) in metres/radians; the goal's yaw, if given, ends the poses."""
+        start, goal = finite_pose(start, "plan start"), finite_pose(goal, "plan goal")
         start_cell, failure = self._resolve_start(start)
         if failure:
             return failure

@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
+from jaxnav.nav.checks import finite_pose
 from jaxnav.nav.control import DiffDriveConfig, body_velocity, integrate_pose
 from jaxnav.nav.costmap import Costmap
 
@@ -50,7 +51,7 @@ class KinematicRobot:
     def __init__(self, costmap: Costmap, pose, config: KinematicRobotConfig = KinematicRobotConfig()):
         self.config = config
         self._costmap = costmap
-        self._pose = np.asarray(pose, np.float64).copy()
+        self._pose = finite_pose(pose, "KinematicRobot start pose", (3,)).copy()
         self._wheels = np.zeros(2)
         self._command = np.zeros(2)
         self.collisions = 0

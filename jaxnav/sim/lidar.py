@@ -17,6 +17,7 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from jaxnav.nav.checks import finite_pose
 from jaxnav.nav.grid import OccupancyGrid
 
 
@@ -115,9 +116,11 @@ def lidar_scan(
 ) -> np.ndarray:
     """Ranges [n_beams] in metres from pose (x, y, yaw); beam i points at yaw - pi + i * 2 pi / n_beams;
     np.inf where nothing is hit within max_range. Gaussian range noise needs an rng."""
-    if n_beams <= 0 or max_range <= 0:
-        raise ValueError(f"need n_beams > 0 and max_range > 0, got {n_beams}, {max_range}")
-    x, y, yaw = (float(v) for v in pose)
+    if isinstance(n_beams, bool) or not isinstance(n_beams, int | np.integer) or n_beams <= 0:
+        raise ValueError(f"n_beams must be a positive integer, got {n_beams!r}")
+    if not (isinstance(max_range, int | float) and math.isfinite(max_range) and max_range > 0):
+        raise ValueError(f"max_range must be a positive number of metres, got {max_range!r}")
+    x, y, yaw = finite_pose(pose, "lidar_scan pose", (3,))
     angles = beam_angles(yaw, n_beams)
     ranges = raycaster_for(grid).cast(np.tile([x, y], (n_beams, 1)), angles, max_range)
     if noise_std > 0:
