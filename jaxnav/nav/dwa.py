@@ -109,9 +109,13 @@ def rollout(pose, vs: np.ndarray, ws: np.ndarray, sim_time: float, num_steps: in
     return np.stack([x, y, th], axis=-1)
 
 
-def local_goal(path: np.ndarray, position: np.ndarray, lookahead: float) -> tuple[np.ndarray, int]:
-    """The path point `lookahead` metres past the point nearest to position; path [P, 2]."""
-    nearest = int(np.argmin(np.hypot(path[:, 0] - position[0], path[:, 1] - position[1])))
+def local_goal(
+    path: np.ndarray, position: np.ndarray, lookahead: float, nearest: int | None = None
+) -> tuple[np.ndarray, int]:
+    """The path point `lookahead` metres past the point nearest to position (or past `nearest`, when
+    the caller already knows it); path [P, 2]."""
+    if nearest is None:
+        nearest = int(np.argmin(np.hypot(path[:, 0] - position[0], path[:, 1] - position[1])))
     steps = np.diff(path[nearest:], axis=0)
     seg = np.hypot(steps[:, 0], steps[:, 1])
     ahead = np.searchsorted(np.cumsum(seg), lookahead)
@@ -136,6 +140,8 @@ class DWAPlanner:
         self.allow_unknown = allow_unknown
         self._path_key: bytes | None = None
         self._path = np.zeros((0, 2))
+        self._arc = np.zeros(0)  # [P] metres along the densified path
+        self._nearest = 0  # where the robot was last found along it
         self._window_key: tuple | None = None
         self._window_tree: cKDTree | None = None
         self.reset()
@@ -151,7 +157,26 @@ class DWAPlanner:
         key = path.tobytes()
         if self._path_key != key:
             self._path_key, self._path = key, densify(path, 0.5 * self.costmap.resolution)
+            self._arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(self._path, axis=0).T))])
+            self._nearest = 0
         return self._path
+
+    def track(self, pose, path: np.ndarray) -> tuple[int, float]:
+        """(index of the densified path point nearest the robot, metres of path left from there).
+
+        The search looks a few metres back and ahead of where the robot was last found, so a path that
+        passes near itself (a corridor out and back) cannot make the robot jump along it; far from the
+        whole window it searches the whole path."""
+        path = self.densified(path)
+        span = int(3.0 / (0.5 * self.costmap.resolution))
+        lo, hi = max(self._nearest - span, 0), min(self._nearest + span, len(path))
+        d = np.hypot(path[lo:hi, 0] - pose[0], path[lo:hi, 1] - pose[1])
+        i = lo + int(np.argmin(d))
+        if d[i - lo] > 1.0:
+            i = int(np.argmin(np.hypot(path[:, 0] - pose[0], path[:, 1] - pose[1])))
+        self._nearest = i
+        left = self._arc[-1] - self._arc[i] + float(np.hypot(path[i, 0] - pose[0], path[i, 1] - pose[1]))
+        return i, left
 
     def _window(self, path: np.ndarray, nearest: int) -> cKDTree:
         """A KD-tree of the path from its point nearest the robot to 2 lookaheads on (cached per start)."""
@@ -177,8 +202,9 @@ class DWAPlanner:
         """Best (v, w) for pose (x, y, yaw) with current velocity (v, w), following path [P, 2] (world)."""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
+        nearest, _ = self.track(pose, path)
         path = self.densified(path)
-        goal, nearest = local_goal(path, pose[:2], cfg.lookahead)
+        goal, nearest = local_goal(path, pose[:2], cfg.lookahead, nearest)
         window = self._window(path, nearest)
         self._update_oscillation(pose)
 

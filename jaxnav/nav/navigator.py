@@ -1,8 +1,10 @@
 """plan -> DWA -> PID -> robot at the control rate, with recovery when stuck, ending in a result.
 
-The loop is bounded by a timeout in simulated seconds, so an unreachable or blocked goal ends in a
-failure result with a reason, never a hang. Recovery follows move_base: rotate in place, back off,
-replan; after `max_recoveries` rounds without progress the goal fails as "stuck".
+The loop is bounded by a timeout in simulated seconds that grows with the plan's length, so an
+unreachable or blocked goal ends in a failure result with a reason, never a hang. Progress is the
+length of path left to drive (a detour at full speed is progress; straight-line distance would call it
+stuck). Recovery follows move_base: rotate in place, back off, replan; after `max_recoveries` rounds
+without progress the goal fails as "stuck".
 """
 
 from __future__ import annotations
@@ -32,12 +34,13 @@ class NavigatorConfig:
     min_rotate_speed: float = 0.3  # rad/s: below this the wheels barely move
     settled_wheel_speed: float = 0.05  # rad/s: wheels slower than this count as stopped
     replan_period: float = 10.0  # seconds of simulated time between global replans (ROS: 0, never)
-    stuck_time: float = 6.0  # seconds without getting 0.05 m closer to the goal
+    stuck_time: float = 6.0  # seconds without 0.05 m less path to drive
     progress_distance: float = 0.05
     max_recoveries: int = 3
     backoff_distance: float = 0.1  # metres
     backoff_speed: float = 0.05  # m/s
-    timeout: float = 120.0  # simulated seconds
+    timeout: float = 120.0  # simulated seconds, plus timeout_factor x the plan's length at full speed
+    timeout_factor: float = 3.0
 
 
 @dataclasses.dataclass
@@ -57,23 +60,31 @@ class Navigator:
 
     def __init__(self, config: NavigatorConfig = NavigatorConfig()):
         self.config = config
+        self._planner: GlobalPlanner | None = None
+
+    def planner(self, costmap) -> GlobalPlanner:
+        """The global planner of this costmap, kept while the costmap stays the same object, so its
+        per-goal distance fields and component labels are built once for many navigations."""
+        if self._planner is None or self._planner.costmap is not costmap:
+            self._planner = GlobalPlanner(costmap, self.config.planner)
+        return self._planner
 
     def navigate(self, robot: Robot, goal) -> NavResult:
         """goal: (x, y) or (x, y, yaw)."""
-        return _Run(self.config, robot, finite_pose(goal, "navigation goal")).run()
+        goal = finite_pose(goal, "navigation goal")
+        return _Run(self.config, robot, goal, self.planner(robot.costmap())).run()
 
 
 class _Run:
     """The state of one navigate() call."""
 
-    def __init__(self, config: NavigatorConfig, robot: Robot, goal: np.ndarray):
+    def __init__(self, config: NavigatorConfig, robot: Robot, goal: np.ndarray, planner: GlobalPlanner):
         self.cfg = config
         self.robot = robot
         self.goal = goal
         self.dt = 1.0 / config.dwa.controller_frequency
-        costmap = robot.costmap()
-        self.planner = GlobalPlanner(costmap, config.planner)
-        self.dwa = DWAPlanner(costmap, config.dwa, config.planner.allow_unknown)
+        self.planner = planner
+        self.dwa = DWAPlanner(planner.costmap, config.dwa, config.planner.allow_unknown)
         self.wheels = WheelController(config.drive)
         self.time = 0.0
         self.driven = 0.0
@@ -89,14 +100,15 @@ class _Run:
         self.plan = self.planner.plan(self.robot.pose(), self.goal)
         if not self.plan.ok:
             return self._result(False, self.plan.status.value)
-        target = np.asarray(self.plan.goal)  # the snapped goal when the requested one was blocked
+        timeout = cfg.timeout + cfg.timeout_factor * self.plan.length / cfg.dwa.max_vel_x
         last_plan, best, best_time = 0.0, math.inf, 0.0
-        while self.time < cfg.timeout:
+        while self.time < timeout:
             pose = self.robot.pose()
-            dist = float(np.linalg.norm(pose[:2] - target))
-            if dist < best - cfg.progress_distance:
-                best, best_time = dist, self.time
-            if dist <= cfg.xy_goal_tolerance:
+            target = np.asarray(self.plan.goal)  # the snapped goal when the requested one was blocked
+            _, left = self.dwa.track(pose, self.plan.poses)
+            if left < best - cfg.progress_distance:
+                best, best_time = left, self.time
+            if np.linalg.norm(pose[:2] - target) <= cfg.xy_goal_tolerance:
                 settled = self._turn_to_goal_yaw(pose)
                 # Turning on the spot can drift a little: only a robot still within tolerance has arrived.
                 if settled and np.linalg.norm(self.robot.pose()[:2] - target) <= cfg.xy_goal_tolerance:
@@ -106,6 +118,7 @@ class _Run:
                 replan = self.planner.plan(pose, self.goal)
                 if replan.ok:
                     self.plan = replan
+                    best = math.inf  # progress is measured along the new path from here
                 last_plan = self.time
             heading_error = self._path_heading_error(pose)
             if abs(heading_error) > cfg.rotate_to_heading:
@@ -142,7 +155,8 @@ class _Run:
 
     def _path_heading_error(self, pose: np.ndarray) -> float:
         """Angle from the robot's heading to the path point heading_lookahead metres ahead."""
-        ahead, _ = local_goal(self.dwa.densified(self.plan.poses), pose[:2], self.cfg.heading_lookahead)
+        nearest, _ = self.dwa.track(pose, self.plan.poses)
+        ahead, _ = local_goal(self.dwa.densified(self.plan.poses), pose[:2], self.cfg.heading_lookahead, nearest)
         if np.linalg.norm(ahead - pose[:2]) < 1e-6:
             return 0.0
         return wrap_angle(math.atan2(ahead[1] - pose[1], ahead[0] - pose[0]) - float(pose[2]))

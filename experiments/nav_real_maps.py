@@ -1,0 +1,121 @@
+"""The navigation stack on real map_server maps with default settings: random far-apart goals.
+
+Sampling (as the review that found the failures): the largest free component of the inflated costmap
+(cells a robot centre may occupy), start and goal at least 40% of that component's extent apart, a
+random start yaw and goal yaw. Each goal is driven by the Navigator on a KinematicRobot.
+
+python experiments/nav_real_maps.py [goals per map] [maps folder]   # writes experiments/results/nav_real_maps.{md,json}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+from scipy import ndimage
+
+from jaxnav.nav import INSCRIBED, GlobalPlanner, KinematicRobot, Navigator, OccupancyGrid, inflate
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SHARED_MAPS = os.path.join(HERE, "..", "..", "shared", "maps")
+
+
+def sample_pairs(grid: OccupancyGrid, costmap, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """n (start, goal) poses in the largest free component, at least 40% of its extent apart."""
+    free = (costmap.costs < INSCRIBED) & ~grid.unknown
+    labels, count = ndimage.label(free, structure=np.ones((3, 3)))
+    sizes = np.bincount(labels.ravel())[1:]
+    cells = np.argwhere(labels == 1 + int(np.argmax(sizes)))
+    xy = grid.cell_to_world(cells)
+    extent = float(np.linalg.norm(xy.max(0) - xy.min(0)))
+    rng = np.random.default_rng(seed)
+    pairs = []
+    while len(pairs) < n:
+        a, b = xy[rng.integers(len(xy))], xy[rng.integers(len(xy))]
+        if np.linalg.norm(a - b) >= 0.4 * extent:
+            pairs.append((np.array([*a, rng.uniform(-np.pi, np.pi)]), np.array([*b, rng.uniform(-np.pi, np.pi)])))
+    return pairs
+
+
+def run_map(path: str, n: int, seed: int = 0) -> dict:
+    grid = OccupancyGrid.from_yaml(path)
+    costmap = inflate(grid)
+    navigator = Navigator()
+    planner = GlobalPlanner(costmap)
+    rows = []
+    for start, goal in sample_pairs(grid, costmap, n, seed):
+        t0 = time.perf_counter()
+        planner.plan(start, goal)
+        plan_ms = 1e3 * (time.perf_counter() - t0)
+        robot = KinematicRobot(costmap, start)
+        t0 = time.perf_counter()
+        result = navigator.navigate(robot, goal)
+        rows.append(
+            {
+                "start": start.round(3).tolist(),
+                "goal": goal.round(3).tolist(),
+                "reached": result.reached,
+                "reason": result.reason,
+                "collisions": result.collisions,
+                "sim_time": result.time,
+                "wall_time": time.perf_counter() - t0,
+                "plan_ms": plan_ms,
+                "recoveries": result.recoveries,
+            }
+        )
+    return {
+        "map": os.path.basename(os.path.dirname(os.path.abspath(path))),
+        "shape": list(grid.shape),
+        "resolution": grid.resolution,
+        "goals": n,
+        "reached": sum(r["reached"] for r in rows),
+        "collisions": sum(r["collisions"] for r in rows),
+        "realtime_factor": sum(r["sim_time"] for r in rows) / sum(r["wall_time"] for r in rows),
+        "plan_ms_median": float(np.median([r["plan_ms"] for r in rows])),
+        "plan_ms_max": float(np.max([r["plan_ms"] for r in rows])),
+        "failures": [r for r in rows if not r["reached"]],
+        "rows": rows,
+    }
+
+
+def table(results: list[dict]) -> str:
+    lines = [
+        "| map | cells | goals reached | collisions | real-time factor | plan ms (median / max) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        lines.append(
+            f"| {r['map']} | {r['shape'][0]}x{r['shape'][1]} at {r['resolution']} m | {r['reached']}/{r['goals']} "
+            f"| {r['collisions']} | {r['realtime_factor']:.0f}x | {r['plan_ms_median']:.0f} / {r['plan_ms_max']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(n: int = 20, folder: str = SHARED_MAPS) -> None:
+    maps = sorted(
+        os.path.join(folder, d, y)
+        for d in os.listdir(folder)
+        if os.path.isdir(os.path.join(folder, d))
+        for y in os.listdir(os.path.join(folder, d))
+        if y.endswith(".yaml")
+    )
+    results = []
+    for path in maps:
+        results.append(run_map(path, n))
+        r = results[-1]
+        print(f"{r['map']}: {r['reached']}/{n} reached, {r['collisions']} collisions, "
+              f"{[f['reason'] for f in r['failures']]}", flush=True)  # fmt: skip
+    text = table(results)
+    print(text)
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "nav_real_maps.json"), "w") as f:
+        json.dump(results, f, indent=1)
+    with open(os.path.join(HERE, "results", "nav_real_maps.md"), "w") as f:
+        f.write(f"# Navigation on real maps ({n} random far-apart goals a map, default settings)\n\n{text}\n")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 20, *sys.argv[2:3])
