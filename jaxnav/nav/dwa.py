@@ -186,20 +186,33 @@ class DWAPlanner:
         return self._window_tree
 
     def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
-        """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map."""
+        """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map.
+
+        A robot that starts inside the inscribed zone (placed there, or pushed by wheel lag) may move
+        through it, but only along arcs that end farther from the obstacles: those are the ways out."""
         grid = self.costmap.grid
         cells = grid.world_to_cell(trajectories[..., :2])
         inside = grid.contains(cells).all(axis=1)
         h, w = self.costmap.shape
         costs = self.costmap.costs[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
-        blocked = (costs == INSCRIBED) | (costs == LETHAL)
+        blocked = costs == LETHAL
         if not self.allow_unknown:
             blocked |= costs == NO_INFORMATION
-        worst = np.where(costs == NO_INFORMATION, INSCRIBED - 1, costs).max(axis=1).astype(np.float64)
+        known = np.where(costs == NO_INFORMATION, INSCRIBED - 1, costs).astype(np.float64)
+        if costs[0, 0] == INSCRIBED:
+            distance = self.costmap.distance[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
+            blocked[:, -1] |= distance[:, -1] <= distance[:, 0]
+            worst = known[:, -1]
+        else:
+            blocked |= costs == INSCRIBED
+            worst = known.max(axis=1)
         return np.where(inside & ~blocked.any(axis=1), worst, np.inf)
 
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
-        """Best (v, w) for pose (x, y, yaw) with current velocity (v, w), following path [P, 2] (world)."""
+        """Best (v, w) for pose (x, y, yaw) with measured velocity (v, w), following path [P, 2] (world).
+
+        Arcs are simulated for sim_time; when none is free (close to a wall every long forward arc
+        touches it) the horizon is halved, then halved again, so the robot can still turn and creep."""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
         nearest, _ = self.track(pose, path)
@@ -207,15 +220,29 @@ class DWAPlanner:
         goal, nearest = local_goal(path, pose[:2], cfg.lookahead, nearest)
         window = self._window(path, nearest)
         self._update_oscillation(pose)
-
         vs, ws = velocity_samples(*velocity, cfg)
-        traj = rollout(pose, vs, ws, cfg.sim_time, cfg.num_steps)
+        for fraction in (1.0, 0.5, 0.25):
+            sim_time, steps = cfg.sim_time * fraction, max(2, math.ceil(cfg.num_steps * fraction))
+            traj = rollout(pose, vs, ws, sim_time, steps)
+            total = self._score(pose, traj, vs, ws, sim_time, path, goal, window)
+            valid = np.isfinite(total)
+            if valid.any():
+                break
+        else:
+            return DWAResult(0.0, 0.0, False, math.inf, 0, np.repeat(pose[None], cfg.num_steps, 0))
+        best = int(np.argmin(total))
+        v, w = float(vs[best]), float(ws[best])
+        self._note_choice(pose, w)
+        return DWAResult(v, w, True, float(total[best]), int(valid.sum()), traj[best])
+
+    def _score(self, pose, traj, vs, ws, sim_time: float, path, goal, window) -> np.ndarray:
+        """ROS's critics for each trajectory [N, S, 3] -> [N] (inf: not allowed)."""
+        cfg = self.config
         occ = self.trajectory_costs(traj)
         end = traj[:, -1]
         front = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
-
         goal_cost = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1])
-        if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * cfg.sim_time:
+        if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * sim_time:
             # The alignment and goal-front critics are dropped once a trajectory can reach the goal: there
             # they only pull the robot past it (ROS drops them within forward_point_distance, and stalls).
             d = window.query(np.concatenate([end[:, :2], front]))[0]  # one query for both point sets
@@ -227,14 +254,7 @@ class DWAPlanner:
         total = total + cfg.occdist_scale * occ
         if self._forbid_sign:
             total = np.where(np.sign(ws) == self._forbid_sign, np.inf, total)
-        total = np.where(vs == 0.0, total + 1e-6, total)  # between equals, prefer moving
-        valid = np.isfinite(total)
-        if not valid.any():
-            return DWAResult(0.0, 0.0, False, math.inf, 0, np.repeat(pose[None], cfg.num_steps, 0))
-        best = int(np.argmin(total))
-        v, w = float(vs[best]), float(ws[best])
-        self._note_choice(pose, w)
-        return DWAResult(v, w, True, float(total[best]), int(valid.sum()), traj[best])
+        return np.where(vs == 0.0, total + 1e-6, total)  # between equals, prefer moving
 
     def _note_choice(self, pose: np.ndarray, w: float) -> None:
         if self._last_w * w < 0 and not self._forbid_sign:  # the rotation flipped: forbid flipping back

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from jaxnav.nav.checks import finite_pose
-from jaxnav.nav.control import DiffDriveConfig, WheelController, wrap_angle
+from jaxnav.nav.control import DiffDriveConfig, WheelController, body_velocity, wrap_angle
 from jaxnav.nav.dwa import DWAConfig, DWAPlanner, local_goal
 from jaxnav.nav.planner import GlobalPlanner, Plan, PlannerConfig
 from jaxnav.nav.robot import Robot
@@ -125,14 +125,15 @@ class _Run:
                 # A rotation shim (as Nav2's): DWA's small window stalls when the path turns sharply.
                 self._rotate_towards(heading_error)
                 continue
-            result = self.dwa.compute(pose, self.command, self.plan.poses[:, :2])
+            # The window is centred on the measured velocity: with wheel lag the last command is not it.
+            measured = body_velocity(*self.robot.wheel_speeds(), cfg.drive)
+            result = self.dwa.compute(pose, measured, self.plan.poses[:, :2])
             if result.valid and self.time - best_time < cfg.stuck_time:
                 self._step(result.v, result.w)
                 continue
             if self.recoveries >= cfg.max_recoveries:
                 return self._result(False, "stuck")
             self._recover()
-            self.plan = self.planner.plan(self.robot.pose(), self.goal)
             if not self.plan.ok:
                 return self._result(False, self.plan.status.value)
             best, best_time, last_plan = math.inf, self.time, self.time
@@ -141,10 +142,14 @@ class _Run:
     def _turn_to_goal_yaw(self, pose: np.ndarray) -> bool:
         """One control step of turning on the spot; True once the heading is within tolerance (or free)
         and the wheels have stopped, so coasting cannot carry the robot out of tolerance afterwards."""
-        err = 0.0 if len(self.goal) < 3 else wrap_angle(float(self.goal[2] - pose[2]))
+        def yaw_error(pose: np.ndarray) -> float:
+            return 0.0 if len(self.goal) < 3 else wrap_angle(float(self.goal[2] - pose[2]))
+
+        err = yaw_error(pose)
         if abs(err) <= self.cfg.yaw_goal_tolerance:
             self._step(0.0, 0.0)
-            return max(abs(s) for s in self.robot.wheel_speeds()) < self.cfg.settled_wheel_speed
+            stopped = max(abs(s) for s in self.robot.wheel_speeds()) < self.cfg.settled_wheel_speed
+            return stopped and abs(yaw_error(self.robot.pose())) <= self.cfg.yaw_goal_tolerance  # after coasting
         self._rotate_towards(err)
         return False
 
@@ -162,18 +167,25 @@ class _Run:
         return wrap_angle(math.atan2(ahead[1] - pose[1], ahead[0] - pose[0]) - float(pose[2]))
 
     def _recover(self) -> None:
-        """Rotate a full turn in place (a disc robot can always do so), then back off if the way back is free."""
+        """Back off if the way back is free, replan from there, then turn on the spot to face the new
+        path (a disc robot can always turn): a full circle would end where it began, facing the wall."""
         self.recoveries += 1
         self.dwa.reset()
-        turn_speed = 0.5 * self.cfg.dwa.max_vel_theta
-        for _ in range(int(math.ceil(2 * math.pi / turn_speed / self.dt))):
-            self._step(0.0, turn_speed)
         pose = self.robot.pose()
         behind = pose[:2] - self.cfg.backoff_distance * np.array([math.cos(pose[2]), math.sin(pose[2])])
         cell = self.planner.grid.world_to_cell(behind)
         if self.planner.grid.contains(cell) and self.planner.passable[cell[0], cell[1]]:
             for _ in range(int(math.ceil(self.cfg.backoff_distance / self.cfg.backoff_speed / self.dt))):
                 self._step(-self.cfg.backoff_speed, 0.0)
+        self.plan = self.planner.plan(self.robot.pose(), self.goal)
+        if not self.plan.ok:
+            return  # the run ends with the plan's status
+        turn_limit = int(math.ceil(2 * math.pi / self.cfg.min_rotate_speed / self.dt))
+        for _ in range(turn_limit):
+            err = self._path_heading_error(self.robot.pose())
+            if abs(err) <= self.cfg.yaw_goal_tolerance:
+                break
+            self._rotate_towards(err)
         self._step(0.0, 0.0)
 
     # -- plumbing ------------------------------------------------------------------------------------------
