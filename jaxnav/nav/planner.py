@@ -12,6 +12,7 @@ import dataclasses
 import enum
 import math
 
+import numba
 import numpy as np
 from scipy import ndimage
 
@@ -225,28 +226,45 @@ class GlobalPlanner:
 
     def smooth(self, points: np.ndarray) -> np.ndarray:
         """String pulling: skip waypoints while the straight segment stays on passable cells whose cost is
-        no higher than the worst cost of the stretch it replaces, so smoothing never hugs walls more."""
-        out = [points[0]]
-        i = 0
-        while i < len(points) - 1:
-            j = i + 1
-            worst = self._segment_cost(points[i], points[j])
-            while j + 1 < len(points):
-                worst = max(worst, self._segment_cost(points[j], points[j + 1]))
-                shortcut = self._segment_cost(points[i], points[j + 1])
-                if math.isinf(shortcut) or shortcut > worst:
-                    break
-                j += 1
-            out.append(points[j])
-            i = j
-        return np.asarray(out)
+        no higher than the worst cost of the stretch it replaces, so smoothing never hugs walls more.
+        points [P, 2] world -> [Q, 2], a subset of them; compiled (`_string_pull`)."""
+        rc = self.grid.world_to_cell_float(np.asarray(points, np.float64)[:, :2])
+        keep = _string_pull(rc, self.passable, self.cell_cost)
+        return np.asarray(points)[keep]
 
-    def _segment_cost(self, a: np.ndarray, b: np.ndarray) -> float:
-        """The highest cell cost along segment a-b (inf if it crosses an impassable cell)."""
-        n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.25 * self.grid.resolution))) + 1)
-        cells = self.grid.world_to_cell(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
-        h, w = self.passable.shape
-        rows, cols = np.clip(cells[:, 0], 0, h - 1), np.clip(cells[:, 1], 0, w - 1)
-        if not self.passable[rows, cols].all():
+
+@numba.njit(cache=True)
+def _segment_cost(a: np.ndarray, b: np.ndarray, passable: np.ndarray, cost: np.ndarray) -> float:
+    """The highest cell cost along segment a-b in fractional (row, col), sampled every quarter cell
+    (inf if it crosses an impassable cell or leaves the grid)."""
+    h, w = passable.shape
+    length = math.sqrt((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2)
+    n = max(2, int(math.ceil(length / 0.25)) + 1)
+    worst = 0.0
+    for k in range(n):
+        t = k / (n - 1)
+        r = min(max(int(math.floor(a[0] + t * (b[0] - a[0]))), 0), h - 1)
+        c = min(max(int(math.floor(a[1] + t * (b[1] - a[1]))), 0), w - 1)
+        if not passable[r, c]:
             return math.inf
-        return float(self.cell_cost[rows, cols].max())
+        worst = max(worst, cost[r, c])
+    return worst
+
+
+@numba.njit(cache=True)
+def _string_pull(points: np.ndarray, passable: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Indices of the points [P, 2] (fractional row, col) that string pulling keeps."""
+    keep = [0]
+    i = 0
+    while i < len(points) - 1:
+        j = i + 1
+        worst = _segment_cost(points[i], points[j], passable, cost)
+        while j + 1 < len(points):
+            worst = max(worst, _segment_cost(points[j], points[j + 1], passable, cost))
+            shortcut = _segment_cost(points[i], points[j + 1], passable, cost)
+            if math.isinf(shortcut) or shortcut > worst:
+                break
+            j += 1
+        keep.append(j)
+        i = j
+    return np.array(keep, np.int64)

@@ -108,13 +108,17 @@ def test_smoothing_shortens_without_raising_the_worst_cost():
     assert smooth.ok and rough.ok
     assert smooth.length <= rough.length + 1e-9
     assert len(smooth.poses) < len(rough.poses)
-    worst_rough = max(
-        smooth_p._segment_cost(a, b) for a, b in zip(rough.poses[:-1, :2], rough.poses[1:, :2], strict=True)
-    )
-    worst_smooth = max(
-        smooth_p._segment_cost(a, b) for a, b in zip(smooth.poses[:-1, :2], smooth.poses[1:, :2], strict=True)
-    )
-    assert worst_smooth <= worst_rough
+
+    def worst(poses):  # brute force: every segment sampled at a tenth of a cell, in world coordinates
+        out = 0.0
+        for a, b in zip(poses[:-1, :2], poses[1:, :2], strict=True):
+            n = int(np.ceil(np.linalg.norm(b - a) / (0.1 * grid.resolution))) + 2
+            cells = grid.world_to_cell(a + np.linspace(0, 1, n)[:, None] * (b - a))
+            assert smooth_p.passable[cells[:, 0], cells[:, 1]].all()
+            out = max(out, float(smooth_p.cell_cost[cells[:, 0], cells[:, 1]].max()))
+        return out
+
+    assert worst(smooth.poses) <= worst(rough.poses)
 
 
 def test_search_limit_status():
