@@ -87,6 +87,11 @@ class GlobalPlanner:
     """Plans on one costmap; build it once per map and reuse it (fields are cached per goal cell)."""
 
     def __init__(self, costmap: Costmap, config: PlannerConfig = PlannerConfig()):
+        if config.allow_unknown and costmap.config.inflate_unknown:
+            raise ValueError(
+                "PlannerConfig(allow_unknown=True) on a costmap with inflate_unknown=True: the inflated edge "
+                "of unknown space is impassable, so nothing could enter it; build the costmap without it"
+            )
         self.costmap = costmap
         self.config = config
         costs = costmap.costs

@@ -26,7 +26,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from jaxnav.nav.costmap import CostmapConfig
 from jaxnav.nav.navigator import Navigator, NavigatorConfig, NavResult
+from jaxnav.nav.planner import PlannerConfig
 from jaxnav.nav.robot import KinematicRobot
 from jaxnav.sim.scene import Scene, load_scene, yaw_towards
 from jaxnav.sim.tasks import Expert, Task, sample_task
@@ -63,12 +65,17 @@ class NavEnv(gym.Env):
         self,
         scene: str | Scene = "office-real",
         max_steps: int = 8,
-        navigator: NavigatorConfig = NavigatorConfig(),
+        navigator: NavigatorConfig | None = None,
         render_mode: str | None = None,
         max_options: int = 16,
+        costmap: CostmapConfig | None = None,
     ):
+        """navigator / costmap: by default the scene file's `navigation` settings (unknown space, radii)."""
         self.scene = load_scene(scene) if isinstance(scene, str) else scene
         self.max_steps = max_steps
+        self.costmap_config = costmap or self.scene.costmap
+        if navigator is None:
+            navigator = NavigatorConfig(planner=PlannerConfig(allow_unknown=self.scene.allow_unknown))
         self.navigator = Navigator(navigator)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -124,7 +131,7 @@ class NavEnv(gym.Env):
         self.task: Task = options.get("task") or sample_task(self.scene, rng)
         needs = {**self.task.needs(), **{k: options[k] for k in ("door_open", "cone_present") if k in options}}
         self.hidden: HiddenState = sample_hidden(self.scene, rng, **needs)
-        self._world = World(self.scene, self.hidden)
+        self._world = World(self.scene, self.hidden, costmap=self.costmap_config)
         self.expert = Expert(self.scene, self.task, self.hidden)
         self.robot = KinematicRobot(self._world.costmap, self._start_pose(rng))
         self.taken: list[int] = []

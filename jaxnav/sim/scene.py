@@ -6,6 +6,9 @@ what changes per episode (a cone present or not, a door open or closed, objects 
       objects: [{name, kind: box|cylinder, center [x, y], size [w, d] | radius, height, color [r, g, b],
                  static: true (in the map) | false, presence: probability, jitter: metres, role}]
       waypoints: [{name, description, pose [x, y, yaw], label}]
+      navigation: {allow_unknown, track_unknown_space, inflate_unknown, unknown_speck_area, inscribed_radius,
+                   inflation_radius, cost_scaling_factor}   (optional; CostmapConfig's fields and the planner's
+                   allow_unknown, used by the env's planner and DWA alike)
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 import yaml
 
 from jaxnav.atomic import write_text
+from jaxnav.nav.costmap import CostmapConfig
 from jaxnav.nav.grid import OCCUPIED, MapFileError, OccupancyGrid
 
 BUILTIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenes")
@@ -107,6 +111,8 @@ class Scene:
     wall_height: float = 2.5
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # episode start pose (jittered)
     start_jitter: float = 0.2
+    costmap: CostmapConfig = CostmapConfig()
+    allow_unknown: bool = False  # may the robot plan and drive through unknown cells
 
     def object(self, role: str) -> SceneObject | None:
         return next((o for o in self.objects if o.role == role), None)
@@ -137,6 +143,10 @@ class Scene:
                 for w in doc["waypoints"]
             ]
             visuals = Visuals(**doc.get("visuals", {}))
+            navigation = dict(doc.get("navigation") or {})
+            allow_unknown = navigation.pop("allow_unknown", False)
+            if not isinstance(allow_unknown, bool):
+                raise ValueError(f"navigation.allow_unknown must be true or false, got {allow_unknown!r}")
             scene = cls(
                 doc["name"],
                 grid,
@@ -146,6 +156,8 @@ class Scene:
                 float(doc.get("wall_height", 2.5)),
                 tuple(float(v) for v in doc["start"]),
                 float(doc.get("start_jitter", 0.2)),
+                CostmapConfig(**navigation),
+                allow_unknown,
             )
         except (KeyError, TypeError, ValueError) as e:
             raise MapFileError(f"{path}: bad scene field: {e!r}") from e
@@ -164,6 +176,7 @@ class Scene:
             "start": list(self.start),
             "start_jitter": self.start_jitter,
             "visuals": dataclasses.asdict(self.visuals),
+            "navigation": {"allow_unknown": self.allow_unknown, **dataclasses.asdict(self.costmap)},
             "objects": [_object_doc(o) for o in self.objects],
             "waypoints": [
                 {"name": w.name, "description": w.description, "pose": list(w.pose), "label": w.label}

@@ -140,3 +140,27 @@ def test_options_are_padded_in_info_at_reset_and_prompts_of_any_printable_text_f
         assert prompt.contains(text)
     assert not prompt.contains("bell\x07") and not prompt.contains("x" * 2000) and not prompt.contains(3)
     assert prompt.contains(prompt.sample())
+
+
+def test_unknown_space_settings_come_from_the_scene_file_or_make_env(tmp_path):
+    from jaxnav.nav import CostmapConfig
+    from jaxnav.sim import load_scene
+
+    scene = load_scene("office-virtual")
+    scene.costmap = CostmapConfig(inflate_unknown=True, unknown_speck_area=0.3)
+    scene.to_yaml(str(tmp_path / "scene.yaml"))
+    text = (tmp_path / "scene.yaml").read_text()
+    assert "inflate_unknown: true" in text and "allow_unknown: false" in text
+    env = make_env(str(tmp_path))
+    assert env.costmap_config == scene.costmap and env.navigator.config.planner.allow_unknown is False
+    env.reset(seed=0)
+    assert env.world.costmap.config.inflate_unknown
+    override = make_env(str(tmp_path), costmap=CostmapConfig())
+    override.reset(seed=0)
+    assert not override.world.costmap.config.inflate_unknown
+    (tmp_path / "scene.yaml").write_text(text.replace("allow_unknown: false", "allow_unknown: maybe"))
+    with pytest.raises(Exception, match="allow_unknown must be true or false"):
+        make_env(str(tmp_path))
+    (tmp_path / "scene.yaml").write_text(text.replace("inflate_unknown: true", "inflate_unknwn: true"))
+    with pytest.raises(Exception, match="bad scene field"):
+        make_env(str(tmp_path))
