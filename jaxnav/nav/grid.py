@@ -1,7 +1,11 @@
 """Occupancy grids read and written exactly as ROS map_server / map_saver do.
 
 `data[r, c]` is int8: 0 free, 100 occupied, -1 unknown (scale mode keeps 1..99). Row 0 is the
-*bottom* row of the image, so cell (0, 0) sits at `origin`; the yaw of the origin rotates the grid.
+*bottom* row of the image, so cell (0, 0) sits at `origin`.
+
+The origin's yaw, one rule: it rotates the grid about cell (0, 0)'s corner, as map_server's map.yaml
+documentation defines it. ROS's costmap_2d and AMCL ignore it (they use the map unrotated), so
+`from_yaml` warns when a map has a yaw: a ROS robot and jaxnav see that map differently.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 from typing import Any
 
 import numpy as np
@@ -165,6 +170,12 @@ class OccupancyGrid:
         data = occupancy_from_pixels(
             pixels, meta["negate"], meta["occupied_thresh"], meta["free_thresh"], meta["mode"], has_alpha
         )
+        if meta["origin"][2] != 0:
+            warnings.warn(
+                f"{path}: origin yaw {meta['origin'][2]} rotates this map here (map_server's definition); "
+                "ROS's costmap_2d and AMCL ignore the yaw, so on a ROS robot this map lies unrotated",
+                stacklevel=2,
+            )
         return cls(data, meta["resolution"], tuple(meta["origin"]))
 
     def to_yaml(self, path: str, image_name: str | None = None) -> None:

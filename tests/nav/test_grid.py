@@ -96,7 +96,8 @@ def test_round_trip_through_map_saver_files(tmp_path):
     grid.to_yaml(str(tmp_path / "out" / "map.yaml"))
     pixels = np.asarray(Image.open(tmp_path / "out" / "map.pgm"))
     assert set(np.unique(pixels)) <= {0, 205, 254}
-    back = OccupancyGrid.from_yaml(str(tmp_path / "out" / "map.yaml"))
+    with pytest.warns(UserWarning, match="costmap_2d and AMCL ignore the yaw"):
+        back = OccupancyGrid.from_yaml(str(tmp_path / "out" / "map.yaml"))
     np.testing.assert_array_equal(back.data, data)
     assert back.resolution == 0.03 and back.origin == pytest.approx((-1.5, 2.25, 0.3))
     assert not list((tmp_path / "out").glob("*.tmp*"))
