@@ -80,8 +80,38 @@ def build_office(kind: str) -> Scene:
             Waypoint("start", "position at the start in the middle of the lab", (3.0, 3.5, 0.0), "the start"),
         ]
         visuals = Visuals(textured=True, lighting=0.25, camera_noise=6.0)
+    tasks = [
+        {"template": "goto", "prompt": "Go to {0}.", "exclude": ["start"]},
+        {"template": "sequence", "prompt": "Go to {0}, then go to {1}.", "exclude": ["start"]},
+    ]
+    if kind == "real":
+        tasks += [
+            {
+                "template": "cone",
+                "prompt": "Go to the fridge, then go to the hall outside the lab. "
+                "If there is a pink cone, turn left into the hall, otherwise turn right.",
+                "targets": ["fridge", "outside"],
+                "condition": {"object": "pink_cone", "present": ["hall_left"], "absent": ["hall_right"]},
+            },
+            {
+                "template": "door",
+                "prompt": "Go outside the office, but if the door is closed, go back to the start.",
+                "start_facing": "door",
+                "condition": {"object": "door", "present": ["start"], "absent": ["outside"]},
+            },
+        ]
     grid = rasterize(_walls(), static)
-    return Scene(f"office-{kind}", grid, static + dynamic, waypoints, visuals, 2.5, (3.0, 3.5, 0.16), 0.25)
+    return Scene(
+        f"office-{kind}",
+        grid,
+        static + dynamic,
+        waypoints,
+        visuals,
+        2.5,
+        (3.0, 3.5, 0.16),
+        0.25,
+        tasks=tasks,
+    )
 
 
 def write_builtin_scenes(root: str = BUILTIN) -> None:

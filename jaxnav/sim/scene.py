@@ -113,6 +113,7 @@ class Scene:
     start_jitter: float = 0.2
     costmap: CostmapConfig = CostmapConfig()
     allow_unknown: bool = False  # may the robot plan and drive through unknown cells
+    tasks: list[dict[str, Any]] = dataclasses.field(default_factory=list)  # task templates (jaxnav.sim.tasks)
 
     def object(self, role: str) -> SceneObject | None:
         return next((o for o in self.objects if o.role == role), None)
@@ -158,6 +159,7 @@ class Scene:
                 float(doc.get("start_jitter", 0.2)),
                 CostmapConfig(**navigation),
                 allow_unknown,
+                _task_templates(doc.get("tasks") or []),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise MapFileError(f"{path}: bad scene field: {e!r}") from e
@@ -177,6 +179,7 @@ class Scene:
             "start_jitter": self.start_jitter,
             "visuals": dataclasses.asdict(self.visuals),
             "navigation": {"allow_unknown": self.allow_unknown, **dataclasses.asdict(self.costmap)},
+            "tasks": self.tasks,
             "objects": [_object_doc(o) for o in self.objects],
             "waypoints": [
                 {"name": w.name, "description": w.description, "pose": list(w.pose), "label": w.label}
@@ -184,6 +187,19 @@ class Scene:
             ],
         }
         write_text(path, yaml.safe_dump(doc, sort_keys=False))
+
+
+def _task_templates(docs: list) -> list[dict[str, Any]]:
+    """The `tasks` block, checked for shape (names are checked against the scene by `check_tasks`)."""
+    if not isinstance(docs, list):
+        raise ValueError(f"tasks must be a list of templates, got {docs!r}")
+    for i, t in enumerate(docs):
+        if not isinstance(t, dict) or not isinstance(t.get("template"), str) or not isinstance(t.get("prompt"), str):
+            raise ValueError(f"tasks[{i}] needs a 'template' name and a 'prompt', got {t!r}")
+        c = t.get("condition")
+        if c is not None and not (isinstance(c, dict) and {"object", "present", "absent"} <= set(c)):
+            raise ValueError(f"tasks[{i}].condition needs 'object', 'present' and 'absent', got {c!r}")
+    return docs
 
 
 def _object(d: dict[str, Any]) -> SceneObject:

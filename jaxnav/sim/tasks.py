@@ -1,9 +1,18 @@
 """Task prompts and the expert that solves them.
 
-A task is a template instantiated for a scene; given the episode's hidden state it expands into the
-sequence of waypoints the expert drives to, then EOS. Conditional templates depend on what the camera
-can see (a pink cone in the hallway, the door open or closed), so a policy that ignores the image
-cannot tell their branches apart.
+A task is a template of the scene file instantiated for the scene; given the episode's hidden state it
+expands into the sequence of waypoints the expert drives to, then EOS. Conditional templates depend on
+what the camera can see (a pink cone in the hallway, the door open or closed), so a policy that ignores
+the image cannot tell their branches apart. The scene file declares them:
+
+    tasks:
+      - {template: goto, prompt: "Go to {0}.", exclude: [start]}             # one task per waypoint
+      - {template: sequence, prompt: "Go to {0}, then go to {1}.", exclude: [start]}   # per ordered pair
+      - template: cone
+        prompt: "Go to the fridge, then ... If there is a pink cone, turn left into the hall, otherwise turn right."
+        targets: [fridge, outside]
+        condition: {object: pink_cone, present: [hall_left], absent: [hall_right]}
+
 """
 
 from __future__ import annotations
@@ -18,44 +27,81 @@ from jaxnav.sim.world import HiddenState
 
 
 @dataclasses.dataclass(frozen=True)
+class Condition:
+    """What the camera must see: whether an object of `role` is there this episode decides the branch."""
+
+    role: str  # an object role of the scene: "pink_cone", "door" (a door that is there is closed)
+    present: tuple[str, ...]  # waypoints driven when it is there
+    absent: tuple[str, ...]  # ... and when it is not
+
+
+@dataclasses.dataclass(frozen=True)
 class Task:
-    template: str  # "goto", "sequence", "cone", "door"
+    template: str  # the template's name: "goto", "sequence", "cone", "door", or a scene's own
     prompt: str
     targets: tuple[str, ...]  # waypoint names of the unconditional part
-    start_facing: str = ""  # a waypoint the start pose looks towards (e.g. the door), or ""
+    start_facing: str = ""  # an object role the start pose looks towards (e.g. the door), or ""
+    condition: Condition | None = None  # a conditional task's branches, driven after the targets
 
     def plan(self, hidden: HiddenState) -> list[str]:
         """The waypoints the expert visits for this hidden state (EOS follows)."""
-        if self.template == "cone":
-            return [*self.targets, "hall_left" if hidden.cone_present else "hall_right"]
-        if self.template == "door":
-            return ["outside" if hidden.door_open else "start"]
-        return list(self.targets)
+        if self.condition is None:
+            return list(self.targets)
+        there = any(o.role == self.condition.role for o in hidden.objects)
+        return [*self.targets, *(self.condition.present if there else self.condition.absent)]
 
     def needs(self) -> dict[str, bool | None]:
-        """How the hidden state is drawn for this task: the door only closes in door tasks."""
-        return {"door_open": None if self.template == "door" else True, "cone_present": None}
+        """How the hidden state is drawn for this task: the door only closes in tasks about it."""
+        about_door = self.condition is not None and self.condition.role == "door"
+        return {"door_open": None if about_door else True, "cone_present": None}
+
+
+# The tasks of a scene file without a `tasks` block: every waypoint, and every ordered pair.
+DEFAULT_TEMPLATES = (
+    {"template": "goto", "prompt": "Go to {0}."},
+    {"template": "sequence", "prompt": "Go to {0}, then go to {1}."},
+)
+
+
+def expand_templates(scene: Scene, templates: list[dict]) -> list[Task]:
+    """Tasks from a scene file's templates. An entry with `targets` or a `condition` is one task; one
+    without them is expanded over every waypoint (a prompt with {0}) or ordered pair of distinct
+    waypoints ({0} and {1}) not in `exclude`, each named in the prompt by its label."""
+    names = [w.name for w in scene.waypoints]
+    label = {w.name: w.label or w.name for w in scene.waypoints}
+    tasks = []
+    for t in templates:
+        if "targets" in t or "condition" in t:
+            c = t.get("condition")
+            condition = None if c is None else Condition(c["object"], tuple(c["present"]), tuple(c["absent"]))
+            targets = tuple(t.get("targets", ()))
+            tasks.append(Task(t["template"], t["prompt"], targets, t.get("start_facing", ""), condition))
+            continue
+        usable = [n for n in names if n not in t.get("exclude", ())]
+        arity = 2 if "{1}" in t["prompt"] else 1
+        combos = [(a,) for a in usable] if arity == 1 else [(a, b) for a in usable for b in usable if a != b]
+        tasks += [Task(t["template"], t["prompt"].format(*(label[n] for n in c)), c) for c in combos]
+    return tasks
+
+
+def check_tasks(scene: Scene, tasks: list[Task]) -> list[str]:
+    """What is wrong with a scene's tasks: unknown waypoints or object roles (empty when nothing)."""
+    names = {w.name for w in scene.waypoints}
+    roles = {o.role for o in scene.objects if o.role}
+    problems = []
+    for t in tasks:
+        used = list(t.targets) + (list(t.condition.present + t.condition.absent) if t.condition else [])
+        problems += [f"task {t.prompt!r}: no waypoint {n!r}" for n in used if n not in names]
+        if t.condition and t.condition.role not in roles:
+            problems.append(f"task {t.prompt!r}: no object with role {t.condition.role!r} (roles: {sorted(roles)})")
+        if t.start_facing and t.start_facing not in roles:
+            problems.append(f"task {t.prompt!r}: start_facing names no object role {t.start_facing!r}")
+    return problems
 
 
 def scene_tasks(scene: Scene) -> list[Task]:
-    """Every task template the scene's waypoints support."""
-    names = [w.name for w in scene.waypoints]
-    label = {w.name: w.label or w.name for w in scene.waypoints}
-    tasks = [Task("goto", f"Go to {label[n]}.", (n,)) for n in names if n != "start"]
-    for a in names:
-        for b in names:
-            if a != b and "start" not in (a, b):
-                tasks.append(Task("sequence", f"Go to {label[a]}, then go to {label[b]}.", (a, b)))
-    if {"fridge", "outside", "hall_left", "hall_right"} <= set(names) and scene.object("pink_cone"):
-        prompt = (
-            "Go to the fridge, then go to the hall outside the lab. "
-            "If there is a pink cone, turn left into the hall, otherwise turn right."
-        )
-        tasks.append(Task("cone", prompt, ("fridge", "outside")))
-    if {"outside", "start"} <= set(names) and scene.object("door"):
-        prompt = "Go outside the office, but if the door is closed, go back to the start."
-        tasks.append(Task("door", prompt, (), start_facing="door"))
-    return tasks
+    """Every task the scene's templates give (its file's `tasks` block, or DEFAULT_TEMPLATES)."""
+    return expand_templates(scene, list(scene.tasks or DEFAULT_TEMPLATES))
 
 
 def builtin_scene_texts() -> list[str]:
@@ -72,8 +118,8 @@ def builtin_scene_texts() -> list[str]:
 def sample_task(scene: Scene, rng: np.random.Generator) -> Task:
     """Conditional templates are drawn as often as all unconditional ones together, when the scene has them."""
     tasks = scene_tasks(scene)
-    conditional = [t for t in tasks if t.template in ("cone", "door")]
-    plain = [t for t in tasks if t.template not in ("cone", "door")]
+    conditional = [t for t in tasks if t.condition is not None]
+    plain = [t for t in tasks if t.condition is None]
     pool = conditional if conditional and rng.random() < 0.5 else plain
     return pool[int(rng.integers(len(pool)))]
 

@@ -10,6 +10,46 @@ visuals:
   textured: true
   lighting: 0.25
   camera_noise: 6.0
+navigation:
+  allow_unknown: false
+  inscribed_radius: 0.105
+  inflation_radius: 0.55
+  cost_scaling_factor: 10.0
+  lethal_threshold: 100
+  unknown_is_lethal: false
+  track_unknown_space: true
+  inflate_unknown: false
+  unknown_speck_area: 0.1
+tasks:
+- template: goto
+  prompt: Go to {0}.
+  exclude:
+  - start
+- template: sequence
+  prompt: Go to {0}, then go to {1}.
+  exclude:
+  - start
+- template: cone
+  prompt: Go to the fridge, then go to the hall outside the lab. If there is a pink
+    cone, turn left into the hall, otherwise turn right.
+  targets:
+  - fridge
+  - outside
+  condition:
+    object: pink_cone
+    present:
+    - hall_left
+    absent:
+    - hall_right
+- template: door
+  prompt: Go outside the office, but if the door is closed, go back to the start.
+  start_facing: door
+  condition:
+    object: door
+    present:
+    - start
+    absent:
+    - outside
 objects:
 - name: fridge
   kind: box

@@ -10,6 +10,25 @@ visuals:
   textured: false
   lighting: 0.0
   camera_noise: 0.0
+navigation:
+  allow_unknown: false
+  inscribed_radius: 0.105
+  inflation_radius: 0.55
+  cost_scaling_factor: 10.0
+  lethal_threshold: 100
+  unknown_is_lethal: false
+  track_unknown_space: true
+  inflate_unknown: false
+  unknown_speck_area: 0.1
+tasks:
+- template: goto
+  prompt: Go to {0}.
+  exclude:
+  - start
+- template: sequence
+  prompt: Go to {0}, then go to {1}.
+  exclude:
+  - start
 objects:
 - name: fridge
   kind: box
