@@ -5,13 +5,16 @@ Costs are uint8: 254 lethal (an obstacle), 253 inscribed (the robot's centre the
 for unknown space that inflation leaves alone.
 
 Unknown space, explicitly: `track_unknown_space` (costmap_2d's static layer; default on) keeps unknown
-cells as NO_INFORMATION, off reads them as free; `inflate_unknown` (Nav2's inflation layer; default
-off) inflates around them as around obstacles; `unknown_is_lethal` makes them obstacles. Whether a
-robot may enter unknown cells is `PlannerConfig.allow_unknown`, which the Navigator passes to the
-planner and to DWA alike. SLAM maps carry specks of unknown inside mapped rooms (cells the laser never
-hit); an unknown patch smaller than `unknown_speck_area` that does not touch the map's edge is read as
-the floor around it (free) when only free cells border it, and as wall (occupied) when it touches an
-occupied cell (a gap in a scanned wall is wall). `unknown_speck_area=0` reads the map as ROS does.
+cells as NO_INFORMATION, off reads them as free; `inflate_unknown` (Nav2's inflation layer, where it is
+off by default; on here) inflates around them as around obstacles, so a plan keeps the robot's radius
+from space it may not enter instead of grazing it at zero cost (DWA then rejects every arc that
+touches unknown, and the robot stalls); `unknown_is_lethal` makes them obstacles. Whether a robot may
+enter unknown cells is `PlannerConfig.allow_unknown` (off), which the Navigator passes to the planner
+and to DWA alike; it needs `inflate_unknown=False`. SLAM maps carry specks of unknown inside mapped
+rooms (cells the laser never hit): an unknown patch smaller than `unknown_speck_area` that does not
+touch the map's edge is read as the floor around it (free) when only free cells border it, and as
+wall (occupied) when it touches an occupied cell (a gap in a scanned wall is wall).
+`CostmapConfig(inflate_unknown=False, unknown_speck_area=0)` reads a map as costmap_2d does.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ class CostmapConfig:
     lethal_threshold: int = 100  # occupancy at or above which a cell is an obstacle (static layer)
     unknown_is_lethal: bool = False  # treat unknown cells as obstacles that inflate
     track_unknown_space: bool = True  # keep unknown as unknown (costmap_2d); False reads it as free
-    inflate_unknown: bool = False  # inflate around unknown cells (Nav2's inflation layer option)
+    inflate_unknown: bool = True  # inflate around unknown cells (Nav2's inflation-layer option, off there)
     unknown_speck_area: float = 0.1  # m^2: smaller enclosed unknown patches read as their surroundings
 
     def __post_init__(self) -> None:

@@ -211,8 +211,9 @@ class DWAPlanner:
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
         """Best (v, w) for pose (x, y, yaw) with measured velocity (v, w), following path [P, 2] (world).
 
-        Arcs are simulated for sim_time; when none is free (close to a wall every long forward arc
-        touches it) the horizon is halved, then halved again, so the robot can still turn and creep."""
+        Arcs are simulated for sim_time; when no forward arc is free (close to a wall every long one
+        touches it) the horizon is halved, then halved again, so the robot can still turn and creep
+        instead of standing still where only turning on the spot is allowed."""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
         nearest, _ = self.track(pose, path)
@@ -221,14 +222,18 @@ class DWAPlanner:
         window = self._window(path, nearest)
         self._update_oscillation(pose)
         vs, ws = velocity_samples(*velocity, cfg)
+        first = None
         for fraction in (1.0, 0.5, 0.25):
             sim_time, steps = cfg.sim_time * fraction, max(2, math.ceil(cfg.num_steps * fraction))
             traj = rollout(pose, vs, ws, sim_time, steps)
             total = self._score(pose, traj, vs, ws, sim_time, path, goal, window)
-            valid = np.isfinite(total)
-            if valid.any():
+            first = first or (traj, total)
+            if np.isfinite(total[vs > 0]).any():  # a way forward: standing or turning would not progress
                 break
         else:
+            traj, total = first  # no forward arc at any horizon: the full horizon's turns, if any
+        valid = np.isfinite(total)
+        if not valid.any():
             return DWAResult(0.0, 0.0, False, math.inf, 0, np.repeat(pose[None], cfg.num_steps, 0))
         best = int(np.argmin(total))
         v, w = float(vs[best]), float(ws[best])

@@ -29,6 +29,8 @@ class NavigatorConfig:
     xy_goal_tolerance: float = 0.1  # metres (ROS default)
     yaw_goal_tolerance: float = 0.1  # radians
     rotate_to_heading: float = 1.0  # radians: turn on the spot first when the path turns more than this
+    rotate_to_heading_near_goal: float = 0.4  # radians, within near_goal metres of path from the goal
+    near_goal: float = 0.5
     heading_lookahead: float = 0.3  # metres along the path that define its heading
     rotate_gain: float = 2.0  # rad/s per rad of heading error when turning on the spot
     min_rotate_speed: float = 0.3  # rad/s: below this the wheels barely move
@@ -121,7 +123,9 @@ class _Run:
                     best = math.inf  # progress is measured along the new path from here
                 last_plan = self.time
             heading_error = self._path_heading_error(pose)
-            if abs(heading_error) > cfg.rotate_to_heading:
+            # Close to the goal no arc of DWA's window bends enough: turn on the spot at a smaller angle.
+            limit = cfg.rotate_to_heading if left > cfg.near_goal else cfg.rotate_to_heading_near_goal
+            if abs(heading_error) > limit:
                 # A rotation shim (as Nav2's): DWA's small window stalls when the path turns sharply.
                 self._rotate_towards(heading_error)
                 continue
@@ -142,6 +146,7 @@ class _Run:
     def _turn_to_goal_yaw(self, pose: np.ndarray) -> bool:
         """One control step of turning on the spot; True once the heading is within tolerance (or free)
         and the wheels have stopped, so coasting cannot carry the robot out of tolerance afterwards."""
+
         def yaw_error(pose: np.ndarray) -> float:
             return 0.0 if len(self.goal) < 3 else wrap_angle(float(self.goal[2] - pose[2]))
 

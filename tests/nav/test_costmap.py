@@ -32,7 +32,11 @@ def test_inflation_matches_costmap_2d_rule(seed):
     rng = np.random.default_rng(seed)
     data = rng.choice(np.array([0, 0, 0, 0, 0, 100, -1], np.int8), size=(30, 40))
     cfg = CostmapConfig(
-        inscribed_radius=0.12, inflation_radius=0.4, cost_scaling_factor=rng.uniform(3, 12), unknown_speck_area=0.0
+        inscribed_radius=0.12,
+        inflation_radius=0.4,
+        cost_scaling_factor=rng.uniform(3, 12),
+        unknown_speck_area=0.0,
+        inflate_unknown=False,
     )
     costmap = inflate(OccupancyGrid(data, 0.05), cfg)
     np.testing.assert_array_equal(costmap.costs, brute_force_costs(data, 0.05, cfg))
@@ -43,7 +47,7 @@ def test_unknown_as_lethal_inflates_unknown_space():
     data[4, 4] = -1
     costs = inflate(OccupancyGrid(data, 0.05), CostmapConfig(unknown_is_lethal=True, unknown_speck_area=0.0)).costs
     assert costs[4, 4] == LETHAL and costs[4, 5] == INSCRIBED and 0 < costs[4, 8] < INSCRIBED
-    kept = inflate(OccupancyGrid(data, 0.05), CostmapConfig(unknown_speck_area=0.0)).costs
+    kept = inflate(OccupancyGrid(data, 0.05), CostmapConfig(unknown_speck_area=0.0, inflate_unknown=False)).costs
     assert kept[4, 4] == NO_INFORMATION and (kept[data == 0] == 0).all()
 
 
@@ -54,7 +58,7 @@ def test_unknown_space_settings():
     data[20, 1] = -1  # a gap in the wall's scan, touching the wall
     data[25:40, 25:40] = -1  # a large unmapped region at the map's edge
     grid = OccupancyGrid(data, 0.05)
-    default = inflate(grid)
+    default = inflate(grid, CostmapConfig(inflate_unknown=False))
     np.testing.assert_array_equal(default.costs[10:12, 10:12], default.costs[5:7, 10:12])  # read as floor
     assert default.costs[20, 1] == LETHAL  # read as wall
     assert (default.costs[26:, 26:] == NO_INFORMATION).all() and default.costs[24, 30] == 0  # not inflated
@@ -62,11 +66,14 @@ def test_unknown_space_settings():
     inflated = inflate(grid, CostmapConfig(inflate_unknown=True))
     assert inflated.costs[24, 30] == INSCRIBED and (inflated.costs[26:, 26:] == NO_INFORMATION).all()
     assert 0 < inflated.costs[20, 30] < INSCRIBED
+    assert inflate(grid).costs[24, 30] == INSCRIBED  # the default keeps the robot clear of unknown space
     untracked = inflate(grid, CostmapConfig(track_unknown_space=False))
     assert (untracked.costs[26:, 26:] == 0).all()
-    ros = inflate(grid, CostmapConfig(unknown_speck_area=0.0))
+    ros = inflate(grid, CostmapConfig(unknown_speck_area=0.0, inflate_unknown=False))
     assert (ros.costs[10:12, 10:12] == NO_INFORMATION).all()
-    bigger = inflate(grid, CostmapConfig(unknown_speck_area=0.005))  # the 0.01 m^2 speck is no longer small
+    bigger = inflate(
+        grid, CostmapConfig(unknown_speck_area=0.005, inflate_unknown=False)
+    )  # the 0.01 m^2 speck is no longer small
     assert (bigger.costs[10:12, 10:12] == NO_INFORMATION).all()
 
 
