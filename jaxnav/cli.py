@@ -170,6 +170,27 @@ def _record_bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_init(args: argparse.Namespace) -> int:
+    from jaxnav.sim.authoring import init_scene
+
+    path = init_scene(args.map, args.out, args.name)
+    print(f"{path} written: add waypoints (and objects, tasks), then `jaxnav scene check {args.out}`")
+    return 0
+
+
+def _scene_check(args: argparse.Namespace) -> int:
+    from jaxnav.sim.authoring import check_scene
+
+    report = check_scene(args.scene, args.picture)
+    for problem in report.problems:
+        print(f"problem: {problem}")
+    print(
+        f"{'ready' if report.ok else f'{len(report.problems)} problems'}"
+        + (f"; picture {report.picture}" if report.picture else "")
+    )
+    return 0 if report.ok else 1
+
+
 def _demo(args: argparse.Namespace) -> int:
     from jaxnav.demo import DemoConfig, run_demo
 
@@ -249,6 +270,18 @@ def main(argv: list[str] | None = None) -> int:
     record.add_argument("--pose-source", choices=["amcl", "odom"], default="amcl")
     record.add_argument("--camera-size", default="224x112", help="WxH the camera publishes")
     record.set_defaults(func=_record_bag)
+
+    scene = sub.add_parser("scene", help="a scene of your own building: init from a map, check before collecting")
+    scene_sub = scene.add_subparsers(dest="scene_command", required=True)
+    scene_init = scene_sub.add_parser("init", help="write scene.yaml (a start, no waypoints) beside a copy of the map")
+    scene_init.add_argument("--map", required=True, help="a map_server map.yaml")
+    scene_init.add_argument("--out", required=True, help="the scene folder to create")
+    scene_init.add_argument("--name", help="the scene's name (default: the folder's)")
+    scene_init.set_defaults(func=_scene_init)
+    scene_check = scene_sub.add_parser("check", help="validate a scene and draw it; exit 1 when anything is wrong")
+    scene_check.add_argument("scene", help="a scene folder or scene.yaml")
+    scene_check.add_argument("--picture", help="where to draw it (default <scene>/check.png)")
+    scene_check.set_defaults(func=_scene_check)
 
     encoder = sub.add_parser("encoder", help="encoder tools")
     encoder_sub = encoder.add_subparsers(dest="encoder_command", required=True)

@@ -1,0 +1,86 @@
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from jaxnav.cli import main
+from jaxnav.data.episodes import collect
+from jaxnav.nav import OccupancyGrid, inflate
+from jaxnav.nav.costmap import INSCRIBED
+from jaxnav.sim.authoring import check_scene, init_scene
+
+HOUSE = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "maps", "aws_small_house", "map.yaml")
+
+
+@pytest.fixture
+def house(tmp_path):
+    if not os.path.isfile(HOUSE):
+        pytest.skip("../shared/maps is not beside this checkout")
+    folder = str(tmp_path / "house")
+    init_scene(HOUSE, folder)
+    return folder
+
+
+def free_points(folder, n, seed=0):
+    """n cells a robot centre may occupy, in the map's largest free area (by brute force over the costmap)."""
+    grid = OccupancyGrid.from_yaml(os.path.join(folder, "map.yaml"))
+    costs = inflate(grid).costs
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(costs < INSCRIBED)
+    largest = np.argwhere(labels == 1 + int(np.argmax(np.bincount(labels.ravel())[1:])))
+    picks = largest[np.random.default_rng(seed).choice(len(largest), n, replace=False)]
+    return [grid.cell_to_world(p).tolist() for p in picks], grid
+
+
+def edit(folder, **fields):
+    path = os.path.join(folder, "scene.yaml")
+    doc = yaml.safe_load(open(path))
+    doc.update(fields)
+    yaml.safe_dump(doc, open(path, "w"), sort_keys=False)
+
+
+def test_init_writes_a_scene_that_check_asks_to_fill(house):
+    assert sorted(os.listdir(house)) == ["map.pgm", "map.yaml", "scene.yaml"]
+    assert open(os.path.join(house, "map.pgm"), "rb").read() == open(HOUSE[:-4] + "pgm", "rb").read()
+    report = check_scene(house)
+    assert not report.ok and "no waypoints yet" in report.problems[0]
+    with pytest.raises(FileExistsError):
+        init_scene(HOUSE, house)
+
+
+def test_check_names_every_bad_waypoint_and_task(house):
+    (a, b), grid = free_points(house, 2)
+    wall = grid.cell_to_world(np.argwhere(grid.data == 100)[0]).tolist()
+    waypoints = [
+        {"name": "a", "description": "place a", "pose": [*a, 0.0]},
+        {"name": "b", "description": "place b", "pose": [*b, 1.0]},
+        {"name": "wall", "description": "inside a wall", "pose": [*wall, 0.0]},
+        {"name": "far", "description": "off the map", "pose": [500.0, 500.0, 0.0]},
+        {"name": "a", "description": "again", "pose": [*b, 0.0]},
+    ]
+    edit(house, waypoints=waypoints, tasks=[{"template": "x", "prompt": "Go to the moon.", "targets": ["moon"]}])
+    report = check_scene(house)
+    text = "\n".join(report.problems)
+    assert "waypoint name 'a' is used 2 times" in text
+    assert "waypoint 'wall'" in text and "inside an obstacle" in text
+    assert "waypoint 'far' at [500.0, 500.0] is outside the map" in text
+    assert "no waypoint 'moon'" in text
+    assert "waypoint 'b'" not in text  # reachable and free
+    assert os.path.isfile(report.picture)
+    assert main(["scene", "check", house]) == 1
+
+
+def test_a_checked_scene_collects_a_dataset(house, tmp_path):
+    points, _ = free_points(house, 3, seed=1)
+    waypoints = [
+        {"name": f"p{i}", "description": f"position {i}", "pose": [*p, 0.0], "label": f"point {i}"}
+        for i, p in enumerate(points)
+    ]
+    edit(house, waypoints=waypoints)
+    assert check_scene(house).ok
+    assert main(["scene", "check", house]) == 0
+    dataset = collect(house, 2, str(tmp_path / "data"), progress=False)
+    assert len(dataset.options) == 3 and all(e.success for e in dataset.episodes)
+    assert dataset.episodes[0].prompt.startswith("Go to point")
