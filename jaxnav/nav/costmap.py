@@ -93,6 +93,13 @@ def inflation_cost(distance: np.ndarray, config: CostmapConfig) -> np.ndarray:
     return np.where(d == 0, LETHAL, cost).astype(np.uint8)
 
 
+def _distance(sources: np.ndarray, resolution: float) -> np.ndarray:
+    """Metres from each cell centre to the nearest source cell's centre (inf without sources)."""
+    if not sources.any():
+        return np.full(sources.shape, np.inf)
+    return ndimage.distance_transform_edt(~sources) * resolution
+
+
 def fill_unknown_specks(grid: OccupancyGrid, max_area: float) -> OccupancyGrid:
     """The grid with each unknown patch (8-connected) smaller than max_area m^2 that does not touch the
     map's edge read as free, or as occupied where it touches an occupied cell."""
@@ -122,12 +129,12 @@ def inflate(grid: OccupancyGrid, config: CostmapConfig = CostmapConfig()) -> Cos
         grid = OccupancyGrid(np.where(grid.data < 0, 0, grid.data), grid.resolution, grid.origin)
     obstacles = grid.data >= config.lethal_threshold
     unknown = grid.data < 0
-    sources = obstacles | unknown if config.unknown_is_lethal or config.inflate_unknown else obstacles
-    if sources.any():
-        distance = ndimage.distance_transform_edt(~sources) * grid.resolution
-    else:
-        distance = np.full(grid.shape, np.inf)
-    costs = inflation_cost(distance, config)
+    if config.unknown_is_lethal:
+        obstacles = obstacles | unknown
+    distance = _distance(obstacles, grid.resolution)  # to what the robot can touch
+    # Costs inflate from the obstacles, and from unknown space too when asked to.
+    spread = _distance(obstacles | unknown, grid.resolution) if config.inflate_unknown else distance
+    costs = inflation_cost(spread, config)
     if not config.unknown_is_lethal:
         # costmap_2d keeps NO_INFORMATION unless inflation makes the cell inscribed or lethal.
         costs = np.where(unknown & ((costs < INSCRIBED) | config.inflate_unknown), NO_INFORMATION, costs)

@@ -188,8 +188,9 @@ class DWAPlanner:
     def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
         """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map.
 
-        A robot that starts inside the inscribed zone (placed there, or pushed by wheel lag) may move
-        through it, but only along arcs that end farther from the obstacles: those are the ways out."""
+        A robot that starts inside the inscribed zone (placed there, pushed by wheel lag, or near
+        inflated unknown space) may move through it, but only along arcs that never come nearer an
+        obstacle than where they start and end farther from it: those are the ways out."""
         grid = self.costmap.grid
         cells = grid.world_to_cell(trajectories[..., :2])
         inside = grid.contains(cells).all(axis=1)
@@ -201,6 +202,8 @@ class DWAPlanner:
         known = np.where(costs == NO_INFORMATION, INSCRIBED - 1, costs).astype(np.float64)
         if costs[0, 0] == INSCRIBED:
             distance = self.costmap.distance[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
+            blocked |= distance < distance[:, :1]  # never nearer an obstacle than where it starts
+            blocked |= (costs == INSCRIBED) & (distance <= self.costmap.config.inscribed_radius)  # nor touching
             blocked[:, -1] |= distance[:, -1] <= distance[:, 0]
             worst = known[:, -1]
         else:
@@ -211,9 +214,10 @@ class DWAPlanner:
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
         """Best (v, w) for pose (x, y, yaw) with measured velocity (v, w), following path [P, 2] (world).
 
-        Arcs are simulated for sim_time; when no forward arc is free (close to a wall every long one
-        touches it) the horizon is halved, then halved again, so the robot can still turn and creep
-        instead of standing still where only turning on the spot is allowed."""
+        Arcs are simulated for sim_time; when none is free (close to a wall every long arc touches it)
+        the horizon is halved, then halved again, so the robot can still turn and creep. (Halving as soon
+        as no forward arc is free let the robot creep into walls with its wheel lag: measured on the
+        shared maps, it traded a stall for contacts.)"""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
         nearest, _ = self.track(pose, path)
@@ -222,16 +226,12 @@ class DWAPlanner:
         window = self._window(path, nearest)
         self._update_oscillation(pose)
         vs, ws = velocity_samples(*velocity, cfg)
-        first = None
         for fraction in (1.0, 0.5, 0.25):
             sim_time, steps = cfg.sim_time * fraction, max(2, math.ceil(cfg.num_steps * fraction))
             traj = rollout(pose, vs, ws, sim_time, steps)
             total = self._score(pose, traj, vs, ws, sim_time, path, goal, window)
-            first = first or (traj, total)
-            if np.isfinite(total[vs > 0]).any():  # a way forward: standing or turning would not progress
+            if np.isfinite(total).any():
                 break
-        else:
-            traj, total = first  # no forward arc at any horizon: the full horizon's turns, if any
         valid = np.isfinite(total)
         if not valid.any():
             return DWAResult(0.0, 0.0, False, math.inf, 0, np.repeat(pose[None], cfg.num_steps, 0))

@@ -41,6 +41,7 @@ class NavigatorConfig:
     max_recoveries: int = 3
     backoff_distance: float = 0.1  # metres
     backoff_speed: float = 0.05  # m/s
+    bump_backoff: float = 0.03  # metres backed off after a contact
     timeout: float = 120.0  # simulated seconds, plus timeout_factor x the plan's length at full speed
     timeout_factor: float = 3.0
 
@@ -133,7 +134,10 @@ class _Run:
             measured = body_velocity(*self.robot.wheel_speeds(), cfg.drive)
             result = self.dwa.compute(pose, measured, self.plan.poses[:, :2])
             if result.valid and self.time - best_time < cfg.stuck_time:
+                contacts = getattr(self.robot, "collisions", 0)
                 self._step(result.v, result.w)
+                if getattr(self.robot, "collisions", 0) > contacts:
+                    self._bumped()
                 continue
             if self.recoveries >= cfg.max_recoveries:
                 return self._result(False, "stuck")
@@ -170,6 +174,14 @@ class _Run:
         if np.linalg.norm(ahead - pose[:2]) < 1e-6:
             return 0.0
         return wrap_angle(math.atan2(ahead[1] - pose[1], ahead[0] - pose[0]) - float(pose[2]))
+
+    def _bumped(self) -> None:
+        """A bumper's answer to a contact (the arc DWA chose grazed a wall through the wheels' lag): back
+        straight off a little, so the next arcs start clear instead of grazing the same edge again."""
+        self.dwa.reset()
+        for _ in range(int(math.ceil(self.cfg.bump_backoff / self.cfg.backoff_speed / self.dt))):
+            self._step(-self.cfg.backoff_speed, 0.0)
+        self._step(0.0, 0.0)
 
     def _recover(self) -> None:
         """Back off if the way back is free, replan from there, then turn on the spot to face the new
