@@ -5,16 +5,17 @@ Costs are uint8: 254 lethal (an obstacle), 253 inscribed (the robot's centre the
 for unknown space that inflation leaves alone.
 
 Unknown space, explicitly: `track_unknown_space` (costmap_2d's static layer; default on) keeps unknown
-cells as NO_INFORMATION, off reads them as free; `inflate_unknown` (Nav2's inflation layer, where it is
-off by default; on here) inflates around them as around obstacles, so a plan keeps the robot's radius
-from space it may not enter instead of grazing it at zero cost (DWA then rejects every arc that
-touches unknown, and the robot stalls); `unknown_is_lethal` makes them obstacles. Whether a robot may
-enter unknown cells is `PlannerConfig.allow_unknown` (off), which the Navigator passes to the planner
-and to DWA alike; it needs `inflate_unknown=False`. SLAM maps carry specks of unknown inside mapped
-rooms (cells the laser never hit): an unknown patch smaller than `unknown_speck_area` that does not
-touch the map's edge is read as the floor around it (free) when only free cells border it, and as
-wall (occupied) when it touches an occupied cell (a gap in a scanned wall is wall).
-`CostmapConfig(inflate_unknown=False, unknown_speck_area=0)` reads a map as costmap_2d does.
+cells as NO_INFORMATION, off reads them as free; `inflate_unknown` (Nav2's inflation-layer option;
+default off, as there) inflates around them as around obstacles, so plans keep the robot's radius from
+space it may not enter; `unknown_is_lethal` makes them obstacles. Whether a robot may enter unknown
+cells is `PlannerConfig.allow_unknown` (off), which the Navigator passes to the planner and to DWA
+alike; it cannot be combined with `inflate_unknown`. SLAM maps carry specks of unknown inside mapped
+rooms (cells the laser never hit), which a plan would graze at zero cost while DWA rejects every arc
+that touches them: an unknown patch smaller than `unknown_speck_area` that does not touch the map's
+edge is read as the floor around it (free) when only free cells border it, and as wall (occupied) when
+it touches an occupied cell (a gap in a scanned wall is wall). `unknown_speck_area=0` reads a map as
+costmap_2d does. The costmap's `distance` is to obstacles only: unknown space raises costs, it is not
+something to touch.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ class CostmapConfig:
     lethal_threshold: int = 100  # occupancy at or above which a cell is an obstacle (static layer)
     unknown_is_lethal: bool = False  # treat unknown cells as obstacles that inflate
     track_unknown_space: bool = True  # keep unknown as unknown (costmap_2d); False reads it as free
-    inflate_unknown: bool = True  # inflate around unknown cells (Nav2's inflation-layer option, off there)
+    inflate_unknown: bool = False  # inflate around unknown cells (Nav2's inflation-layer option)
     unknown_speck_area: float = 0.1  # m^2: smaller enclosed unknown patches read as their surroundings
 
     def __post_init__(self) -> None:

@@ -31,7 +31,7 @@ start: [{x:.3f}, {y:.3f}, 0.0]   # where episodes begin: the most open spot of t
 start_jitter: 0.2
 wall_height: 2.5
 visuals: {{textured: false, lighting: 0.0, camera_noise: 0.0}}
-navigation: {{allow_unknown: false, inflate_unknown: true, unknown_speck_area: 0.1}}
+navigation: {{allow_unknown: false, inflate_unknown: false, unknown_speck_area: 0.1}}
 objects: []
 # waypoints:
 #   - name: kitchen

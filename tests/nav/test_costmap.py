@@ -66,7 +66,7 @@ def test_unknown_space_settings():
     inflated = inflate(grid, CostmapConfig(inflate_unknown=True))
     assert inflated.costs[24, 30] == INSCRIBED and (inflated.costs[26:, 26:] == NO_INFORMATION).all()
     assert 0 < inflated.costs[20, 30] < INSCRIBED
-    assert inflate(grid).costs[24, 30] == INSCRIBED  # the default keeps the robot clear of unknown space
+    assert inflate(grid).costs[24, 30] == 0  # by default (costmap_2d's) unknown space is not inflated
     untracked = inflate(grid, CostmapConfig(track_unknown_space=False))
     assert (untracked.costs[26:, 26:] == 0).all()
     ros = inflate(grid, CostmapConfig(unknown_speck_area=0.0, inflate_unknown=False))
