@@ -203,7 +203,6 @@ class DWAPlanner:
         if costs[0, 0] == INSCRIBED:
             distance = self.costmap.distance[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
             blocked |= distance < distance[:, :1]  # never nearer an obstacle than where it starts
-            blocked |= (costs == INSCRIBED) & (distance <= self.costmap.config.inscribed_radius)  # nor touching
             blocked[:, -1] |= distance[:, -1] <= distance[:, 0]
             worst = known[:, -1]
         else:

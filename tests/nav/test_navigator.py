@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from jaxnav.nav import KinematicRobot, Navigator, OccupancyGrid, inflate
+from jaxnav.nav import KinematicRobot, Navigator, NavigatorConfig, OccupancyGrid, inflate
 from jaxnav.nav.maps import door_centres, office_map
 
 
@@ -42,3 +42,40 @@ def test_blocked_doorway_fails_with_a_reason_not_a_hang():
     result = Navigator().navigate(robot, (door_x, 3.5))
     assert not result.reached and result.reason == "unreachable"
     assert result.time == 0.0 and result.collisions == 0
+
+
+def open_box():
+    data = np.zeros((60, 120), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    return OccupancyGrid(data, 0.05)
+
+
+def test_a_start_inside_the_inscribed_zone_drives_out_and_on():
+    grid = open_box()
+    costmap = inflate(grid)
+    start = (1.0, 0.13, 0.0)  # 0.105 m radius: 0.08 m from the wall's cell centres, inside the inscribed zone
+    cell = grid.world_to_cell(start[:2])
+    assert costmap.costs[cell[0], cell[1]] == 253
+    robot = KinematicRobot(costmap, start)
+    result = Navigator().navigate(robot, (4.0, 1.5, 0.0))
+    assert result.reached and result.collisions == 0
+
+
+def test_a_detour_at_full_speed_is_progress_not_stuck():
+    # A long wall between start and goal: the robot first drives away from the goal to get round it.
+    data = np.zeros((100, 100), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[50, 1:85] = 100
+    grid = OccupancyGrid(data, 0.05)
+    robot = KinematicRobot(inflate(grid), (0.5, 2.0, 0.0))
+    result = Navigator().navigate(robot, (0.5, 3.0, 0.0))
+    assert result.reached and result.recoveries == 0 and result.path_length > 7.0
+
+
+def test_the_planner_is_built_once_per_costmap_and_the_timeout_follows_the_plan():
+    costmap = inflate(open_box())
+    nav = Navigator(NavigatorConfig(timeout=1.0))  # far too short for 5 m, but the plan's length extends it
+    assert nav.planner(costmap) is nav.planner(costmap)
+    result = nav.navigate(KinematicRobot(costmap, (0.5, 1.5, 0.0)), (5.5, 1.5))
+    assert result.reached and result.time > 1.0
+    assert nav.planner(costmap) is nav.planner(costmap) and nav.planner(inflate(open_box())) is not nav.planner(costmap)
