@@ -81,6 +81,23 @@ def run_map(path: str, n: int, seed: int = 0) -> dict:
     }
 
 
+def plan_timing(path: str, n: int = 20, seed: int = 0) -> dict:
+    """Plans on the target's size: a 1700 x 1000 crop of the SLAM map read at 0.03 m a cell (2.8x the
+    cells of its own 0.1 m costmap's inflation radius), far-apart pairs as above; min / median / max ms."""
+    big = OccupancyGrid.from_yaml(path)
+    crop = OccupancyGrid(big.data[:1700, :1000], 0.03, big.origin)
+    costmap = inflate(crop)
+    planner = GlobalPlanner(costmap)
+    planner.plan(*sample_pairs(crop, costmap, 1, seed + 1)[0])  # compiles the searches once
+    times = []
+    for start, goal in sample_pairs(crop, costmap, n, seed):
+        t0 = time.perf_counter()
+        plan = planner.plan(start, goal)
+        times.append(1e3 * (time.perf_counter() - t0))
+        assert plan.ok, plan.message
+    return {"map": f"{os.path.basename(os.path.dirname(path))} crop", "shape": list(crop.shape), "ms": times}
+
+
 def table(results: list[dict]) -> str:
     lines = [
         "| map | cells | goals reached | collisions | real-time factor | plan ms (median / max) |",
@@ -109,6 +126,15 @@ def main(n: int = 20, folder: str = SHARED_MAPS) -> None:
         print(f"{r['map']}: {r['reached']}/{n} reached, {r['collisions']} collisions, "
               f"{[f['reason'] for f in r['failures']]}", flush=True)  # fmt: skip
     text = table(results)
+    slam = next((p for p in maps if "ucsd" in p), None)
+    if slam:
+        timing = plan_timing(slam)
+        ms = np.array(timing["ms"])
+        text += (
+            f"\n\nPlans on a {timing['shape'][0]}x{timing['shape'][1]} map at 0.03 m ({timing['map']}, "
+            f"{len(ms)} far-apart pairs): {ms.min():.0f} / {np.median(ms):.0f} / {ms.max():.0f} ms (min / median / max)"
+        )
+        results.append({"plan_timing": timing})
     print(text)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "nav_real_maps.json"), "w") as f:

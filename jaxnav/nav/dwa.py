@@ -213,10 +213,10 @@ class DWAPlanner:
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
         """Best (v, w) for pose (x, y, yaw) with measured velocity (v, w), following path [P, 2] (world).
 
-        Arcs are simulated for sim_time; when none is free (close to a wall every long arc touches it)
-        the horizon is halved, then halved again, so the robot can still turn and creep. (Halving as soon
-        as no forward arc is free let the robot creep into walls with its wheel lag: measured on the
-        shared maps, it traded a stall for contacts.)"""
+        Arcs are simulated for sim_time; when no forward arc is free (close to a wall every long one
+        touches it) the horizon is halved, then halved again, so the robot can still creep on instead of
+        standing still where only turning on the spot is allowed. (A creep that grazes a wall through the
+        wheels' lag is answered by the Navigator's back-off.)"""
         cfg = self.config
         pose = np.asarray(pose, np.float64)
         nearest, _ = self.track(pose, path)
@@ -225,12 +225,16 @@ class DWAPlanner:
         window = self._window(path, nearest)
         self._update_oscillation(pose)
         vs, ws = velocity_samples(*velocity, cfg)
+        first = None
         for fraction in (1.0, 0.5, 0.25):
             sim_time, steps = cfg.sim_time * fraction, max(2, math.ceil(cfg.num_steps * fraction))
             traj = rollout(pose, vs, ws, sim_time, steps)
             total = self._score(pose, traj, vs, ws, sim_time, path, goal, window)
-            if np.isfinite(total).any():
+            first = first or (traj, total)
+            if np.isfinite(total[vs > 0]).any():  # a way forward: standing or turning would not progress
                 break
+        else:
+            traj, total = first  # no forward arc at any horizon: the full horizon's turns, if any
         valid = np.isfinite(total)
         if not valid.any():
             return DWAResult(0.0, 0.0, False, math.inf, 0, np.repeat(pose[None], cfg.num_steps, 0))
