@@ -82,20 +82,24 @@ def run_map(path: str, n: int, seed: int = 0) -> dict:
 
 
 def plan_timing(path: str, n: int = 20, seed: int = 0) -> dict:
-    """Plans on the target's size: a 1700 x 1000 crop of the SLAM map read at 0.03 m a cell (2.8x the
-    cells of its own 0.1 m costmap's inflation radius), far-apart pairs as above; min / median / max ms."""
+    """Plans at the target's size: a 30 x 51 m window of the SLAM map (the one with the most free cells
+    among a few) resampled from 0.1 m to 0.03 m cells (nearest), 1000 x 1700 cells; far-apart pairs."""
     big = OccupancyGrid.from_yaml(path)
-    crop = OccupancyGrid(big.data[:1700, :1000], 0.03, big.origin)
-    costmap = inflate(crop)
+    h, w = 510, 300  # cells at 0.1 m: 51 x 30 m
+    windows = [(r, c) for r in range(0, big.shape[0] - h, 150) for c in range(0, big.shape[1] - w, 150)]
+    r, c = max(windows, key=lambda rc: int((big.data[rc[0] : rc[0] + h, rc[1] : rc[1] + w] == 0).sum()))
+    data = np.repeat(np.repeat(big.data[r : r + h, c : c + w], 10, axis=0), 10, axis=1)[::3, ::3]
+    grid = OccupancyGrid(data[:1700, :1000], 0.03)
+    costmap = inflate(grid)
     planner = GlobalPlanner(costmap)
-    planner.plan(*sample_pairs(crop, costmap, 1, seed + 1)[0])  # compiles the searches once
+    planner.plan(*sample_pairs(grid, costmap, 1, seed + 1)[0])  # compiles the searches once
     times = []
-    for start, goal in sample_pairs(crop, costmap, n, seed):
+    for start, goal in sample_pairs(grid, costmap, n, seed):
         t0 = time.perf_counter()
         plan = planner.plan(start, goal)
         times.append(1e3 * (time.perf_counter() - t0))
         assert plan.ok, plan.message
-    return {"map": f"{os.path.basename(os.path.dirname(path))} crop", "shape": list(crop.shape), "ms": times}
+    return {"map": os.path.basename(os.path.dirname(path)), "shape": list(grid.shape), "window": [r, c], "ms": times}
 
 
 def table(results: list[dict]) -> str:
@@ -131,8 +135,9 @@ def main(n: int = 20, folder: str = SHARED_MAPS) -> None:
         timing = plan_timing(slam)
         ms = np.array(timing["ms"])
         text += (
-            f"\n\nPlans on a {timing['shape'][0]}x{timing['shape'][1]} map at 0.03 m ({timing['map']}, "
-            f"{len(ms)} far-apart pairs): {ms.min():.0f} / {np.median(ms):.0f} / {ms.max():.0f} ms (min / median / max)"
+            f"\n\nPlans on a {timing['shape'][0]}x{timing['shape'][1]} map at 0.03 m (a 51 x 30 m window of "
+            f"{timing['map']} resampled to 0.03 m, {len(ms)} far-apart pairs): "
+            f"{ms.min():.0f} / {np.median(ms):.0f} / {ms.max():.0f} ms (min / median / max)"
         )
         results.append({"plan_timing": timing})
     print(text)
