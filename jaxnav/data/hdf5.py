@@ -142,7 +142,7 @@ def import_hdf5(path: str, waypoints: str, out: str, config: Hdf5ImportConfig = 
         raise DatasetError(f"{tasks}: missing (one prompt per line, line i for episode data_i)")
     with open(tasks) as fh:
         prompts = [line.strip() for line in fh if line.strip()]
-    _, entries = read_vocabulary(waypoints)
+    scene, entries = read_vocabulary(waypoints)
     try:
         f = h5py.File(path, "r")
     except OSError as e:
@@ -160,4 +160,6 @@ def import_hdf5(path: str, waypoints: str, out: str, config: Hdf5ImportConfig = 
         if not math.isfinite(float(info.get("resolution", math.nan))):
             raise DatasetError(f"{mapinfo}: field 'resolution' must be a number, got {info.get('resolution')!r}")
         files.append(mapinfo)
-    return finish_import(out, waypoints, candidates, [], config.match, config.keep_unmatched, files, "hdf5")
+    return finish_import(
+        out, waypoints, scene, entries, candidates, [], config.match, config.keep_unmatched, files, "hdf5"
+    )

@@ -239,6 +239,8 @@ def write_imported(
 def finish_import(
     out: str,
     vocabulary: str,
+    scene: str,
+    entries: Sequence[VocabularyEntry],
     candidates: Sequence[tuple[ImportedEpisode, list[str]]],
     skipped: list[str],
     match: MatchConfig,
@@ -248,8 +250,8 @@ def finish_import(
 ) -> ImportReport:
     """Keep or skip the episodes with unmatched goals, take the option images, write the dataset.
 
-    candidates: each episode with its unmatched goals (already left out of its actions)."""
-    scene, entries = read_vocabulary(vocabulary)
+    vocabulary: the file `scene, entries` were read from (`read_vocabulary`); candidates: each episode
+    with its unmatched goals (already left out of its actions)."""
     episodes, unmatched = [], []
     for episode, bad in candidates:
         unmatched += [f"{episode.prompt!r}: {b}" for b in bad]

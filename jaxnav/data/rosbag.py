@@ -362,12 +362,14 @@ def import_bags(
     if not bags:
         raise BagImportError("no bags given")
     grid = OccupancyGrid.from_yaml(map_yaml)
-    _, entries = read_vocabulary(waypoints)
+    scene, entries = read_vocabulary(waypoints)
     recording = read_recording(bags, config)
     if not recording.prompts:
         raise BagImportError(f"{', '.join(bags)}: no prompt on {config.topics.task}, so no episode")
     source = ", ".join(os.path.basename(b) for b in bags)
     candidates, skipped, merged = build_episodes(recording, grid, entries, config, source)
-    report = finish_import(out, waypoints, candidates, skipped, config.match, config.keep_unmatched, bags, "rosbag")
+    report = finish_import(
+        out, waypoints, scene, entries, candidates, skipped, config.match, config.keep_unmatched, bags, "rosbag"
+    )
     report.merged_goals, report.ignored_goals = merged, recording.ignored_goals
     return report

@@ -195,13 +195,14 @@ class DWAPlanner:
         cells = grid.world_to_cell(trajectories[..., :2])
         inside = grid.contains(cells).all(axis=1)
         h, w = self.costmap.shape
-        costs = self.costmap.costs[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
+        rows, cols = np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)
+        costs = self.costmap.costs[rows, cols]
         blocked = costs == LETHAL
         if not self.allow_unknown:
             blocked |= costs == NO_INFORMATION
         known = np.where(costs == NO_INFORMATION, INSCRIBED - 1, costs).astype(np.float64)
         if costs[0, 0] == INSCRIBED:
-            distance = self.costmap.distance[np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)]
+            distance = self.costmap.distance[rows, cols]
             blocked |= distance < distance[:, :1]  # never nearer an obstacle than where it starts
             blocked[:, -1] |= distance[:, -1] <= distance[:, 0]
             worst = known[:, -1]

@@ -86,7 +86,7 @@ class OccupancyGrid:
         if data.dtype != np.int8:
             if not (np.issubdtype(data.dtype, np.integer) or np.issubdtype(data.dtype, np.floating)):
                 raise ValueError(f"OccupancyGrid.data must be numbers (occupancy -1..100), got dtype {data.dtype}")
-            bad = ~np.isin(data, np.arange(-1, 101)) if data.size else np.zeros(0, bool)
+            bad = ~np.isin(data, np.arange(-1, 101))
             if bad.any():
                 raise ValueError(
                     f"OccupancyGrid.data must hold occupancy values -1 (unknown) or 0..100, "

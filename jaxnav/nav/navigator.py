@@ -3,8 +3,9 @@
 The loop is bounded by a timeout in simulated seconds that grows with the plan's length, so an
 unreachable or blocked goal ends in a failure result with a reason, never a hang. Progress is the
 length of path left to drive (a detour at full speed is progress; straight-line distance would call it
-stuck). Recovery follows move_base: rotate in place, back off, replan; after `max_recoveries` rounds
-without progress the goal fails as "stuck".
+stuck). Recovery, after move_base's: back off, replan, turn on the spot to face the new path; after
+`max_recoveries` rounds without progress the goal fails as "stuck". A contact is answered by a short
+back-off.
 """
 
 from __future__ import annotations
