@@ -62,11 +62,16 @@ TRAIN_FLAGS = {
     "checkpoint_every": int,
     "max_train_steps": int,
     "cache": str,
+    "encoder_lr": float,
+    "reencode_options": int,
+    "grad_accum": int,
+    "devices": int,
+    "dtype": str,
 }
 
 
 def _train(args: argparse.Namespace) -> int:
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
 
     given = {k: getattr(args, k) for k in TRAIN_FLAGS if getattr(args, k) is not None}
     given.update(out=args.out, resume=args.resume)
@@ -76,7 +81,15 @@ def _train(args: argparse.Namespace) -> int:
         given["encoder"] = args.encoder
     if args.no_standardize:
         given["standardize"] = False
+    if args.finetune:
+        given["finetune"] = True
     cfg = DemoTrainConfig.from_file(args.config, **given) if args.config else DemoTrainConfig(**given)
+    if args.memory:
+        from jaxnav.train.memory import format_memory
+
+        print(f"training step memory (XLA's analysis, per device) of {cfg.encoder}, {cfg.layers} layers:")
+        print(format_memory(training_memory(cfg)))
+        return 0
     result = train_on_demonstrations(cfg)
     last = result.fit.history[-1] if result.fit.history else {}
     train_acc, val_acc = (last.get(k, {}).get("step_accuracy", float("nan")) for k in ("train", "val"))
@@ -307,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--config", help="a JSON/YAML file of DemoTrainConfig fields; flags override it")
     train.add_argument("--resume", action="store_true", help="continue the run in --out")
     train.add_argument("--no-standardize", action="store_true", help="feed raw encoder tokens")
+    train.add_argument("--finetune", action="store_true", help="train the encoder with the policy (images and text)")
+    train.add_argument("--memory", action="store_true", help="print XLA's memory analysis of the step; no training")
     _add(train, TRAIN_FLAGS, DemoTrainConfig(data=("x",)))
     train.set_defaults(func=_train)
 

@@ -59,6 +59,17 @@ def bucket_size(n: int, buckets: Sequence[int]) -> int:
     raise ValueError(f"{n} exceeds the largest bucket {max(buckets)}; add a larger bucket")
 
 
+def batch_shape(
+    episodes: Sequence[object], step_buckets: Sequence[int], option_buckets: Sequence[int]
+) -> tuple[int, int]:
+    """(T, K): the step and option buckets that hold every episode of a batch (anything with
+    num_steps and num_options)."""
+    return (
+        bucket_size(max(e.num_steps for e in episodes), step_buckets),
+        bucket_size(max(e.num_options for e in episodes), option_buckets),
+    )
+
+
 def pad_batch(
     episodes: Sequence[TokenEpisode],
     step_buckets: Sequence[int] = DEFAULT_STEP_BUCKETS,
@@ -114,12 +125,17 @@ def iterate_batches(
 
     The last batch is padded with empty rows to batch_size so every batch has the same leading size.
     """
-    order = np.arange(len(episodes))
-    if seed is not None:
-        order = np.random.default_rng([seed, epoch]).permutation(len(episodes))
+    order = epoch_order(len(episodes), seed, epoch)
     for start in range(0, len(order), batch_size):
         chunk = [episodes[i] for i in order[start : start + batch_size]]
         yield pad_batch(chunk, step_buckets, option_buckets, batch_size)
+
+
+def epoch_order(num_episodes: int, seed: int | None, epoch: int) -> np.ndarray:
+    """The episode order of an epoch: a permutation seeded by (seed, epoch), or 0..n-1 without a seed."""
+    if seed is None:
+        return np.arange(num_episodes)
+    return np.random.default_rng([seed, epoch]).permutation(num_episodes)
 
 
 def num_batches(num_episodes: int, batch_size: int) -> int:

@@ -6,6 +6,7 @@ import dataclasses
 from typing import Any, Literal
 
 HeadKind = Literal["attention", "cosine"]
+DTYPES = ("float32", "bfloat16")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -21,6 +22,9 @@ class PolicyConfig:
     mlp_ratio: int = 4
     dropout: float = 0.0
     layer_norm_eps: float = 1e-5
+    # The compute dtype: "bfloat16" runs the matmuls in bf16 beside float32 parameters, softmax, LayerNorm
+    # statistics and loss.
+    dtype: str = "float32"
     # Cosine head only: a learned temperature (the fair baseline), or raw cosines as logits
     # (what the paper's code did).
     cosine_learned_temperature: bool = True
@@ -34,6 +38,8 @@ class PolicyConfig:
         for name in ("d_model", "n_layers", "n_heads", "max_steps", "mlp_ratio"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"PolicyConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.dtype not in DTYPES:
+            raise ValueError(f"PolicyConfig.dtype must be one of {DTYPES}, got {self.dtype!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"PolicyConfig.dropout must be in [0, 1), got {self.dropout}")
 

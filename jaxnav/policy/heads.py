@@ -32,10 +32,11 @@ class AttentionScoreHead(nn.Module):
     """The paper's classifier: logits = (W_q pred)(W_k options)^T / sqrt(d_k)."""
 
     key_dim: int
+    dtype: jnp.dtype = jnp.float32
 
     def setup(self):
-        self.query = nn.Dense(self.key_dim, kernel_init=dense_init(), name="query")
-        self.key = nn.Dense(self.key_dim, kernel_init=dense_init(), name="key")
+        self.query = nn.Dense(self.key_dim, kernel_init=dense_init(), dtype=self.dtype, name="query")
+        self.key = nn.Dense(self.key_dim, kernel_init=dense_init(), dtype=self.dtype, name="key")
 
     def keys(self, options: jax.Array) -> jax.Array:
         """options [B, K, D] -> keys [B, K, dk]; computed once per vocabulary."""
@@ -43,7 +44,7 @@ class AttentionScoreHead(nn.Module):
 
     def __call__(self, pred: jax.Array, keys: jax.Array) -> jax.Array:
         """pred [B, T, d], keys [B, K, dk] -> logits [B, T, K]."""
-        return attention_score_logits(self.query(pred), keys)
+        return attention_score_logits(self.query(pred), keys).astype(jnp.float32)
 
 
 class CosineHead(nn.Module):

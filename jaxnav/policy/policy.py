@@ -21,12 +21,13 @@ class InputProjection(nn.Module):
     """Maps encoder tokens [..., D] to the model width; the identity when D already equals it."""
 
     d_model: int
+    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         if x.shape[-1] == self.d_model:
-            return x
-        return nn.Dense(self.d_model, kernel_init=dense_init(), name="dense")(x)
+            return x.astype(self.dtype)
+        return nn.Dense(self.d_model, kernel_init=dense_init(), dtype=self.dtype, name="dense")(x)
 
 
 class EOSToken(nn.Module):
@@ -47,16 +48,17 @@ class Policy(nn.Module):
 
     def setup(self):
         c = self.config
-        self.project_in = InputProjection(c.d_model)
+        dtype = jnp.dtype(c.dtype)
+        self.project_in = InputProjection(c.d_model, dtype)
         emb = nn.initializers.normal(stddev=0.02)
         self.modality = self.param("modality", emb, (2, c.d_model))  # [state, action]
         self.state_pos = self.param("state_pos", emb, (c.max_steps, c.d_model))
         self.action_pos = self.param("action_pos", emb, (c.max_steps, c.d_model))
         self.embed_dropout = nn.Dropout(c.dropout)
-        self.gpt = CausalTransformer(c.n_layers, c.n_heads, c.mlp_ratio, c.dropout, c.layer_norm_eps)
+        self.gpt = CausalTransformer(c.n_layers, c.n_heads, c.mlp_ratio, c.dropout, c.layer_norm_eps, dtype)
         self.eos = EOSToken()
         if c.head == "attention":
-            self.head = AttentionScoreHead(c.key_dim)
+            self.head = AttentionScoreHead(c.key_dim, dtype)
         else:
             self.head = CosineHead(c.cosine_learned_temperature, c.cosine_init_temperature)
 

@@ -37,11 +37,14 @@ class Checkpointer:
 
     @staticmethod
     def _args(state, meta: dict[str, Any], step: int) -> ocp.args.Composite:
-        return ocp.args.Composite(
+        items = dict(
             params=ocp.args.StandardSave(state.params),
             opt_state=ocp.args.StandardSave(state.opt_state),
             meta=ocp.args.JsonSave({**meta, "step": step}),
         )
+        if state.model_state is not None:
+            items["model_state"] = ocp.args.StandardSave(state.model_state)
+        return ocp.args.Composite(**items)
 
     def due(self, step: int) -> bool:
         return step % self.every_steps == 0
@@ -66,15 +69,18 @@ class Checkpointer:
         if step is None:
             raise FileNotFoundError(f"no checkpoint under {self.run_dir}/last to resume from")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
-        out = self.last.restore(
-            step,
-            args=ocp.args.Composite(
-                params=ocp.args.StandardRestore(abstract.params),
-                opt_state=ocp.args.StandardRestore(abstract.opt_state),
-                meta=ocp.args.JsonRestore(),
-            ),
+        items = dict(
+            params=ocp.args.StandardRestore(abstract.params),
+            opt_state=ocp.args.StandardRestore(abstract.opt_state),
+            meta=ocp.args.JsonRestore(),
         )
-        return state.replace(params=out.params, opt_state=out.opt_state, step=out.meta["step"]), out.meta
+        if state.model_state is not None:
+            items["model_state"] = ocp.args.StandardRestore(abstract.model_state)
+        out = self.last.restore(step, args=ocp.args.Composite(**items))
+        restored = state.replace(params=out.params, opt_state=out.opt_state, step=out.meta["step"])
+        if state.model_state is not None:
+            restored = restored.replace(model_state=out.model_state)
+        return restored, out.meta
 
     def close(self) -> None:
         self.last.wait_until_finished()
@@ -94,8 +100,7 @@ def load_run_meta(run_dir: str) -> dict[str, Any]:
         return json.load(f).get("run", {})
 
 
-def load_policy(run_dir: str, which: str = "best", step: int | None = None) -> tuple[Policy, dict, dict]:
-    """(policy, variables, meta) from a run folder; `which` is 'best' or 'last'."""
+def _restore_params(run_dir: str, which: str, step: int | None) -> tuple[Any, dict]:
     if which not in ("best", "last"):
         raise ValueError(f"which must be 'best' or 'last', got {which!r}")
     directory = os.path.join(run_dir, which)
@@ -108,4 +113,19 @@ def load_policy(run_dir: str, which: str = "best", step: int | None = None) -> t
     meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
     params = manager.restore(step, args=ocp.args.Composite(params=ocp.args.StandardRestore())).params
     manager.close()
+    return params, meta
+
+
+def load_policy(run_dir: str, which: str = "best", step: int | None = None) -> tuple[Policy, dict, dict]:
+    """(policy, variables, meta) from a run folder; `which` is 'best' or 'last'. Of a fine-tuned run,
+    the policy's part (the encoder's comes from `load_encoder_params`)."""
+    params, meta = _restore_params(run_dir, which, step)
+    if meta.get("run", {}).get("finetuned"):
+        params = params["policy"]
     return Policy(PolicyConfig.from_dict(meta["policy_config"])), {"params": params}, meta
+
+
+def load_encoder_params(run_dir: str, which: str = "best", step: int | None = None) -> Any:
+    """The encoder parameters a fine-tuned run trained (None for a run on frozen tokens)."""
+    params, meta = _restore_params(run_dir, which, step)
+    return params["encoder"] if meta.get("run", {}).get("finetuned") else None

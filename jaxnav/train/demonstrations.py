@@ -17,10 +17,14 @@ from typing import Any
 
 import numpy as np
 
+from jaxnav.atomic import write_json
+from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
 from jaxnav.policy import PolicyConfig
+from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, fit
+from jaxnav.train.memory import format_memory, step_memory
 from jaxnav.train.optim import OptimizerConfig
 from jaxnav.train.schedule import ScheduleConfig
 
@@ -53,6 +57,12 @@ class DemoTrainConfig:
     resume: bool = False
     max_train_steps: int | None = None
     progress: bool = True
+    finetune: bool = False  # train the encoder with the policy, from images and text
+    encoder_lr: float = 1e-4  # the encoder's peak learning rate when fine-tuning
+    reencode_options: int = 0  # fine-tuning: 0 = options encoded with gradient every step; N = every N steps
+    grad_accum: int = 1  # micro-batches per optimizer step; batch_size stays the global batch
+    devices: int | None = None  # data-parallel over the first N devices (default: all visible)
+    dtype: str = "float32"  # or "bfloat16": the compute dtype of policy (and encoder when fine-tuning)
 
     def __post_init__(self) -> None:
         if not self.data:
@@ -72,6 +82,7 @@ class DemoTrainConfig:
             max_steps=self.max_steps,
             head=self.head,
             dropout=self.dropout,
+            dtype=self.dtype,
         )
 
     def train_config(self) -> TrainConfig:
@@ -81,7 +92,13 @@ class DemoTrainConfig:
             epochs=self.epochs,
             max_train_steps=self.max_train_steps,
             seed=self.seed,
-            optimizer=OptimizerConfig(schedule=schedule, weight_decay=self.weight_decay),
+            optimizer=OptimizerConfig(
+                schedule=schedule,
+                weight_decay=self.weight_decay,
+                group_lr=(("encoder", self.encoder_lr),) if self.finetune else (),
+            ),
+            grad_accum=self.grad_accum,
+            devices=self.devices,
             loss_average=self.loss_average,
             checkpoint_every=self.checkpoint_every,
             progress=self.progress,
@@ -108,7 +125,7 @@ class DemoTrainConfig:
 
 
 # Not compared on resume: they do not change what the finished run computes.
-_RUNTIME_FIELDS = ("out", "resume", "progress", "max_train_steps", "cache")
+_RUNTIME_FIELDS = ("out", "resume", "progress", "max_train_steps", "cache", "devices")
 
 
 @dataclasses.dataclass
@@ -159,16 +176,66 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
     val = [e for tokens, _, ids in splits for e in tokens.token_episodes(ids, stats)]
     if cfg.progress:
         print(f"train: {len(train)} episodes, validation: {len(val)}, left out (expert failed): {excluded}")
+    model = None
+    if cfg.finetune:
+        model, train, val = finetune_model(
+            encoder,
+            cfg.policy_config(),
+            [(tokens.dataset, train_ids, val_ids) for tokens, train_ids, val_ids in splits],
+            stats,
+            cfg.reencode_options,
+            cfg.progress,
+        )
     command = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RUNTIME_FIELDS}
     run_meta = {
         "command": json.loads(json.dumps(command)),
         "encoder": cfg.encoder,
         "encoder_fingerprint": encoder.fingerprint(),
+        "finetuned": cfg.finetune,
         "data": data_meta,
         "token_stats": stats.to_dict() if stats is not None else None,
     }
-    result = fit(cfg.policy_config(), cfg.train_config(), train, val, cfg.out, resume=cfg.resume, run_meta=run_meta)
+    memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
+    os.makedirs(cfg.out, exist_ok=True)
+    write_json(os.path.join(cfg.out, "memory.json"), memory)
+    if cfg.progress:
+        print("training step memory (XLA's analysis, per device):\n" + format_memory(memory))
+    result = fit(
+        cfg.policy_config(), cfg.train_config(), train, val, cfg.out, resume=cfg.resume, run_meta=run_meta, model=model
+    )
     from jaxnav.eval.pictures import plot_curves
 
     plot_curves(result.history, os.path.join(cfg.out, "curves.png"))
     return DemoTrainResult(result, len(train), len(val), excluded)
+
+
+def training_memory(cfg: DemoTrainConfig, encoder: Any = None) -> dict[str, Any]:
+    """`jaxnav train --memory`: XLA's memory analysis of the step cfg would train, without training.
+
+    The batch is the cfg.batch_size longest episodes of the datasets; frozen runs get zero tokens of
+    the encoder's width (the memory does not depend on their values), fine-tuned runs those episodes'
+    images and text."""
+    from jaxnav.encoders import load_encoder
+
+    encoder = encoder or load_encoder(cfg.encoder, require_processor=cfg.finetune)
+    datasets = [read_dataset(path) for path in cfg.data]
+    ranked = sorted(
+        (
+            (len(e.state_paths), len(ds.options), i, j)
+            for i, ds in enumerate(datasets)
+            for j, e in enumerate(ds.episodes)
+        ),
+        reverse=True,
+    )[: cfg.batch_size]
+    if cfg.finetune:
+        splits = [(ds, [j for _, _, k, j in ranked if k == i], []) for i, ds in enumerate(datasets)]
+        model, episodes, _ = finetune_model(encoder, cfg.policy_config(), splits, None, cfg.reencode_options, False)
+    else:
+        model, d = None, encoder.dim
+        episodes = [
+            TokenEpisode(
+                np.zeros((t, d), np.float32), np.zeros((k, d), np.float32), np.r_[np.zeros(t - 1), k].astype(np.int32)
+            )
+            for t, k, _, _ in ranked
+        ]
+    return step_memory(model, cfg.policy_config(), cfg.train_config(), episodes)

@@ -11,7 +11,7 @@ import itertools
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import jax
@@ -22,21 +22,23 @@ from jaxnav.atomic import write_json, write_text
 from jaxnav.data.batching import (
     DEFAULT_OPTION_BUCKETS,
     DEFAULT_STEP_BUCKETS,
-    TokenEpisode,
-    iterate_batches,
+    batch_shape,
+    epoch_order,
     num_batches,
-    pad_batch,
 )
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.train.checkpoint import Checkpointer
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
-from jaxnav.train.steps import TrainState, init_params, summarize, train_step
+from jaxnav.train.sharding import data_mesh, local_rows, replicate, round_to_devices, shard_batch
+from jaxnav.train.steps import TokenPolicy, TrainState, summarize, train_step
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    batch_size: int = 32
+    batch_size: int = 32  # episodes per optimizer step (the global batch, over all micro-batches and devices)
+    grad_accum: int = 1  # micro-batches the global batch is split into; their gradients are summed
+    devices: int | None = None  # data-parallel over the first N visible devices (default: all)
     epochs: int | None = None  # None: as long as the schedule (warmup + cosine, every round)
     max_train_steps: int | None = None  # stop early at this global step (the run stays resumable)
     seed: int = 0
@@ -58,7 +60,8 @@ class TrainConfig:
 
 
 # Fields a resumed run may change: they do not alter what the finished run computes.
-RESUMABLE_CHANGES = ("train_config.max_train_steps", "train_config.progress")
+# A run moved to another number of devices computes the same (to float rounding), so it may resume there.
+RESUMABLE_CHANGES = ("train_config.max_train_steps", "train_config.progress", "train_config.devices")
 
 
 @dataclasses.dataclass
@@ -76,16 +79,19 @@ def capped_buckets(buckets: Sequence[int], max_steps: int) -> tuple[int, ...]:
 def fit(
     policy_config: PolicyConfig,
     config: TrainConfig,
-    train: Sequence[TokenEpisode],
-    val: Sequence[TokenEpisode],
+    train: Sequence[Any],
+    val: Sequence[Any],
     run_dir: str,
     resume: bool = True,
     run_meta: dict[str, Any] | None = None,
+    model: Any = None,
 ) -> FitResult:
-    """Behaviour cloning of the policy on token episodes; resumes from run_dir/last when it can.
+    """Behaviour cloning of the policy on episodes; resumes from run_dir/last when it can.
 
-    `run_meta` (JSON: the data, token statistics, ...) is stored with every checkpoint and compared,
-    with the configs, against the stored run on resume: a mismatch is refused, naming the fields."""
+    `model` is what the steps train (default `TokenPolicy`: the policy on TokenEpisodes; see
+    `jaxnav.train.finetune` for the encoder and policy together). `run_meta` (JSON: the data, token
+    statistics, ...) is stored with every checkpoint and compared, with the configs, against the stored
+    run on resume: a mismatch is refused, naming the fields."""
     from jaxnav.eval.teacher_forced import evaluate  # eval builds on train's steps: import it late
 
     if not train:
@@ -95,6 +101,12 @@ def fit(
         raise ValueError(
             f"episodes longer than PolicyConfig.max_steps={policy_config.max_steps} (index, steps): {too_long[:5]}"
         )
+    if config.grad_accum < 1 or config.batch_size % config.grad_accum:
+        raise ValueError(
+            f"batch_size {config.batch_size} must be a positive multiple of grad_accum {config.grad_accum}"
+        )
+    model = model or TokenPolicy(Policy(policy_config))
+    mesh = data_mesh(config.devices)
     step_buckets = capped_buckets(config.step_buckets, policy_config.max_steps)
     buckets = (step_buckets, config.option_buckets)
     os.makedirs(run_dir, exist_ok=True)
@@ -104,11 +116,18 @@ def fit(
         total_steps = min(total_steps, config.max_train_steps)
 
     init_key, dropout_key = jax.random.split(jax.random.key(config.seed))
-    policy = Policy(policy_config)
-    example = pad_batch(train[: config.batch_size], *buckets, config.batch_size)
-    params = init_params(policy, example, init_key)
+    first = train[: config.batch_size]
+    example = model.pad(first, config.batch_size, *batch_shape(first, *buckets))
+    params = model.init(example, init_key)
     tx = make_optimizer(config.optimizer, params, steps_per_epoch)
-    state = TrainState.create(apply_fn=policy.apply, params=params, tx=tx, loss_average=config.loss_average)
+    state = TrainState.create(
+        apply_fn=model,
+        params=params,
+        tx=tx,
+        model_state=model.init_state(params),
+        loss_average=config.loss_average,
+        frozen=config.optimizer.frozen,
+    )
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
     meta = {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config), "run": run_meta or {}}
@@ -120,6 +139,7 @@ def fit(
         check_resumable(os.path.join(run_dir, "config.json"), meta)
         state, restored = ckpt.restore(state)
         epoch_sums = restored.get("epoch_sums", {})
+    state = replicate(state, mesh)
     write_json(os.path.join(run_dir, "config.json"), meta)
     step = int(state.step)
     log = MetricsLog(os.path.join(run_dir, "metrics.jsonl"), keep_epochs_before=step // steps_per_epoch)
@@ -127,7 +147,7 @@ def fit(
     bar = tqdm(total=total_steps, initial=step, disable=not config.progress, desc="train")
     while step < total_steps:
         epoch, first = divmod(step, steps_per_epoch)
-        batches = iterate_batches(train, config.batch_size, config.seed, epoch, *buckets)
+        batches = step_batches(model, train, config, epoch, buckets, mesh)
         sums: list[dict[str, Any]] = [epoch_sums] if epoch_sums else []
         epoch_sums = {}
         stop = min(steps_per_epoch, first + total_steps - step)
@@ -152,6 +172,30 @@ def fit(
     bar.close()
     ckpt.close()
     return FitResult(state, log.rows, run_dir)
+
+
+def step_batches(
+    model: Any, episodes: Sequence[Any], config: TrainConfig, epoch: int, buckets: tuple, mesh
+) -> Iterator[dict[str, jax.Array]]:
+    """An epoch's optimizer-step batches [A, B/A, ...], sharded over the mesh on B.
+
+    Each global batch of config.batch_size episodes is padded with empty rows to a multiple of
+    A x devices; micro-batch a holds rows a*B/A..(a+1)*B/A. A process pads only the rows its devices
+    hold (every process draws the same order), so with several hosts each reads its own episodes."""
+    order = epoch_order(len(episodes), config.seed, epoch)
+    accum = config.grad_accum
+    rows = round_to_devices(-(-config.batch_size // accum), mesh)  # per micro-batch
+    mine = local_rows(rows, mesh)
+    for start in range(0, len(order), config.batch_size):
+        chunk = [episodes[i] for i in order[start : start + config.batch_size]]
+        shape = batch_shape(chunk, *buckets)
+        micro = []
+        for a in range(accum):
+            part = chunk[a * rows + mine.start : a * rows + mine.stop]
+            micro.append(model.pad(part or chunk[:1], mine.stop - mine.start, *shape))
+            if not part:  # an all-padding micro-batch: every mask False
+                micro[-1] = {k: np.zeros_like(v) for k, v in micro[-1].items()}
+        yield shard_batch({k: np.stack([m[k] for m in micro]) for k in micro[0]}, mesh, rows)
 
 
 class MetricsLog:

@@ -13,6 +13,7 @@ from jaxnav.train import (
     OptimizerConfig,
     ScheduleConfig,
     TrainConfig,
+    TokenPolicy,
     TrainState,
     fit,
     init_params,
@@ -73,7 +74,8 @@ def _state(frozen=()):
     params = init_params(policy, batch, jax.random.key(0))
     cfg = OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=0, cosine=1000), frozen=frozen)
     tx = make_optimizer(cfg, params, steps_per_epoch=1)
-    return TrainState.create(apply_fn=policy.apply, params=params, tx=tx), batch
+    state = TrainState.create(apply_fn=TokenPolicy(policy), params=params, tx=tx, frozen=frozen)
+    return state, {k: v[None] for k, v in batch.items()}  # one micro-batch
 
 
 def test_train_step_lowers_the_loss_on_a_fixed_batch():
