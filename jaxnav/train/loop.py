@@ -140,9 +140,11 @@ def fit(
         state, restored = ckpt.restore(state)
         epoch_sums = restored.get("epoch_sums", {})
     state = replicate(state, mesh)
-    write_json(os.path.join(run_dir, "config.json"), meta)
+    primary = jax.process_index() == 0  # with several hosts, one writes the run's files
+    if primary:
+        write_json(os.path.join(run_dir, "config.json"), meta)
     step = int(state.step)
-    log = MetricsLog(os.path.join(run_dir, "metrics.jsonl"), keep_epochs_before=step // steps_per_epoch)
+    log = MetricsLog(os.path.join(run_dir, "metrics.jsonl"), step // steps_per_epoch, write=primary)
 
     bar = tqdm(total=total_steps, initial=step, disable=not config.progress, desc="train")
     while step < total_steps:
@@ -202,17 +204,21 @@ class MetricsLog:
     """metrics.jsonl with one row per finished epoch; on resume, rows of epochs the checkpoint had not
     finished are dropped (they are trained again), so each epoch appears once."""
 
-    def __init__(self, path: str, keep_epochs_before: int):
+    def __init__(self, path: str, keep_epochs_before: int, write: bool = True):
         self.path = path
+        self.write = write
         self.rows: list[dict[str, Any]] = []
         if os.path.isfile(path):
             with open(path) as f:
                 rows = [json.loads(line) for line in f if line.strip()]
             self.rows = [r for r in rows if r["epoch"] < keep_epochs_before]
-        write_text(path, "".join(json.dumps(r) + "\n" for r in self.rows))
+        if write:
+            write_text(path, "".join(json.dumps(r) + "\n" for r in self.rows))
 
     def append(self, record: dict[str, Any]) -> None:
         self.rows.append(record)
+        if not self.write:
+            return
         with open(self.path, "a") as f:
             f.write(json.dumps(record) + "\n")
 

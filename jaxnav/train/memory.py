@@ -7,7 +7,7 @@ The step is compiled for the largest batch the episodes make (the batch_size lon
 configured mesh, with the parameters and optimizer state as abstract shapes. XLA reports per device:
 arguments (parameters, optimizer state, batch), outputs (the new state, aliased with the donated
 arguments), temporaries (activations kept for the backward pass, gradients, workspace). The total is
-what is live at once: arguments + outputs + temporaries - aliased.
+what is live at once: arguments + outputs + temporaries - aliased. `flops` is XLA's count of the step's floating-point work.
 """
 
 from __future__ import annotations
@@ -57,7 +57,10 @@ def step_memory(
     abstract = jax.tree.map(
         lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=replicated), jax.eval_shape(make_state)
     )
-    analysis = train_step.lower(abstract, batch, jax.random.key(0)).compile().memory_analysis()
+    compiled = train_step.lower(abstract, batch, jax.random.key(0)).compile()
+    analysis = compiled.memory_analysis()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost  # older JAX: one dict per computation
     figures = {
         "arguments": int(analysis.argument_size_in_bytes),
         "outputs": int(analysis.output_size_in_bytes),
@@ -66,6 +69,7 @@ def step_memory(
         "parameters": int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract.params))),
     }
     figures["total"] = figures["arguments"] + figures["outputs"] + figures["temporaries"] - figures["aliased"]
+    figures["flops"] = float(cost.get("flops", 0.0))
     figures["batch"] = {"rows": int(example["step_mask"].shape[0]), "steps": int(example["step_mask"].shape[1])}
     return figures
 

@@ -33,6 +33,8 @@ def initialize_distributed() -> bool:
     set (a multi-host launch); returns whether it did. A single process needs nothing."""
     if not all(os.environ.get(k) for k in DISTRIBUTED_ENV):
         return False
+    # CPU processes need a collectives backend to all-reduce across hosts; accelerators bring their own.
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(
         coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
         num_processes=int(os.environ["JAX_NUM_PROCESSES"]),

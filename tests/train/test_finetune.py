@@ -1,0 +1,142 @@
+"""Fine-tuning the encoder with the policy; gradient accumulation; bf16; frozen parts cost nothing."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from jaxnav.data import synthetic_episodes
+from jaxnav.data.episodes import read_dataset
+from jaxnav.policy import PolicyConfig
+from jaxnav.train import OptimizerConfig, ScheduleConfig, TrainConfig, fit, step_memory
+from jaxnav.train.finetune import finetune_model
+
+POLICY = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8)
+SCHEDULE = ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=3)
+
+
+def config(**changes) -> TrainConfig:
+    base = TrainConfig(
+        batch_size=2,
+        epochs=3,
+        optimizer=OptimizerConfig(schedule=SCHEDULE, group_lr=(("encoder", 1e-3),)),
+        step_buckets=(4,),
+        option_buckets=(2,),
+        progress=False,
+        seed=1,
+    )
+    return dataclasses.replace(base, **changes)
+
+
+@pytest.fixture(scope="module")
+def setup(tiny_encoder_folder, virtual_dataset_folder):
+    from jaxnav.encoders import load_encoder
+
+    encoder = load_encoder(tiny_encoder_folder, require_processor=True)
+    return encoder, read_dataset(virtual_dataset_folder)
+
+
+def _model(setup, reencode_every=0):
+    encoder, dataset = setup
+    return finetune_model(encoder, POLICY, [(dataset, [0, 1, 2, 3], [4, 5])], None, reencode_every, False)
+
+
+def _max_change(a, b) -> float:
+    return max(jax.tree.leaves(jax.tree.map(lambda x, y: float(np.abs(np.asarray(x) - np.asarray(y)).max()), a, b)))
+
+
+def test_fine_tuning_moves_the_encoder_and_freezing_keeps_it_bitwise(setup, tmp_path):
+    encoder, _ = setup
+    before = jax.tree.map(np.asarray, encoder.params)
+    model, train, val = _model(setup)
+    tuned = fit(POLICY, config(), train, val, str(tmp_path / "tuned"), model=model)
+    assert _max_change(tuned.state.params["encoder"], before) > 1e-4
+    assert tuned.history[-1]["val"]["steps"] == sum(e.num_steps for e in val)
+
+    frozen_cfg = config(optimizer=OptimizerConfig(schedule=SCHEDULE, frozen=("encoder",)))
+    model, train, val = _model(setup)
+    frozen = fit(POLICY, frozen_cfg, train, val, str(tmp_path / "frozen"), model=model)
+    jax.tree.map(np.testing.assert_array_equal, jax.tree.map(np.asarray, frozen.state.params["encoder"]), before)
+    assert _max_change(frozen.state.params["policy"], tuned.state.params["policy"]) > 1e-4
+    # Nothing of the encoder's backward pass is compiled into the frozen step.
+    flops = {}
+    for name, cfg in (("tuned", config()), ("frozen", frozen_cfg)):
+        flops[name] = step_memory(model, POLICY, cfg, train)["flops"]
+    assert flops["frozen"] < 0.6 * flops["tuned"]
+
+
+@pytest.mark.parametrize("every, expected", [(0, 6), (2, 3), (4, 2)])
+def test_options_are_re_encoded_at_the_set_rate(setup, tmp_path, every, expected):
+    model, train, _ = _model(setup, every)
+    result = fit(POLICY, config(), train, [], str(tmp_path / "run"), model=model)  # 2 steps x 3 epochs
+    assert int(result.state.model_state["reencodes"]) == expected  # N = 0 means every step, with gradient
+
+
+def test_reencoded_options_are_the_encoder_tokens_of_their_step(setup, tmp_path):
+    """With N = 6 the options are encoded once, at step 0, by the initial encoder: the tokens held in
+    the state after six steps are the loaded encoder's, though the encoder itself has moved."""
+    encoder, dataset = setup
+    model, train, _ = _model(setup, 6)
+    result = fit(POLICY, config(), train, [], str(tmp_path / "run"), model=model)
+    held = np.asarray(result.state.model_state["option_tokens"])
+    images = [o.image() for o in dataset.options]
+    direct = np.asarray(encoder.embed(images, [o.description for o in dataset.options]))
+    np.testing.assert_allclose(held, direct, atol=1e-5)
+    assert _max_change(result.state.params["encoder"], encoder.params) > 1e-4
+
+
+@pytest.mark.parametrize("average", ["episode", "step"])
+def test_gradient_accumulation_equals_one_big_batch(tmp_path, average):
+    train = synthetic_episodes(19, 0, dim=16, options=(2, 6), targets=(1, 4))  # a last batch of 3
+    cfg = TrainConfig(
+        batch_size=8,
+        epochs=3,
+        loss_average=average,
+        optimizer=OptimizerConfig(schedule=SCHEDULE),
+        step_buckets=(4, 8),
+        option_buckets=(8,),
+        progress=False,
+    )
+    runs = {a: fit(POLICY, dataclasses.replace(cfg, grad_accum=a), train, [], str(tmp_path / str(a))) for a in (1, 4)}
+    np.testing.assert_allclose(
+        [r["train"]["loss"] for r in runs[4].history], [r["train"]["loss"] for r in runs[1].history], rtol=1e-6
+    )
+    assert runs[4].history[-1]["step"] == runs[1].history[-1]["step"] == 9  # optimizer steps, not micro-steps
+    ref = runs[1].state.params
+    ref = {**ref, "head": {**ref["head"], "key": {"kernel": ref["head"]["key"]["kernel"]}}}
+    got = runs[4].state.params
+    got = {**got, "head": {**got["head"], "key": {"kernel": got["head"]["key"]["kernel"]}}}  # see test_parallel
+    assert _max_change(got, ref) <= 1e-5
+
+
+def test_bfloat16_trains_within_a_stated_tolerance_of_float32(tmp_path):
+    train = synthetic_episodes(32, 0, dim=16, options=(2, 6), targets=(1, 4))
+    cfg = TrainConfig(
+        batch_size=8,
+        epochs=6,
+        optimizer=OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=5)),
+        step_buckets=(4, 8),
+        option_buckets=(8,),
+        progress=False,
+    )
+    runs = {
+        dtype: fit(dataclasses.replace(POLICY, dtype=dtype), cfg, train, [], str(tmp_path / dtype))
+        for dtype in ("float32", "bfloat16")
+    }
+    losses = {k: np.asarray([r["train"]["loss"] for r in v.history]) for k, v in runs.items()}
+    assert losses["float32"][-1] < losses["float32"][0]
+    # bf16 keeps 8 mantissa bits (relative error ~0.4% a product): within 3% of the fp32 loss every epoch.
+    np.testing.assert_allclose(losses["bfloat16"], losses["float32"], rtol=0.03)
+    assert np.abs(losses["bfloat16"] - losses["float32"]).max() > 0  # it really computed in bf16
+    assert {x.dtype for x in jax.tree.leaves(runs["bfloat16"].state.params)} == {np.dtype(np.float32)}
+
+
+def test_memory_analysis_reports_the_four_figures(tmp_path):
+    train = synthetic_episodes(4, 0, dim=16, options=(2, 6), targets=(1, 4))
+    cfg = TrainConfig(batch_size=2, optimizer=OptimizerConfig(schedule=SCHEDULE), progress=False)
+    small, big = (step_memory(None, dataclasses.replace(POLICY, n_layers=n), cfg, train) for n in (1, 4))
+    for figures in (small, big):
+        assert figures["total"] == figures["arguments"] + figures["outputs"] + figures["temporaries"] - figures["aliased"]
+        assert figures["parameters"] <= figures["arguments"]
+    assert big["parameters"] > 2 * small["parameters"] and big["total"] > small["total"]
