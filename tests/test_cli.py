@@ -142,3 +142,50 @@ def test_bag_to_trained_policy_and_lerobot_export(tmp_path):
     assert "lerobot dataset written" in exported
     info = json.load(open(tmp_path / "lerobot" / "meta" / "info.json"))
     assert info["total_episodes"] == 4
+
+
+def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
+    jaxnav("collect", "--scene", "office-virtual", "--episodes", "4", "--out", "data", cwd=tmp_path)
+    small = ["--epochs", "3", "--warmup", "1", "--layers", "1", "--d-model", "32", "--batch-size", "2"]
+    tune = [*TRAIN[:5], *small, "--finetune", "--grad-accum", "2", "--reencode-options", "2", "--encoder-lr", "1e-3"]
+    memory = jaxnav(*tune, "--out", "run", "--memory", cwd=tmp_path).stdout
+    assert all(f"{name}:" in memory for name in ("arguments", "outputs", "temporaries", "total"))
+    assert not (tmp_path / "run" / "last").exists()  # --memory trains nothing
+
+    jaxnav(*tune, "--out", "run", cwd=tmp_path)
+    logged = json.load(open(tmp_path / "run" / "memory.json"))
+    assert {"arguments", "outputs", "temporaries", "total"} <= set(logged)
+    assert json.load(open(tmp_path / "run" / "config.json"))["run"]["finetuned"] is True
+    ev = jaxnav(
+        "eval",
+        "--run",
+        "run",
+        "--scene",
+        "office-virtual",
+        "--episodes",
+        "1",
+        "--seed",
+        "50",
+        "--agents",
+        "policy",
+        "--no-pictures",
+        "--out",
+        "eval.json",
+        cwd=tmp_path,
+    )
+    assert json.load(open(tmp_path / "eval.json"))["policy"]["decision_ms"] > 0, ev.stdout
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.eval.closed_loop import PolicyAgent
+
+    monkeypatch.setenv("JAXNAV_CACHE", str(tmp_path / "cache"))
+    agent = PolicyAgent(str(tmp_path / "run"), "last")
+    initial = load_encoder("random:vilt-tiny")
+    kernel = ("encoder", "layer_0", "attention", "attention", "query", "kernel")
+
+    def pick(params):
+        for k in kernel:
+            params = params[k]
+        return params
+
+    assert float(abs(pick(agent.encoder.params) - pick(initial.params)).max()) > 1e-5  # the fine-tuned weights

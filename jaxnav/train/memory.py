@@ -7,7 +7,8 @@ The step is compiled for the largest batch the episodes make (the batch_size lon
 configured mesh, with the parameters and optimizer state as abstract shapes. XLA reports per device:
 arguments (parameters, optimizer state, batch), outputs (the new state, aliased with the donated
 arguments), temporaries (activations kept for the backward pass, gradients, workspace). The total is
-what is live at once: arguments + outputs + temporaries - aliased. `flops` is XLA's count of the step's floating-point work.
+what is live at once: arguments + outputs + temporaries - aliased. `flops` is XLA's count of the
+step's floating-point work.
 """
 
 from __future__ import annotations

@@ -33,9 +33,7 @@ def train_config(batch: int, accum: int, devices: int | None) -> TrainConfig:
         grad_accum=accum,
         devices=devices,
         epochs=2,
-        optimizer=OptimizerConfig(
-            schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=2)
-        ),
+        optimizer=OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=2)),
         step_buckets=(4, 8),
         option_buckets=(8,),
         progress=False,
@@ -58,7 +56,9 @@ def run(variant: str, run_dir: str, encoder_folder: str | None, data_folder: str
     dataset = read_dataset(data_folder)
     model, train, _ = finetune_model(encoder, POLICY, [(dataset, range(len(dataset.episodes)), [])], None, 0, False)
     schedule = ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=2)
-    cfg = TrainConfig(**{**cfg.__dict__, "optimizer": OptimizerConfig(schedule=schedule, group_lr=(("encoder", 1e-3),))})
+    cfg = TrainConfig(
+        **{**cfg.__dict__, "optimizer": OptimizerConfig(schedule=schedule, group_lr=(("encoder", 1e-3),))}
+    )
     return fit(POLICY, cfg, train, [], run_dir, model=model)
 
 

@@ -137,6 +137,8 @@ def test_memory_analysis_reports_the_four_figures(tmp_path):
     cfg = TrainConfig(batch_size=2, optimizer=OptimizerConfig(schedule=SCHEDULE), progress=False)
     small, big = (step_memory(None, dataclasses.replace(POLICY, n_layers=n), cfg, train) for n in (1, 4))
     for figures in (small, big):
-        assert figures["total"] == figures["arguments"] + figures["outputs"] + figures["temporaries"] - figures["aliased"]
+        assert (
+            figures["total"] == figures["arguments"] + figures["outputs"] + figures["temporaries"] - figures["aliased"]
+        )
         assert figures["parameters"] <= figures["arguments"]
     assert big["parameters"] > 2 * small["parameters"] and big["total"] > small["total"]

@@ -12,8 +12,8 @@ from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.train import (
     OptimizerConfig,
     ScheduleConfig,
-    TrainConfig,
     TokenPolicy,
+    TrainConfig,
     TrainState,
     fit,
     init_params,
