@@ -1,0 +1,153 @@
+"""Fine-tuning the encoder with the policy against a frozen encoder, and bf16 against fp32, in closed loop.
+
+    python experiments/finetune_vs_frozen.py           # office-real, 150 episodes: ~25 min on 2 cores
+    python experiments/finetune_vs_frozen.py --quick   # a smoke-test size (a few minutes)
+
+Writes experiments/results/finetune_vs_frozen.{md,json,png}. Every arm trains on the same first N
+episodes of one collection (80/20 split) with the demo's policy settings and is evaluated on the same
+held-out seeds (10000...). The encoder is a random-init vilt-tiny (no weights can be downloaded here,
+and a larger one is too slow to fine-tune on 2 cores). The conditional tasks (a cone, a closed door)
+need the state token to show what the camera sees: the question is whether training the encoder
+makes it look.
+"""
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import time
+
+import jax
+from common import RESULTS, save_table
+
+from jaxnav.atomic import write_json
+from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+ARMS = {
+    "frozen, fp32": {},
+    "frozen, bf16": {"dtype": "bfloat16"},
+    "fine-tuned, fp32": {"finetune": True},
+    "fine-tuned, bf16": {"finetune": True, "dtype": "bfloat16"},
+}
+CONDITIONAL = ("cone", "door")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--scene", default="office-real")
+    parser.add_argument("--encoder", default="random:vilt-tiny")
+    parser.add_argument("--episodes", type=int, default=150)
+    parser.add_argument("--epochs", type=int, default=120)
+    parser.add_argument("--encoder-lr", type=float, default=3e-4)
+    parser.add_argument("--eval-episodes", type=int, default=40)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "finetune"))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    if args.quick:
+        args.episodes, args.epochs, args.eval_episodes = 12, 6, 6
+    data = os.path.join(args.out, "data", args.scene)
+    collect(args.scene, args.episodes, data, seed=0, workers=args.workers, progress=False)
+    rows, histories = [], {}
+    for arm, changes in ARMS.items():
+        run = os.path.join(args.out, arm.replace(", ", "-").replace(" ", "_"))
+        shutil.rmtree(run, ignore_errors=True)
+        cfg = DemoTrainConfig(
+            data=(data,),
+            encoder=args.encoder,
+            out=run,
+            epochs=args.epochs,
+            max_episodes=args.episodes,
+            encoder_lr=args.encoder_lr,
+            progress=False,
+            **changes,
+        )
+        t0 = time.perf_counter()
+        trained = train_on_demonstrations(cfg)
+        train_s = time.perf_counter() - t0
+        ev = EvalConfig(
+            run=run, scene=args.scene, episodes=args.eval_episodes, seed=10_000, workers=args.workers, progress=False
+        )
+        report = evaluate_closed_loop(ev)["policy"]
+        by = report["by_template"]
+        conditional = [t for t in CONDITIONAL if t in by]
+        n_cond = sum(by[t]["episodes"] for t in conditional)
+        last = trained.fit.history[-1]
+        histories[arm] = [r["train"]["loss"] for r in trained.fit.history]
+        rows.append(
+            {
+                "arm": arm,
+                "train_episodes": trained.train_episodes,
+                "train_loss": last["train"]["loss"],
+                "val_loss": last.get("val", {}).get("loss"),
+                "val_step_accuracy": last.get("val", {}).get("step_accuracy"),
+                "success_rate": report["success_rate"],
+                "conditional_success": (
+                    sum(by[t]["success_rate"] * by[t]["episodes"] for t in conditional) / n_cond if n_cond else None
+                ),
+                "by_template": by,
+                "train_seconds": train_s,
+                "memory_total_mib": json.load(open(os.path.join(run, "memory.json")))["total"] / 2**20,
+            }
+        )
+        print(rows[-1], flush=True)
+    setting = {
+        "scene": args.scene,
+        "encoder": args.encoder,
+        "episodes": args.episodes,
+        "epochs": args.epochs,
+        "encoder_lr": args.encoder_lr,
+        "eval_episodes": args.eval_episodes,
+        "eval_seed": 10_000,
+        "policy": "demo defaults: d 128, 3 layers, 4 heads, batch 8, lr 2e-3, standardized tokens",
+        "reencode_options": 0,
+        "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+    }
+    name = "finetune_vs_frozen" + ("_quick" if args.quick else "")
+    write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows, "train_loss": histories})
+    _plot(histories, os.path.join(RESULTS, f"{name}.png"))
+    templates = sorted({t for r in rows for t in r["by_template"]})
+    lines = [
+        "| arm | val step acc | success | conditional (cone, door) | "
+        + " | ".join(templates)
+        + " | train time | step memory |",
+        "|---|---|---|---|" + "---|" * len(templates) + "---|---|",
+    ]
+    for r in rows:
+        per = " | ".join(f"{r['by_template'].get(t, {}).get('success_rate', float('nan')):.2f}" for t in templates)
+        lines.append(
+            f"| {r['arm']} | {r['val_step_accuracy']:.3f} | {r['success_rate']:.2f} | {_num(r['conditional_success'])} "
+            f"| {per} | {r['train_seconds']:.0f} s | {r['memory_total_mib']:.0f} MiB |"
+        )
+    lines += ["", "Setting: " + "; ".join(f"{k} {v}" for k, v in setting.items()) + "."]
+    save_table(name, lines)
+
+
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def _plot(histories: dict[str, list[float]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for arm, losses in histories.items():
+        ax.plot(range(1, len(losses) + 1), losses, label=arm)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("training loss")
+    ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path + ".tmp.png", dpi=120)
+    plt.close(fig)
+    os.replace(path + ".tmp.png", path)
+
+
+if __name__ == "__main__":
+    main()

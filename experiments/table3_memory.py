@@ -1,0 +1,91 @@
+"""The paper's Table 3: training memory at batch size 1, by XLA's analysis of the compiled step.
+
+    python experiments/table3_memory.py           # ViLT and FLAVA (HF's default sizes) x 6/7/8 layers: ~10 min
+    python experiments/table3_memory.py --quick   # tiny encoders, a smoke test
+    python experiments/table3_memory.py --vilt dandelin/vilt-b32-mlm --flava facebook/flava-full   # real weights
+
+Writes experiments/results/table3_memory.{md,json}. For each encoder and GPT depth (d = 768, 12 heads,
+as the paper), the step `jaxnav train --memory` compiles: the policy on cached tokens (frozen encoder)
+and the encoder and policy trained together (fine-tuned), in fp32 and bf16, at batch 1 with the
+longest episode of a small office-real collection. The weights do not change the figures, so the
+random-init presets of HF's default configs stand in for the hub checkpoints here. XLA's analysis is
+of the CPU compile on this machine; a GPU compile differs in its temporaries (other fusions and
+workspace), and no GPU was available to measure device memory.
+"""
+
+import argparse
+import os
+import platform
+
+import jax
+from common import RESULTS, save_table
+
+from jaxnav.atomic import write_json
+from jaxnav.data.episodes import collect
+from jaxnav.train.demonstrations import DemoTrainConfig, training_memory
+
+PAPER = "the paper: every setting trains at batch size 1 on one 8 GB GPU"
+GIB = 2**30
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--vilt", default="random:vilt-base")
+    parser.add_argument("--flava", default="random:flava-base")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table3"))
+    args = parser.parse_args()
+    encoders = {"ViLT": args.vilt, "FLAVA": args.flava}
+    layers, width, heads = (6, 7, 8), 768, 12
+    if args.quick:
+        encoders = {"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}
+        layers, width, heads = (1, 2), 32, 4
+    data = os.path.join(args.out, "data", "office-real")
+    collect("office-real", 4, data, seed=0, progress=False)
+    rows = []
+    for name, encoder in encoders.items():
+        for n_layers in layers:
+            for finetune in (False, True):
+                for dtype in ("float32", "bfloat16"):
+                    cfg = DemoTrainConfig(
+                        data=(data,),
+                        encoder=encoder,
+                        layers=n_layers,
+                        d_model=width,
+                        heads=heads,
+                        batch_size=1,
+                        finetune=finetune,
+                        dtype=dtype,
+                        progress=False,
+                    )
+                    figures = training_memory(cfg)
+                    rows.append(
+                        {"encoder": name, "weights": encoder, "layers": n_layers, "finetuned": finetune, "dtype": dtype}
+                        | figures
+                    )
+                    print(rows[-1], flush=True)
+    setting = {
+        "policy": f"d {width}, {heads} heads",
+        "batch": "1 episode of the longest length in the collection (steps: %d)" % rows[0]["batch"]["steps"],
+        "optimizer": "AdamW (two moments per trained parameter), gradient clipping",
+        "device": f"XLA CPU compile, {platform.processor() or platform.machine()}, jax {jax.__version__}",
+        "paper": PAPER,
+    }
+    name = "table3_memory" + ("_quick" if args.quick else "")
+    write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows})
+    lines = [
+        "| encoder | GPT layers | training | dtype | parameters | arguments | temporaries | total | under 8 GB |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['encoder']} | {r['layers']} | {'fine-tuned' if r['finetuned'] else 'frozen (tokens)'} | {r['dtype']} "
+            f"| {r['parameters'] / GIB:.3f} GiB | {r['arguments'] / GIB:.3f} GiB | {r['temporaries'] / GIB:.3f} GiB "
+            f"| {r['total'] / GIB:.3f} GiB | {'yes' if r['total'] < 8e9 else 'no'} |"
+        )
+    lines += ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
+    save_table(name, lines)
+
+
+if __name__ == "__main__":
+    main()
