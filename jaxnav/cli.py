@@ -72,6 +72,9 @@ TRAIN_FLAGS = {
 
 def _train(args: argparse.Namespace) -> int:
     from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
+    from jaxnav.train.sharding import initialize_distributed
+
+    initialize_distributed()  # a multi-host launch sets JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID
 
     given = {k: getattr(args, k) for k in TRAIN_FLAGS if getattr(args, k) is not None}
     given.update(out=args.out, resume=args.resume)

@@ -15,6 +15,7 @@ import json
 import os
 from typing import Any
 
+import jax
 import numpy as np
 
 from jaxnav.atomic import write_json
@@ -196,16 +197,19 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         "token_stats": stats.to_dict() if stats is not None else None,
     }
     memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
-    os.makedirs(cfg.out, exist_ok=True)
-    write_json(os.path.join(cfg.out, "memory.json"), memory)
+    primary = jax.process_index() == 0  # with several hosts, one writes the run's files
+    if primary:
+        os.makedirs(cfg.out, exist_ok=True)
+        write_json(os.path.join(cfg.out, "memory.json"), memory)
     if cfg.progress:
         print("training step memory (XLA's analysis, per device):\n" + format_memory(memory))
     result = fit(
         cfg.policy_config(), cfg.train_config(), train, val, cfg.out, resume=cfg.resume, run_meta=run_meta, model=model
     )
-    from jaxnav.eval.pictures import plot_curves
+    if primary:
+        from jaxnav.eval.pictures import plot_curves
 
-    plot_curves(result.history, os.path.join(cfg.out, "curves.png"))
+        plot_curves(result.history, os.path.join(cfg.out, "curves.png"))
     return DemoTrainResult(result, len(train), len(val), excluded)
 
 
