@@ -5,9 +5,10 @@ import time
 
 import numpy as np
 
-from jaxnav.atomic import write_text
+from jaxnav.atomic import write_json, write_text
 
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+# $JAXNAV_RESULTS redirects the results (the tests run the scripts' tiny sizes into a temporary folder).
+RESULTS = os.environ.get("JAXNAV_RESULTS") or os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -26,3 +27,9 @@ def save_table(name: str, lines: list[str]) -> None:
     print(table)
     os.makedirs(RESULTS, exist_ok=True)
     write_text(os.path.join(RESULTS, f"{name}.md"), table + "\n")
+
+
+def save_json(name: str, obj) -> None:
+    """Write experiments/results/<name>.json (via a temporary file)."""
+    os.makedirs(RESULTS, exist_ok=True)
+    write_json(os.path.join(RESULTS, f"{name}.json"), obj)

@@ -19,9 +19,8 @@ import shutil
 import time
 
 import jax
-from common import RESULTS, save_table
+from common import RESULTS, save_json, save_table
 
-from jaxnav.atomic import write_json
 from jaxnav.data.episodes import collect
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
 from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
@@ -107,7 +106,7 @@ def main() -> None:
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
     }
     name = "finetune_vs_frozen" + ("_quick" if args.quick else "")
-    write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows, "train_loss": histories})
+    save_json(name, {"setting": setting, "rows": rows, "train_loss": histories})
     _plot(histories, os.path.join(RESULTS, f"{name}.png"))
     templates = sorted({t for r in rows for t in r["by_template"]})
     lines = [

@@ -18,9 +18,8 @@ import os
 import platform
 
 import jax
-from common import RESULTS, save_table
+from common import save_json, save_table
 
-from jaxnav.atomic import write_json
 from jaxnav.data.episodes import collect
 from jaxnav.train.demonstrations import DemoTrainConfig, training_memory
 
@@ -34,14 +33,16 @@ def main() -> None:
     parser.add_argument("--vilt", default="random:vilt-base")
     parser.add_argument("--flava", default="random:flava-base")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table3"))
+    parser.add_argument("--data", help="an office-real collection to shape the batch (default: collect 4 episodes)")
     args = parser.parse_args()
     encoders = {"ViLT": args.vilt, "FLAVA": args.flava}
     layers, width, heads = (6, 7, 8), 768, 12
     if args.quick:
         encoders = {"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}
-        layers, width, heads = (1, 2), 32, 4
-    data = os.path.join(args.out, "data", "office-real")
-    collect("office-real", 4, data, seed=0, progress=False)
+        layers, width, heads = (1,), 32, 4
+    data = args.data or os.path.join(args.out, "data", "office-real")
+    if not args.data:
+        collect("office-real", 4, data, seed=0, progress=False)
     rows = []
     for name, encoder in encoders.items():
         for n_layers in layers:
@@ -66,20 +67,21 @@ def main() -> None:
                     print(rows[-1], flush=True)
     setting = {
         "policy": f"d {width}, {heads} heads",
-        "batch": "1 episode of the longest length in the collection (steps: %d)" % rows[0]["batch"]["steps"],
+        "batch": f"1 episode of the longest length in the collection (steps: {rows[0]['batch']['steps']})",
         "optimizer": "AdamW (two moments per trained parameter), gradient clipping",
         "device": f"XLA CPU compile, {platform.processor() or platform.machine()}, jax {jax.__version__}",
         "paper": PAPER,
     }
     name = "table3_memory" + ("_quick" if args.quick else "")
-    write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows})
+    save_json(name, {"setting": setting, "rows": rows})
     lines = [
         "| encoder | GPT layers | training | dtype | parameters | arguments | temporaries | total | under 8 GB |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['encoder']} | {r['layers']} | {'fine-tuned' if r['finetuned'] else 'frozen (tokens)'} | {r['dtype']} "
+            f"| {r['encoder']} | {r['layers']} | {'fine-tuned' if r['finetuned'] else 'frozen (tokens)'} "
+            f"| {r['dtype']} "
             f"| {r['parameters'] / GIB:.3f} GiB | {r['arguments'] / GIB:.3f} GiB | {r['temporaries'] / GIB:.3f} GiB "
             f"| {r['total'] / GIB:.3f} GiB | {'yes' if r['total'] < 8e9 else 'no'} |"
         )
