@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
-HeadKind = Literal["attention", "cosine"]
+HeadKind = Literal["attention", "cosine", "fixed"]
 DTYPES = ("float32", "bfloat16")
 
 
@@ -29,10 +29,14 @@ class PolicyConfig:
     # (what the paper's code did).
     cosine_learned_temperature: bool = True
     cosine_init_temperature: float = 10.0
+    # Fixed head only (a baseline): an MLP classifier over this many option positions, blind to the options.
+    fixed_classes: int = 0
 
     def __post_init__(self) -> None:
-        if self.head not in ("attention", "cosine"):
-            raise ValueError(f"PolicyConfig.head must be 'attention' or 'cosine', got {self.head!r}")
+        if self.head not in ("attention", "cosine", "fixed"):
+            raise ValueError(f"PolicyConfig.head must be 'attention', 'cosine' or 'fixed', got {self.head!r}")
+        if self.head == "fixed" and self.fixed_classes < 1:
+            raise ValueError(f"PolicyConfig.fixed_classes must be positive for the fixed head, got {self.fixed_classes}")
         if self.d_model % self.n_heads:
             raise ValueError(f"PolicyConfig.d_model={self.d_model} is not divisible by n_heads={self.n_heads}")
         for name in ("d_model", "n_layers", "n_heads", "max_steps", "mlp_ratio"):

@@ -66,3 +66,27 @@ class CosineHead(nn.Module):
             return cosines
         log_t = self.param("log_temperature", nn.initializers.constant(math.log(self.init_temperature)), ())
         return jnp.exp(log_t) * cosines
+
+
+class FixedClassHead(nn.Module):
+    """The baseline that cannot change its action space: an MLP over `num_classes` option positions
+    plus EOS, blind to the option tokens. Positions past num_classes get NEG_INF (they can never be
+    chosen), so the head only works with the vocabulary, in the order, it was trained on."""
+
+    num_classes: int
+    dtype: jnp.dtype = jnp.float32
+
+    def keys(self, options: jax.Array) -> jax.Array:
+        """The number of option slots is all this head takes from the options: [B, K + 1, 0]."""
+        return options[..., :0]
+
+    @nn.compact
+    def __call__(self, pred: jax.Array, keys: jax.Array) -> jax.Array:
+        """pred [B, T, d], keys [B, K + 1, 0] -> logits [B, T, K + 1], EOS last."""
+        h = nn.gelu(nn.Dense(pred.shape[-1], kernel_init=dense_init(), dtype=self.dtype, name="hidden")(pred))
+        scores = nn.Dense(self.num_classes + 1, kernel_init=dense_init(), dtype=self.dtype, name="out")(h)
+        scores = scores.astype(jnp.float32)
+        k = keys.shape[-2] - 1
+        options = scores[..., : min(k, self.num_classes)]
+        beyond = jnp.full((*scores.shape[:-1], max(k - self.num_classes, 0)), NEG_INF, jnp.float32)
+        return jnp.concatenate([options, beyond, scores[..., -1:]], axis=-1)

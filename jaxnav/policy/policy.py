@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from jaxnav.policy.config import PolicyConfig
 from jaxnav.policy.gpt import Cache, CausalTransformer, dense_init
-from jaxnav.policy.heads import AttentionScoreHead, CosineHead, mask_options
+from jaxnav.policy.heads import AttentionScoreHead, CosineHead, FixedClassHead, mask_options
 
 STATE, ACTION = 0, 1  # modality ids
 
@@ -59,8 +59,10 @@ class Policy(nn.Module):
         self.eos = EOSToken()
         if c.head == "attention":
             self.head = AttentionScoreHead(c.key_dim, dtype)
-        else:
+        elif c.head == "cosine":
             self.head = CosineHead(c.cosine_learned_temperature, c.cosine_init_temperature)
+        else:
+            self.head = FixedClassHead(c.fixed_classes, dtype)
 
     def __call__(
         self,

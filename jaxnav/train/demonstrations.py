@@ -44,6 +44,8 @@ class DemoTrainConfig:
     heads: int = 4
     d_model: int = 128
     head: str = "attention"
+    cosine_learned_temperature: bool = True  # cosine head: False gives raw cosines as logits (the paper's code)
+    fixed_classes: int = 0  # head "fixed" (a baseline): the number of option positions it classifies
     max_steps: int = 16  # the longest episode the policy can hold
     dropout: float = 0.0
     batch_size: int = 8
@@ -82,6 +84,8 @@ class DemoTrainConfig:
             n_heads=self.heads,
             max_steps=self.max_steps,
             head=self.head,
+            cosine_learned_temperature=self.cosine_learned_temperature,
+            fixed_classes=self.fixed_classes,
             dropout=self.dropout,
             dtype=self.dtype,
         )

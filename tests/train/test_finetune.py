@@ -52,6 +52,7 @@ def test_fine_tuning_moves_the_encoder_and_freezing_keeps_it_bitwise(setup, tmp_
     model, train, val = _model(setup)
     tuned = fit(POLICY, config(), train, val, str(tmp_path / "tuned"), model=model)
     assert _max_change(tuned.state.params["encoder"], before) > 1e-4
+    assert int(tuned.state.model_state["reencodes"]) == 6  # N = 0: with gradient, every one of the 6 steps
     assert tuned.history[-1]["val"]["steps"] == sum(e.num_steps for e in val)
 
     frozen_cfg = config(optimizer=OptimizerConfig(schedule=SCHEDULE, frozen=("encoder",)))
@@ -66,19 +67,16 @@ def test_fine_tuning_moves_the_encoder_and_freezing_keeps_it_bitwise(setup, tmp_
     assert flops["frozen"] < 0.6 * flops["tuned"]
 
 
-@pytest.mark.parametrize("every, expected", [(0, 6), (2, 3), (4, 2)])
-def test_options_are_re_encoded_at_the_set_rate(setup, tmp_path, every, expected):
-    model, train, _ = _model(setup, every)
-    result = fit(POLICY, config(), train, [], str(tmp_path / "run"), model=model)  # 2 steps x 3 epochs
-    assert int(result.state.model_state["reencodes"]) == expected  # N = 0 means every step, with gradient
-
-
-def test_reencoded_options_are_the_encoder_tokens_of_their_step(setup, tmp_path):
-    """With N = 6 the options are encoded once, at step 0, by the initial encoder: the tokens held in
-    the state after six steps are the loaded encoder's, though the encoder itself has moved."""
+def test_options_are_re_encoded_at_the_set_rate_with_the_encoder_of_their_step(setup, tmp_path):
+    """N = 4 over six steps re-encodes at steps 0 and 4; N = 6 only at step 0, with the initial encoder,
+    so the tokens held after six steps are the loaded encoder's though the encoder itself has moved."""
     encoder, dataset = setup
-    model, train, _ = _model(setup, 6)
-    result = fit(POLICY, config(), train, [], str(tmp_path / "run"), model=model)
+    counts = {}
+    for every in (4, 6):
+        model, train, _ = _model(setup, every)
+        result = fit(POLICY, config(), train, [], str(tmp_path / str(every)), model=model)  # 2 steps x 3 epochs
+        counts[every] = int(result.state.model_state["reencodes"])
+    assert counts == {4: 2, 6: 1}
     held = np.asarray(result.state.model_state["option_tokens"])
     images = [o.image() for o in dataset.options]
     direct = np.asarray(encoder.embed(images, [o.description for o in dataset.options]))

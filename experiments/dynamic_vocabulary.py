@@ -1,0 +1,217 @@
+"""The dynamic action space, measured: change the vocabulary after training and drive, with no retraining.
+
+    python experiments/dynamic_vocabulary.py --quick   # office-real, vilt-small tokens, 300 episodes: ~20 min
+    python experiments/dynamic_vocabulary.py --tiny    # seconds-long, for the test suite
+
+Writes experiments/results/dynamic_vocabulary[_quick].{md,json}. Three heads are trained on the same
+office-real demonstrations (five waypoints): the attention-score head (ours), the cosine head with a
+learned temperature, and a fixed-size classifier (an MLP over the five option positions, the usual
+alternative, blind to the option tokens). Each then drives, in closed loop on held-out seeds, in
+variants of the scene it never trained on:
+
+- new waypoint: a sixth place (facing the desk), known only by its image and sentence, and tasks
+  that name it ("Go to the desk.", sequences with it);
+- removed waypoint: the left hall is gone (tasks that do not name it);
+- shuffled: the five options in another order;
+- paraphrased: every sentence rewritten;
+- distractors +1/+2/+3: options no task names: a real place under another sentence, the desk, the shelf.
+
+Order invariance is also checked exactly on the training tokens: permuting the options permutes the
+logits (max abs difference reported).
+"""
+
+import argparse
+import dataclasses
+import os
+import platform
+import shutil
+
+import jax
+import numpy as np
+from common import save_json, save_table
+
+from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+from jaxnav.sim.scene import Waypoint, load_scene
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+HEADS = {
+    "attention": {"head": "attention"},
+    "cosine (learned temperature)": {"head": "cosine"},
+    "fixed classes (MLP)": {"head": "fixed", "fixed_classes": 5},
+}
+DESK = Waypoint("desk", "position facing the desk in the middle of the lab", (3.0, 4.55, np.pi / 2), "the desk")
+SHELF = Waypoint("shelf", "position facing the long shelf by the wall", (3.0, 1.15, -np.pi / 2), "the shelf")
+PARAPHRASES = {
+    "fridge": "spot in front of the white fridge and the rack",
+    "outside": "place just outside the lab door, looking down the hallway",
+    "hall_left": "a spot in the hallway to the left",
+    "hall_right": "a spot in the hallway to the right",
+    "start": "the middle of the lab, where the robot starts",
+}
+
+
+def variants(scene) -> dict[str, tuple[list[Waypoint], list[dict]]]:
+    """name -> (waypoints, task templates) of each scene variant."""
+    wps, tasks = list(scene.waypoints), list(scene.tasks)
+    others = [w.name for w in wps if w.name != "start"]
+    new_tasks = [{"template": "goto new", "prompt": "Go to the desk.", "targets": ["desk"]}]
+    for o in others:
+        label = next(w.label for w in wps if w.name == o)
+        new_tasks += [
+            {"template": "sequence new", "prompt": f"Go to the desk, then go to {label}.", "targets": ["desk", o]},
+            {"template": "sequence new", "prompt": f"Go to {label}, then go to the desk.", "targets": [o, "desk"]},
+        ]
+
+    def excluding(*names: str) -> list[dict]:
+        """The scene's templates minus any naming `names`, with `names` kept out of their expansions."""
+        kept = [t for t in tasks if not any(n in str(t.get("targets", [])) + str(t.get("condition")) for n in names)]
+        return [
+            t if "targets" in t or "condition" in t else {**t, "exclude": [*t.get("exclude", []), *names]} for t in kept
+        ]
+
+    order = np.random.default_rng(0).permutation(len(wps))
+    twin = dataclasses.replace(wps[0], name="fridge_twin", description="position by the window looking outside")
+    return {
+        "base": (wps, tasks),
+        "new waypoint": ([*wps, DESK], new_tasks),
+        "removed waypoint": ([w for w in wps if w.name != "hall_left"], excluding("hall_left")),
+        "shuffled": ([wps[i] for i in order], tasks),
+        "paraphrased": ([dataclasses.replace(w, description=PARAPHRASES[w.name]) for w in wps], tasks),
+        "distractors +1": ([*wps, twin], excluding("fridge_twin")),
+        "distractors +2": ([*wps, twin, DESK], excluding("fridge_twin", "desk")),
+        "distractors +3": ([*wps, twin, DESK, SHELF], excluding("fridge_twin", "desk", "shelf")),
+    }
+
+
+def write_variant(scene, name: str, waypoints, tasks, folder: str) -> str:
+    os.makedirs(folder, exist_ok=True)
+    variant = dataclasses.replace(scene, name=f"{scene.name} ({name})", waypoints=waypoints, tasks=tasks)
+    variant.to_yaml(os.path.join(folder, "scene.yaml"))
+    return folder
+
+
+def order_invariance(run: str, data: str, encoder: str) -> float:
+    """Max |logits(permuted options) - permuted logits(options)| over the run's training tokens."""
+    from jaxnav.data.batching import pad_batch
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.tokens import TokenStats, encode_dataset
+    from jaxnav.encoders import load_encoder
+    from jaxnav.train.checkpoint import load_policy, load_run_meta
+
+    policy, variables, _ = load_policy(run, "last")
+    stats = TokenStats.from_dict(load_run_meta(run)["token_stats"])
+    episodes = encode_dataset(read_dataset(data), load_encoder(encoder), progress=False).token_episodes(
+        range(32), stats
+    )
+    batch = pad_batch(episodes, (8,), (8,))
+    k = episodes[0].num_options
+    perm = np.r_[np.random.default_rng(1).permutation(k), np.arange(k, 8)]
+    logits = np.asarray(
+        policy.apply(
+            variables, batch["states"], batch["actions"], batch["options"], batch["option_mask"], batch["step_mask"]
+        )
+    )
+    permuted = np.asarray(
+        policy.apply(
+            variables,
+            batch["states"],
+            batch["actions"],
+            batch["options"][:, perm],
+            batch["option_mask"],
+            batch["step_mask"],
+        )
+    )
+    return float(np.abs(permuted[..., :k] - logits[..., perm[:k]]).max())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
+    parser.add_argument("--encoder", default="random:vilt-small")
+    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--eval-episodes", type=int, default=30)
+    parser.add_argument("--data", help="an office-real collection (default: collect --episodes)")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "dynamic"))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    epochs, d, layers = 120, 128, 3
+    if args.tiny:
+        args.encoder, args.episodes, args.eval_episodes, epochs, d, layers = "random:vilt-tiny", 8, 2, 6, 32, 1
+    data = args.data or os.path.join(args.out, "data", "office-real")
+    if not args.data:
+        collect("office-real", args.episodes, data, seed=0, workers=args.workers, progress=False)
+    scene = load_scene("office-real")
+    folders = {
+        name: write_variant(scene, name, wps, tasks, os.path.join(args.out, "scenes", name.replace(" ", "_")))
+        for name, (wps, tasks) in variants(scene).items()
+    }
+    rows = []
+    for head, fields in HEADS.items():
+        run = os.path.join(args.out, "runs", fields["head"])
+        shutil.rmtree(run, ignore_errors=True)
+        cfg = DemoTrainConfig(
+            data=(data,),
+            encoder=args.encoder,
+            out=run,
+            epochs=epochs,
+            max_episodes=args.episodes,
+            d_model=d,
+            layers=layers,
+            progress=False,
+            **fields,
+        )
+        train_on_demonstrations(cfg)
+        invariance = order_invariance(run, data, args.encoder)
+        for name, folder in folders.items():
+            ev = EvalConfig(
+                run=run,
+                scene=folder,
+                episodes=args.eval_episodes,
+                seed=10_000,
+                workers=args.workers,
+                agents=("policy",),
+                progress=False,
+            )
+            report = evaluate_closed_loop(ev)
+            rows.append(
+                {
+                    "head": head,
+                    "variant": name,
+                    "options": len(variants(scene)[name][0]),
+                    "success_rate": report["policy"]["success_rate"],
+                    "by_template": report["policy"]["by_template"],
+                    "order_invariance_max_abs": invariance,
+                    "expert_success_rate": report["expert"]["success_rate"],  # the variant is drivable
+                }
+            )
+            print(rows[-1], flush=True)
+    setting = {
+        "scene": "office-real",
+        "encoder": args.encoder,
+        "episodes": args.episodes,
+        "epochs": epochs,
+        "policy": f"d {d}, {layers} layers, standardized tokens",
+        "eval_episodes": args.eval_episodes,
+        "eval_seed": 10_000,
+        "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+        "paper": "claims the dynamic action space; measures none of these shifts",
+    }
+    name = "dynamic_vocabulary" + ("_tiny" if args.tiny else "_quick" if args.quick else "")
+    save_json(name, {"setting": setting, "rows": rows})
+    names = list(folders)
+    lines = ["| head | order invariance (max abs) | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    for head in HEADS:
+        by = {r["variant"]: r for r in rows if r["head"] == head}
+        cells = " | ".join(f"{by[n]['success_rate']:.2f} (K={by[n]['options']})" for n in names)
+        lines.append(f"| {head} | {by[names[0]]['order_invariance_max_abs']:.1e} | {cells} |")
+    lines += [
+        "",
+        "Closed-loop success; K = options. Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + ".",
+    ]
+    save_table(name, lines)
+
+
+if __name__ == "__main__":
+    main()

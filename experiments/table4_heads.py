@@ -1,0 +1,125 @@
+"""The paper's Table 4: the attention-score head against the cosine head, on both scenes, several seeds.
+
+    python experiments/table4_heads.py --quick   # vilt-tiny, 40/20 episodes, 3 seeds: ~10 min on 2 cores
+    python experiments/table4_heads.py --full --encoder dandelin/vilt-b32-mlm   # the paper's sizes (GPU, hub)
+
+Writes experiments/results/table4_heads[_quick].{md,json}. Heads: "attention" (ours: q K^T / sqrt(d_k)
+with trainable projections), "cosine (raw)" (raw cosines as logits, as the paper's code), "cosine
+(learned temperature)" (the fair baseline). Each (scene, head, seed) trains on the same frozen-encoder
+tokens (the token cache) with the seed deciding the split, the init and the order, and is scored
+teacher-forced on its validation episodes (the paper's accuracy) and in closed loop on held-out seeds.
+Mean and standard deviation over the seeds.
+"""
+
+import argparse
+import os
+import platform
+import shutil
+
+import jax
+import numpy as np
+from common import save_json, save_table
+
+from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+HEADS = {
+    "attention": {"head": "attention"},
+    "cosine (raw)": {"head": "cosine", "cosine_learned_temperature": False},
+    "cosine (learned temperature)": {"head": "cosine"},
+}
+SIZES = {  # name: (encoder, episodes per scene, epochs, seeds, closed-loop episodes, d, layers)
+    "quick": ("random:vilt-tiny", {"office-real": 40, "office-virtual": 20}, 40, 3, 10, 64, 2),
+    "full": ("random:vilt-small", {"office-real": 77, "office-virtual": 100}, 120, 5, 40, 768, 7),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--full", action="store_true")
+    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
+    parser.add_argument("--encoder", help="overrides the size's encoder (a folder or hub id for --full)")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table4"))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    size = "full" if args.full else "quick"
+    encoder, episodes, epochs, seeds, eval_episodes, d, layers = SIZES[size]
+    if args.tiny:
+        episodes, epochs, seeds, eval_episodes, d, layers = {"office-virtual": 6}, 6, 2, 2, 32, 1
+    encoder = args.encoder or encoder
+    rows = []
+    for scene, n in episodes.items():
+        data = os.path.join(args.out, "data", scene)
+        collect(scene, n, data, seed=0, workers=args.workers, progress=False)
+        for head, fields in HEADS.items():
+            for seed in range(seeds):
+                run = os.path.join(args.out, f"{scene}-{fields['head']}-{len(fields)}-seed{seed}")
+                shutil.rmtree(run, ignore_errors=True)
+                cfg = DemoTrainConfig(
+                    data=(data,),
+                    encoder=encoder,
+                    out=run,
+                    epochs=epochs,
+                    warmup=max(1, epochs // 24),
+                    seed=seed,
+                    d_model=d,
+                    layers=layers,
+                    heads=4 if d < 768 else 12,
+                    progress=False,
+                    **fields,
+                )
+                trained = train_on_demonstrations(cfg)
+                val = trained.fit.history[-1].get("val", {})
+                ev = EvalConfig(
+                    run=run, scene=scene, episodes=eval_episodes, seed=10_000, workers=args.workers, progress=False
+                )
+                report = evaluate_closed_loop(ev)["policy"]
+                rows.append(
+                    {
+                        "scene": scene,
+                        "head": head,
+                        "seed": seed,
+                        "val_step_accuracy": val.get("step_accuracy"),
+                        "val_episode_accuracy": val.get("episode_accuracy"),
+                        "success_rate": report["success_rate"],
+                    }
+                )
+                print(rows[-1], flush=True)
+    setting = {
+        "size": "tiny" if args.tiny else size,
+        "encoder": encoder,
+        "episodes": episodes,
+        "epochs": epochs,
+        "seeds": seeds,
+        "closed_loop_episodes": eval_episodes,
+        "eval_seed": 10_000,
+        "policy": f"d {d}, {layers} layers",
+        "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+        "paper": "ViLT + attention vs + cosine; the paper reports validation accuracy only",
+    }
+    name = "table4_heads" + ("_tiny" if args.tiny else "_quick" if size == "quick" else "")
+    save_json(name, {"setting": setting, "rows": rows})
+    lines = [
+        "| scene | head | val step accuracy | val episode accuracy | closed-loop success |",
+        "|---|---|---|---|---|",
+    ]
+    for scene in episodes:
+        for head in HEADS:
+            rs = [r for r in rows if r["scene"] == scene and r["head"] == head]
+            cells = [
+                _mean_std([r[k] for r in rs]) for k in ("val_step_accuracy", "val_episode_accuracy", "success_rate")
+            ]
+            lines.append(f"| {scene} | {head} | " + " | ".join(cells) + " |")
+    lines += ["", "Mean +- std over seeds. Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
+    save_table(name, lines)
+
+
+def _mean_std(values) -> str:
+    x = np.asarray([v for v in values if v is not None], float)
+    return f"{x.mean():.3f} +- {x.std():.3f}" if len(x) else "-"
+
+
+if __name__ == "__main__":
+    main()
