@@ -208,3 +208,20 @@ def test_config_validation():
     s, a, o, om, sm, _ = make_inputs(t=5)
     with pytest.raises(ValueError, match="max_steps"):
         policy.init(jax.random.key(0), s, a, o, om, sm)
+
+
+def test_fixed_class_head_scores_positions_not_options():
+    """The baseline: its logits ignore the option tokens, and positions past its classes are never chosen."""
+    cfg = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=4, head="fixed", fixed_classes=3)
+    policy = Policy(cfg)
+    r = np.random.default_rng(0)
+    states = jnp.asarray(r.normal(size=(1, 2, 16)), jnp.float32)
+    options = jnp.asarray(r.normal(size=(1, 5, 16)), jnp.float32)
+    masks = (jnp.ones((1, 5), bool), jnp.ones((1, 2), bool))
+    variables = policy.init(jax.random.key(0), states, states, options, *masks)
+    logits = np.asarray(policy.apply(variables, states, states, options, *masks))
+    assert logits.shape == (1, 2, 6) and np.all(logits[..., 3:5] <= -1e8)
+    other = np.asarray(policy.apply(variables, states, states, options[:, ::-1] * 3.0, *masks))
+    np.testing.assert_array_equal(other[..., :3], logits[..., :3])  # blind to which option is where
+    with pytest.raises(ValueError, match="fixed_classes"):
+        PolicyConfig(head="fixed")

@@ -1,0 +1,51 @@
+"""The scene variants of experiments/dynamic_vocabulary.py: each shift is what it says, and drivable."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "experiments"))
+
+from dynamic_vocabulary import variants, write_variant  # noqa: E402
+
+from jaxnav.sim.authoring import check_scene  # noqa: E402
+from jaxnav.sim.scene import load_scene  # noqa: E402
+from jaxnav.sim.tasks import scene_tasks  # noqa: E402
+
+
+def _named(task) -> set[str]:
+    names = set(task.targets)
+    if task.condition:
+        names |= set(task.condition.present + task.condition.absent)
+    return names
+
+
+def test_each_variant_changes_only_the_vocabulary_it_names(tmp_path):
+    scene = load_scene("office-real")
+    base = [w.name for w in scene.waypoints]
+    out = {}
+    for name, (waypoints, tasks) in variants(scene).items():
+        out[name] = load_scene(write_variant(scene, name, waypoints, tasks, str(tmp_path / name.replace(" ", "_"))))
+    names = {k: [w.name for w in v.waypoints] for k, v in out.items()}
+    assert names["new waypoint"] == [*base, "desk"]
+    assert all("desk" in _named(t) for t in scene_tasks(out["new waypoint"]))  # every task names the new place
+    assert "hall_left" not in names["removed waypoint"]
+    assert all("hall_left" not in _named(t) for t in scene_tasks(out["removed waypoint"]))
+    assert sorted(names["shuffled"]) == sorted(base) and names["shuffled"] != base
+    paraphrased = {w.name: w.description for w in out["paraphrased"].waypoints}
+    assert all(paraphrased[w.name] != w.description for w in scene.waypoints)
+    for k, extra in (("distractors +1", 1), ("distractors +2", 2), ("distractors +3", 3)):
+        assert len(names[k]) == len(base) + extra
+        distractors = set(names[k]) - set(base)
+        assert not any(distractors & _named(t) for t in scene_tasks(out[k]))  # no task names a distractor
+        assert {t.prompt for t in scene_tasks(out[k])} == {t.prompt for t in scene_tasks(scene)}
+
+
+def test_the_new_places_are_free_and_reachable(tmp_path):
+    """scene check plans to every waypoint with every dynamic object present; the built-in scene's own
+    halls then sit behind the closed door, but nothing may be wrong with the desk or the shelf."""
+    scene = load_scene("office-real")
+    waypoints, tasks = variants(scene)["distractors +3"]  # the twin, the desk and the shelf
+    folder = write_variant(scene, "all", waypoints, tasks, str(tmp_path / "all"))
+    problems = check_scene(folder, str(tmp_path / "check.png")).problems
+    assert not [p for p in problems if "'desk'" in p or "'shelf'" in p], problems
+    assert any("'outside'" in p for p in problems)  # the check really planned (the door blocks this one)
