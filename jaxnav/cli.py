@@ -67,6 +67,7 @@ TRAIN_FLAGS = {
     "grad_accum": int,
     "devices": int,
     "dtype": str,
+    "init_from": str,
 }
 
 

@@ -36,7 +36,9 @@ class PolicyConfig:
         if self.head not in ("attention", "cosine", "fixed"):
             raise ValueError(f"PolicyConfig.head must be 'attention', 'cosine' or 'fixed', got {self.head!r}")
         if self.head == "fixed" and self.fixed_classes < 1:
-            raise ValueError(f"PolicyConfig.fixed_classes must be positive for the fixed head, got {self.fixed_classes}")
+            raise ValueError(
+                f"PolicyConfig.fixed_classes must be positive for the fixed head, got {self.fixed_classes}"
+            )
         if self.d_model % self.n_heads:
             raise ValueError(f"PolicyConfig.d_model={self.d_model} is not divisible by n_heads={self.n_heads}")
         for name in ("d_model", "n_layers", "n_heads", "max_steps", "mlp_ratio"):

@@ -66,6 +66,7 @@ class DemoTrainConfig:
     grad_accum: int = 1  # micro-batches per optimizer step; batch_size stays the global batch
     devices: int | None = None  # data-parallel over the first N devices (default: all visible)
     dtype: str = "float32"  # or "bfloat16": the compute dtype of policy (and encoder when fine-tuning)
+    init_from: str | None = None  # a run folder: start the policy from its last parameters (pretraining)
 
     def __post_init__(self) -> None:
         if not self.data:
@@ -207,8 +208,23 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         write_json(os.path.join(cfg.out, "memory.json"), memory)
     if cfg.progress:
         print("training step memory (XLA's analysis, per device):\n" + format_memory(memory))
+    initial = None
+    if cfg.init_from:
+        if cfg.finetune:
+            raise ValueError("init_from starts the policy of a frozen-token run; it cannot be combined with finetune")
+        from jaxnav.train.checkpoint import load_policy
+
+        initial = load_policy(cfg.init_from, "last")[1]["params"]
     result = fit(
-        cfg.policy_config(), cfg.train_config(), train, val, cfg.out, resume=cfg.resume, run_meta=run_meta, model=model
+        cfg.policy_config(),
+        cfg.train_config(),
+        train,
+        val,
+        cfg.out,
+        resume=cfg.resume,
+        run_meta=run_meta,
+        model=model,
+        initial_params=initial,
     )
     if primary:
         from jaxnav.eval.pictures import plot_curves

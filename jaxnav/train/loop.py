@@ -16,6 +16,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from flax import traverse_util
 from tqdm.auto import tqdm
 
 from jaxnav.atomic import write_json, write_text
@@ -85,11 +86,13 @@ def fit(
     resume: bool = True,
     run_meta: dict[str, Any] | None = None,
     model: Any = None,
+    initial_params: Any = None,
 ) -> FitResult:
     """Behaviour cloning of the policy on episodes; resumes from run_dir/last when it can.
 
     `model` is what the steps train (default `TokenPolicy`: the policy on TokenEpisodes; see
-    `jaxnav.train.finetune` for the encoder and policy together). `run_meta` (JSON: the data, token
+    `jaxnav.train.finetune` for the encoder and policy together); `initial_params` start it from trained
+    parameters of the same shapes (pretraining) instead of an init. `run_meta` (JSON: the data, token
     statistics, ...) is stored with every checkpoint and compared, with the configs, against the stored
     run on resume: a mismatch is refused, naming the fields."""
     from jaxnav.eval.teacher_forced import evaluate  # eval builds on train's steps: import it late
@@ -119,6 +122,9 @@ def fit(
     first = train[: config.batch_size]
     example = model.pad(first, config.batch_size, *batch_shape(first, *buckets))
     params = model.init(example, init_key)
+    if initial_params is not None:
+        check_same_shapes(initial_params, params)
+        params = initial_params
     tx = make_optimizer(config.optimizer, params, steps_per_epoch)
     state = TrainState.create(
         apply_fn=model,
@@ -198,6 +204,16 @@ def step_batches(
             if not part:  # an all-padding micro-batch: every mask False
                 micro[-1] = {k: np.zeros_like(v) for k, v in micro[-1].items()}
         yield shard_batch({k: np.stack([m[k] for m in micro]) for k in micro[0]}, mesh, rows)
+
+
+def check_same_shapes(given: Any, expected: Any) -> None:
+    """Refuse initial parameters whose tree or shapes differ from the model's, naming the first few."""
+    flat_given = {k: v.shape for k, v in traverse_util.flatten_dict(given, sep="/").items()}
+    flat_expected = {k: v.shape for k, v in traverse_util.flatten_dict(expected, sep="/").items()}
+    differ = sorted(k for k in set(flat_given) | set(flat_expected) if flat_given.get(k) != flat_expected.get(k))
+    if differ:
+        shown = ", ".join(f"{k}: {flat_given.get(k)} for {flat_expected.get(k)}" for k in differ[:5])
+        raise ValueError(f"initial parameters do not fit the model ({len(differ)} differ): {shown}")
 
 
 class MetricsLog:

@@ -212,3 +212,13 @@ def test_episode_accuracy_counts_only_real_episodes_and_their_valid_steps():
     assert int(m["episodes"]) == 3  # the empty rows are not episodes
     assert int(m["episodes_correct"]) == 2  # 0 (padding ignored) and 2; not 1
     assert int(m["steps"]) == int(step_mask.sum()) and int(m["correct"]) == int(step_mask.sum()) - 1
+
+
+def test_fit_starts_from_given_parameters_and_refuses_other_shapes(tmp_path):
+    train, val = episodes(24, 0), episodes(8, 1)
+    first = fit(POLICY, TRAIN, train, val, str(tmp_path / "first"))
+    warm = fit(POLICY, TRAIN, train, val, str(tmp_path / "warm"), initial_params=first.state.params)
+    assert warm.history[0]["train"]["loss"] < first.history[0]["train"]["loss"] - 0.05  # it kept what it learned
+    other = dataclasses.replace(POLICY, d_model=64)
+    with pytest.raises(ValueError, match="initial parameters do not fit"):
+        fit(other, TRAIN, train, val, str(tmp_path / "other"), initial_params=first.state.params)

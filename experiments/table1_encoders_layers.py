@@ -1,0 +1,109 @@
+"""The paper's Table 1: ViLT and FLAVA x 6/7/8 GPT layers on office-real, plus closed-loop success.
+
+    python experiments/table1_encoders_layers.py --quick   # tiny random encoders, 150 episodes: ~10 min
+    python experiments/table1_encoders_layers.py --full --vilt dandelin/vilt-b32-mlm --flava facebook/flava-full
+
+Writes experiments/results/table1_encoders_layers[_quick].{md,json}. Each (encoder, depth) trains the
+policy on the same frozen-encoder tokens of one collection (80/20 split by episode) and reports what the
+paper reports, train and validation accuracy per step and per whole episode, and what it did not:
+closed-loop success on held-out seeds. --quick uses random-init tiny encoders (no hub here), so it
+measures the pipeline and the trend with depth, not what pretrained weights give.
+"""
+
+import argparse
+import os
+import platform
+import shutil
+
+import jax
+from common import save_json, save_table
+
+from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+SIZES = {  # encoders, episodes, epochs, policy width, heads, closed-loop episodes
+    "quick": ({"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}, 150, 120, 128, 4, 20),
+    "full": ({"ViLT": "dandelin/vilt-b32-mlm", "FLAVA": "facebook/flava-full"}, 77, 120, 768, 12, 40),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--full", action="store_true")
+    parser.add_argument("--vilt")
+    parser.add_argument("--flava")
+    parser.add_argument("--data", help="an office-real collection (default: collect the size's episodes)")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table1"))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    size = "full" if args.full else "quick"
+    encoders, episodes, epochs, width, heads, eval_episodes = SIZES[size]
+    encoders = {"ViLT": args.vilt or encoders["ViLT"], "FLAVA": args.flava or encoders["FLAVA"]}
+    data = args.data or os.path.join(args.out, "data", "office-real")
+    if not args.data:
+        collect("office-real", episodes, data, seed=0, workers=args.workers, progress=False)
+    rows = []
+    for name, encoder in encoders.items():
+        for layers in (6, 7, 8):
+            run = os.path.join(args.out, f"{name}-{layers}")
+            shutil.rmtree(run, ignore_errors=True)
+            cfg = DemoTrainConfig(
+                data=(data,),
+                encoder=encoder,
+                out=run,
+                epochs=epochs,
+                max_episodes=episodes,
+                layers=layers,
+                d_model=width,
+                heads=heads,
+                progress=False,
+            )
+            trained = train_on_demonstrations(cfg)
+            last = trained.fit.history[-1]
+            ev = EvalConfig(
+                run=run, scene="office-real", episodes=eval_episodes, seed=10_000, workers=args.workers, progress=False
+            )
+            report = evaluate_closed_loop(ev)["policy"]
+            rows.append(
+                {
+                    "encoder": name,
+                    "weights": encoder,
+                    "layers": layers,
+                    **{f"train_{k}": last["train"][k] for k in ("step_accuracy", "episode_accuracy")},
+                    **{f"val_{k}": last["val"][k] for k in ("step_accuracy", "episode_accuracy")},
+                    "success_rate": report["success_rate"],
+                    "by_template": report["by_template"],
+                }
+            )
+            print(rows[-1], flush=True)
+    setting = {
+        "size": size,
+        "encoders": encoders,
+        "episodes": episodes,
+        "epochs": epochs,
+        "policy": f"d {width}, {heads} heads, batch 8, lr 2e-3, standardized frozen tokens",
+        "closed_loop_episodes": eval_episodes,
+        "eval_seed": 10_000,
+        "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+        "differs from the paper": "random-init encoders (quick), frozen encoder tokens, batch 8, our 80/20 split",
+    }
+    name = "table1_encoders_layers" + ("_quick" if size == "quick" else "")
+    save_json(name, {"setting": setting, "rows": rows})
+    lines = [
+        "| encoder | GPT layers | train step acc | train episode acc | val step acc | val episode acc "
+        "| closed-loop success |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['encoder']} | {r['layers']} | {r['train_step_accuracy']:.3f} | {r['train_episode_accuracy']:.3f} "
+            f"| {r['val_step_accuracy']:.3f} | {r['val_episode_accuracy']:.3f} | {r['success_rate']:.2f} |"
+        )
+    lines += ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
+    save_table(name, lines)
+
+
+if __name__ == "__main__":
+    main()

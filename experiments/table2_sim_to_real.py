@@ -1,0 +1,122 @@
+"""The paper's Table 2: pretrain on office-virtual, then train on office-real, against office-real alone.
+
+    python experiments/table2_sim_to_real.py --quick   # vilt-small tokens, 150 real + 100 virtual episodes: ~8 min
+    python experiments/table2_sim_to_real.py --full --encoder dandelin/vilt-b32-mlm
+
+Writes experiments/results/table2_sim_to_real[_quick].{md,json,png}. Both arms get the same budget on
+office-real (the same epochs over the same 80/20 split); the pretrained arm first trains that many epochs
+on office-virtual and starts its office-real training from those parameters (`init_from`: the policy
+has no weight per option, so two virtual options carry over to five real ones). Reported: teacher-forced
+accuracy on office-real's validation episodes, closed-loop success on held-out office-real seeds, and
+the validation learning curves (the picture).
+"""
+
+import argparse
+import os
+import platform
+import shutil
+
+import jax
+from common import RESULTS, save_json, save_table
+
+from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+SIZES = {  # encoder, real episodes, virtual episodes, epochs, closed-loop episodes
+    "quick": ("random:vilt-small", 150, 100, 60, 40),
+    "full": ("dandelin/vilt-b32-mlm", 77, 100, 120, 40),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--full", action="store_true")
+    parser.add_argument("--encoder")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table2"))
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    size = "full" if args.full else "quick"
+    encoder, n_real, n_virtual, epochs, eval_episodes = SIZES[size]
+    encoder = args.encoder or encoder
+    data = {}
+    for scene, n in (("office-real", n_real), ("office-virtual", n_virtual)):
+        data[scene] = os.path.join(args.out, "data", scene)
+        collect(scene, n, data[scene], seed=0, workers=args.workers, progress=False)
+
+    def train(name: str, scene: str, init_from: str | None = None):
+        run = os.path.join(args.out, name)
+        shutil.rmtree(run, ignore_errors=True)
+        cfg = DemoTrainConfig(
+            data=(data[scene],), encoder=encoder, out=run, epochs=epochs, init_from=init_from, progress=False
+        )
+        return run, train_on_demonstrations(cfg)
+
+    virtual_run, _ = train("virtual", "office-virtual")
+    arms = {
+        "office-real alone": train("real", "office-real"),
+        "virtual, then real": train("virtual-real", "office-real", virtual_run),
+    }
+    rows, curves = [], {}
+    for arm, (run, trained) in arms.items():
+        last = trained.fit.history[-1]
+        ev = EvalConfig(
+            run=run, scene="office-real", episodes=eval_episodes, seed=10_000, workers=args.workers, progress=False
+        )
+        report = evaluate_closed_loop(ev)["policy"]
+        curves[arm] = [r["val"]["step_accuracy"] for r in trained.fit.history]
+        rows.append(
+            {
+                "arm": arm,
+                "val_step_accuracy": last["val"]["step_accuracy"],
+                "val_episode_accuracy": last["val"]["episode_accuracy"],
+                "success_rate": report["success_rate"],
+                "by_template": report["by_template"],
+            }
+        )
+        print(rows[-1], flush=True)
+    setting = {
+        "size": size,
+        "encoder": encoder,
+        "real_episodes": n_real,
+        "virtual_episodes": n_virtual,
+        "epochs": f"{epochs} a scene",
+        "policy": "demo defaults (d 128, 3 layers, batch 8, lr 2e-3, standardized frozen tokens)",
+        "closed_loop_episodes": eval_episodes,
+        "eval_seed": 10_000,
+        "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+        "differs from the paper": "random-init encoder (quick), frozen tokens, batch 8",
+    }
+    name = "table2_sim_to_real" + ("_quick" if size == "quick" else "")
+    save_json(name, {"setting": setting, "rows": rows, "val_step_accuracy": curves})
+    _plot(curves, os.path.join(RESULTS, f"{name}.png"))
+    lines = ["| arm | val step acc | val episode acc | closed-loop success |", "|---|---|---|---|"]
+    lines += [
+        f"| {r['arm']} | {r['val_step_accuracy']:.3f} | {r['val_episode_accuracy']:.3f} | {r['success_rate']:.2f} |"
+        for r in rows
+    ]
+    lines += ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
+    save_table(name, lines)
+
+
+def _plot(curves: dict[str, list[float]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for arm, acc in curves.items():
+        ax.plot(range(1, len(acc) + 1), acc, label=arm)
+    ax.set_xlabel("epoch on office-real")
+    ax.set_ylabel("validation step accuracy")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path + ".tmp.png", dpi=120)
+    plt.close(fig)
+    os.replace(path + ".tmp.png", path)
+
+
+if __name__ == "__main__":
+    main()
