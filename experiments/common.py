@@ -33,3 +33,31 @@ def save_json(name: str, obj) -> None:
     """Write experiments/results/<name>.json (via a temporary file)."""
     os.makedirs(RESULTS, exist_ok=True)
     write_json(os.path.join(RESULTS, f"{name}.json"), obj)
+
+
+def line_plot(curves: dict[str, list[float]], xlabel: str, ylabel: str, path: str, log_y: bool = False) -> None:
+    """One line per curve against 1..n, written to path via a temporary file."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for label, ys in curves.items():
+        ax.plot(range(1, len(ys) + 1), ys, label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if log_y:
+        ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    save_figure(fig, path)
+
+
+def save_figure(fig, path: str) -> None:
+    """Save a matplotlib figure to path (PNG) via a temporary file, and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path + ".tmp.png", dpi=120)
+    plt.close(fig)
+    os.replace(path + ".tmp.png", path)

@@ -1,6 +1,7 @@
 """Closed-loop success against the number of demonstration episodes (frozen random-init encoder).
 
 python experiments/data_scaling.py            # office-real, 75/150/300/600 episodes: ~15 min on 2 cores
+python experiments/data_scaling.py --full     # 10/30/100/300/1000 episodes (the range the paper asks for): ~1 h
 python experiments/data_scaling.py --quick    # a smoke-test size (a minute)
 
 Writes experiments/results/data_scaling.{md,json}. Every size trains on the first N episodes of one
@@ -26,12 +27,15 @@ from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--full", action="store_true")
     parser.add_argument("--scene", default="office-real")
     parser.add_argument("--encoder", default="random:vilt-small")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "data_scaling"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     sizes, epochs, episodes = ((10, 20), 10, 4) if args.quick else ((75, 150, 300, 600), 120, 40)
+    if args.full:
+        sizes = (10, 30, 100, 300, 1000)
     encoder = "random:vilt-tiny" if args.quick else args.encoder
     data = os.path.join(args.out, "data", args.scene)
     collect(args.scene, max(sizes), data, seed=0, workers=args.workers)
@@ -78,7 +82,7 @@ def main() -> None:
             f"| {r['episodes']} | {r['val_step_accuracy']:.3f} | {r['success_rate']:.2f} | "
             f"{r['unconditional_success']:.2f} | " + " | ".join(cells) + " |"
         )
-    name = "data_scaling_quick" if args.quick else "data_scaling"
+    name = "data_scaling_quick" if args.quick else "data_scaling_full" if args.full else "data_scaling"
     save_table(name, lines)
     write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows})
 

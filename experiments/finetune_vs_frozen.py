@@ -19,7 +19,7 @@ import shutil
 import time
 
 import jax
-from common import RESULTS, save_json, save_table
+from common import RESULTS, line_plot, save_json, save_table
 
 from jaxnav.data.episodes import collect
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
@@ -107,7 +107,7 @@ def main() -> None:
     }
     name = "finetune_vs_frozen" + ("_quick" if args.quick else "")
     save_json(name, {"setting": setting, "rows": rows, "train_loss": histories})
-    _plot(histories, os.path.join(RESULTS, f"{name}.png"))
+    line_plot(histories, "epoch", "training loss", os.path.join(RESULTS, f"{name}.png"), log_y=True)
     templates = sorted({t for r in rows for t in r["by_template"]})
     lines = [
         "| arm | val step acc | success | conditional (cone, door) | "
@@ -127,25 +127,6 @@ def main() -> None:
 
 def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
-
-
-def _plot(histories: dict[str, list[float]], path: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for arm, losses in histories.items():
-        ax.plot(range(1, len(losses) + 1), losses, label=arm)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("training loss")
-    ax.set_yscale("log")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path + ".tmp.png", dpi=120)
-    plt.close(fig)
-    os.replace(path + ".tmp.png", path)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import RESULTS, save_json, save_table
+from common import RESULTS, save_figure, save_json, save_table
 
 from jaxnav.data.episodes import collect
 from jaxnav.encoders import load_encoder
@@ -154,10 +154,7 @@ def _plot(rows, layers, path: str) -> None:
     ax.set_ylabel("decision latency (ms)")
     ax.set_xscale("log")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path + ".tmp.png", dpi=120)
-    plt.close(fig)
-    os.replace(path + ".tmp.png", path)
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import platform
 import shutil
 
 import jax
-from common import RESULTS, save_json, save_table
+from common import RESULTS, line_plot, save_json, save_table
 
 from jaxnav.data.episodes import collect
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
@@ -90,7 +90,7 @@ def main() -> None:
     }
     name = "table2_sim_to_real" + ("_quick" if size == "quick" else "")
     save_json(name, {"setting": setting, "rows": rows, "val_step_accuracy": curves})
-    _plot(curves, os.path.join(RESULTS, f"{name}.png"))
+    line_plot(curves, "epoch on office-real", "validation step accuracy", os.path.join(RESULTS, f"{name}.png"))
     lines = ["| arm | val step acc | val episode acc | closed-loop success |", "|---|---|---|---|"]
     lines += [
         f"| {r['arm']} | {r['val_step_accuracy']:.3f} | {r['val_episode_accuracy']:.3f} | {r['success_rate']:.2f} |"
@@ -98,24 +98,6 @@ def main() -> None:
     ]
     lines += ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
     save_table(name, lines)
-
-
-def _plot(curves: dict[str, list[float]], path: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for arm, acc in curves.items():
-        ax.plot(range(1, len(acc) + 1), acc, label=arm)
-    ax.set_xlabel("epoch on office-real")
-    ax.set_ylabel("validation step accuracy")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path + ".tmp.png", dpi=120)
-    plt.close(fig)
-    os.replace(path + ".tmp.png", path)
 
 
 if __name__ == "__main__":
