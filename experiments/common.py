@@ -1,11 +1,14 @@
 """What the experiment scripts share: timing and writing results under experiments/results/."""
 
 import os
+import shutil
 import time
 
 import numpy as np
 
 from jaxnav.atomic import write_json, write_text
+
+EVAL_SEED = 10_000  # the first held-out seed of every closed-loop evaluation (collections use 0..N-1)
 
 # $JAXNAV_RESULTS redirects the results (the tests run the scripts' tiny sizes into a temporary folder).
 RESULTS = os.environ.get("JAXNAV_RESULTS") or os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
@@ -19,6 +22,12 @@ def median_ms(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(times))
+
+
+def warm_median_ms(fn, repeats: int) -> float:
+    """median_ms after one untimed call (compiling)."""
+    fn()
+    return median_ms(fn, repeats)
 
 
 def save_table(name: str, lines: list[str]) -> None:
@@ -61,3 +70,21 @@ def save_figure(fig, path: str) -> None:
     fig.savefig(path + ".tmp.png", dpi=120)
     plt.close(fig)
     os.replace(path + ".tmp.png", path)
+
+
+def train_fresh(run: str, **fields):
+    """train_on_demonstrations(DemoTrainConfig(out=run, **fields)) in a new run folder (an old one removed)."""
+    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+    shutil.rmtree(run, ignore_errors=True)
+    return train_on_demonstrations(DemoTrainConfig(out=run, progress=False, **fields))
+
+
+def drive(run: str, scene: str, episodes: int, workers: int, agents: tuple[str, ...] = ("policy",)) -> dict:
+    """The closed-loop report of a run on `episodes` held-out seeds from EVAL_SEED."""
+    from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
+
+    config = EvalConfig(
+        run=run, scene=scene, episodes=episodes, seed=EVAL_SEED, workers=workers, agents=agents, progress=False
+    )
+    return evaluate_closed_loop(config)

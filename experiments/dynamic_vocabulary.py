@@ -24,16 +24,13 @@ import argparse
 import dataclasses
 import os
 import platform
-import shutil
 
 import jax
 import numpy as np
-from common import save_json, save_table
+from common import drive, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
 from jaxnav.sim.scene import Waypoint, load_scene
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 HEADS = {
     "attention": {"head": "attention"},
@@ -150,31 +147,19 @@ def main() -> None:
     rows = []
     for head, fields in HEADS.items():
         run = os.path.join(args.out, "runs", fields["head"])
-        shutil.rmtree(run, ignore_errors=True)
-        cfg = DemoTrainConfig(
+        train_fresh(
+            run,
             data=(data,),
             encoder=args.encoder,
-            out=run,
             epochs=epochs,
             max_episodes=args.episodes,
             d_model=d,
             layers=layers,
-            progress=False,
             **fields,
         )
-        train_on_demonstrations(cfg)
         invariance = order_invariance(run, data, args.encoder)
         for name, folder in folders.items():
-            ev = EvalConfig(
-                run=run,
-                scene=folder,
-                episodes=args.eval_episodes,
-                seed=10_000,
-                workers=args.workers,
-                agents=("policy",),
-                progress=False,
-            )
-            report = evaluate_closed_loop(ev)
+            report = drive(run, folder, args.eval_episodes, args.workers, agents=("policy", "expert"))
             rows.append(
                 {
                     "head": head,

@@ -15,15 +15,12 @@ import argparse
 import json
 import os
 import platform
-import shutil
 import time
 
 import jax
-from common import RESULTS, line_plot, save_json, save_table
+from common import RESULTS, drive, line_plot, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 ARMS = {
     "frozen, fp32": {},
@@ -53,24 +50,18 @@ def main() -> None:
     rows, histories = [], {}
     for arm, changes in ARMS.items():
         run = os.path.join(args.out, arm.replace(", ", "-").replace(" ", "_"))
-        shutil.rmtree(run, ignore_errors=True)
-        cfg = DemoTrainConfig(
+        t0 = time.perf_counter()
+        trained = train_fresh(
+            run,
             data=(data,),
             encoder=args.encoder,
-            out=run,
             epochs=args.epochs,
             max_episodes=args.episodes,
             encoder_lr=args.encoder_lr,
-            progress=False,
             **changes,
         )
-        t0 = time.perf_counter()
-        trained = train_on_demonstrations(cfg)
         train_s = time.perf_counter() - t0
-        ev = EvalConfig(
-            run=run, scene=args.scene, episodes=args.eval_episodes, seed=10_000, workers=args.workers, progress=False
-        )
-        report = evaluate_closed_loop(ev)["policy"]
+        report = drive(run, args.scene, args.eval_episodes, args.workers)["policy"]
         by = report["by_template"]
         conditional = [t for t in CONDITIONAL if t in by]
         n_cond = sum(by[t]["episodes"] for t in conditional)

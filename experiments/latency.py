@@ -15,28 +15,17 @@ variants interleaved; real state images of office-real, the encoder's own proces
 import argparse
 import os
 import platform
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import RESULTS, save_figure, save_json, save_table
+from common import RESULTS, save_figure, save_json, save_table, warm_median_ms
 
 from jaxnav.data.episodes import collect
 from jaxnav.encoders import load_encoder
 from jaxnav.policy import Decoder, Policy, PolicyConfig
 
 PAPER_MS_PER_PAIR = 70.0
-
-
-def median_ms(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
 
 
 def main() -> None:
@@ -65,7 +54,7 @@ def main() -> None:
     def encode(t: int) -> jax.Array:
         return jax.block_until_ready(encoder.embed([image] * t, [prompt] * t))
 
-    encode_ms = {t: median_ms(lambda t=t: encode(t), repeats) for t in sorted({1, *full_histories})}
+    encode_ms = {t: warm_median_ms(lambda t=t: encode(t), repeats) for t in sorted({1, *full_histories})}
     rows = []
     for n_layers in layers:
         cfg = PolicyConfig(d_model=width, n_layers=n_layers, n_heads=heads, max_steps=max(histories) + 1)
@@ -92,7 +81,9 @@ def main() -> None:
                 )
                 jax.block_until_ready(logits)
 
-            rows.append({"layers": n_layers, "history": t, "variant": "compressed", "ms": median_ms(step, repeats)})
+            rows.append(
+                {"layers": n_layers, "history": t, "variant": "compressed", "ms": warm_median_ms(step, repeats)}
+            )
         for t in full_histories:
             s = tokens[:, :t]
 
@@ -101,7 +92,12 @@ def main() -> None:
                 jax.block_until_ready(full(variables, s, s, *masks, jnp.ones((1, t), bool)))
 
             rows.append(
-                {"layers": n_layers, "history": t, "variant": "full multimodal", "ms": median_ms(recompute, repeats)}
+                {
+                    "layers": n_layers,
+                    "history": t,
+                    "variant": "full multimodal",
+                    "ms": warm_median_ms(recompute, repeats),
+                }
             )
         print(rows[-1], flush=True)
     slopes = {}

@@ -13,14 +13,11 @@ measures the pipeline and the trend with depth, not what pretrained weights give
 import argparse
 import os
 import platform
-import shutil
 
 import jax
-from common import save_json, save_table
+from common import drive, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 SIZES = {  # encoders, episodes, epochs, policy width, heads, closed-loop episodes
     "quick": ({"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}, 150, 120, 128, 4, 20),
@@ -48,24 +45,18 @@ def main() -> None:
     for name, encoder in encoders.items():
         for layers in (6, 7, 8):
             run = os.path.join(args.out, f"{name}-{layers}")
-            shutil.rmtree(run, ignore_errors=True)
-            cfg = DemoTrainConfig(
+            trained = train_fresh(
+                run,
                 data=(data,),
                 encoder=encoder,
-                out=run,
                 epochs=epochs,
                 max_episodes=episodes,
                 layers=layers,
                 d_model=width,
                 heads=heads,
-                progress=False,
             )
-            trained = train_on_demonstrations(cfg)
             last = trained.fit.history[-1]
-            ev = EvalConfig(
-                run=run, scene="office-real", episodes=eval_episodes, seed=10_000, workers=args.workers, progress=False
-            )
-            report = evaluate_closed_loop(ev)["policy"]
+            report = drive(run, "office-real", eval_episodes, args.workers)["policy"]
             rows.append(
                 {
                     "encoder": name,

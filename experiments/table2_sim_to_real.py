@@ -14,14 +14,11 @@ the validation learning curves (the picture).
 import argparse
 import os
 import platform
-import shutil
 
 import jax
-from common import RESULTS, line_plot, save_json, save_table
+from common import RESULTS, drive, line_plot, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 SIZES = {  # encoder, real episodes, virtual episodes, epochs, closed-loop episodes
     "quick": ("random:vilt-small", 150, 100, 60, 40),
@@ -47,11 +44,7 @@ def main() -> None:
 
     def train(name: str, scene: str, init_from: str | None = None):
         run = os.path.join(args.out, name)
-        shutil.rmtree(run, ignore_errors=True)
-        cfg = DemoTrainConfig(
-            data=(data[scene],), encoder=encoder, out=run, epochs=epochs, init_from=init_from, progress=False
-        )
-        return run, train_on_demonstrations(cfg)
+        return run, train_fresh(run, data=(data[scene],), encoder=encoder, epochs=epochs, init_from=init_from)
 
     virtual_run, _ = train("virtual", "office-virtual")
     arms = {
@@ -61,10 +54,7 @@ def main() -> None:
     rows, curves = [], {}
     for arm, (run, trained) in arms.items():
         last = trained.fit.history[-1]
-        ev = EvalConfig(
-            run=run, scene="office-real", episodes=eval_episodes, seed=10_000, workers=args.workers, progress=False
-        )
-        report = evaluate_closed_loop(ev)["policy"]
+        report = drive(run, "office-real", eval_episodes, args.workers)["policy"]
         curves[arm] = [r["val"]["step_accuracy"] for r in trained.fit.history]
         rows.append(
             {

@@ -14,15 +14,12 @@ Mean and standard deviation over the seeds.
 import argparse
 import os
 import platform
-import shutil
 
 import jax
 import numpy as np
-from common import save_json, save_table
+from common import drive, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 HEADS = {
     "attention": {"head": "attention"},
@@ -56,26 +53,20 @@ def main() -> None:
         for head, fields in HEADS.items():
             for seed in range(seeds):
                 run = os.path.join(args.out, f"{scene}-{fields['head']}-{len(fields)}-seed{seed}")
-                shutil.rmtree(run, ignore_errors=True)
-                cfg = DemoTrainConfig(
+                trained = train_fresh(
+                    run,
                     data=(data,),
                     encoder=encoder,
-                    out=run,
                     epochs=epochs,
                     warmup=max(1, epochs // 24),
                     seed=seed,
                     d_model=d,
                     layers=layers,
                     heads=4 if d < 768 else 12,
-                    progress=False,
                     **fields,
                 )
-                trained = train_on_demonstrations(cfg)
                 val = trained.fit.history[-1].get("val", {})
-                ev = EvalConfig(
-                    run=run, scene=scene, episodes=eval_episodes, seed=10_000, workers=args.workers, progress=False
-                )
-                report = evaluate_closed_loop(ev)["policy"]
+                report = drive(run, scene, eval_episodes, args.workers)["policy"]
                 rows.append(
                     {
                         "scene": scene,
