@@ -74,8 +74,13 @@ def main() -> None:
     }
     name = "table3_memory" + ("_quick" if args.quick else "")
     save_json(name, {"setting": setting, "rows": rows})
+    save_table(name, table(rows, setting))
+
+
+def table(rows: list[dict], setting: dict) -> list[str]:
+    """The markdown table; "fits" compares the total with 8 GiB (a consumer "8 GB" card's 8192 MiB)."""
     lines = [
-        "| encoder | GPT layers | training | dtype | parameters | arguments | temporaries | total | under 8 GB |",
+        "| encoder | GPT layers | training | dtype | parameters | arguments | temporaries | total | fits 8 GiB |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -83,10 +88,10 @@ def main() -> None:
             f"| {r['encoder']} | {r['layers']} | {'fine-tuned' if r['finetuned'] else 'frozen (tokens)'} "
             f"| {r['dtype']} "
             f"| {r['parameters'] / GIB:.3f} GiB | {r['arguments'] / GIB:.3f} GiB | {r['temporaries'] / GIB:.3f} GiB "
-            f"| {r['total'] / GIB:.3f} GiB | {'yes' if r['total'] < 8e9 else 'no'} |"
+            f"| {r['total'] / GIB:.3f} GiB | {'yes' if r['total'] < 8 * GIB else 'no'} |"
         )
     lines += ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
-    save_table(name, lines)
+    return lines
 
 
 if __name__ == "__main__":
