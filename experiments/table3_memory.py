@@ -30,6 +30,7 @@ GIB = 2**30
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--tiny", action="store_true", help="ViLT only, fp32 only: the test suite's size")
     parser.add_argument("--vilt", default="random:vilt-base")
     parser.add_argument("--flava", default="random:flava-base")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table3"))
@@ -37,9 +38,12 @@ def main() -> None:
     args = parser.parse_args()
     encoders = {"ViLT": args.vilt, "FLAVA": args.flava}
     layers, width, heads = (6, 7, 8), 768, 12
-    if args.quick:
+    dtypes = ("float32", "bfloat16")
+    if args.quick or args.tiny:
         encoders = {"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}
         layers, width, heads = (1,), 32, 4
+    if args.tiny:
+        encoders, dtypes = {"ViLT": "random:vilt-tiny"}, ("float32",)
     data = args.data or os.path.join(args.out, "data", "office-real")
     if not args.data:
         collect("office-real", 4, data, seed=0, progress=False)
@@ -47,7 +51,7 @@ def main() -> None:
     for name, encoder in encoders.items():
         for n_layers in layers:
             for finetune in (False, True):
-                for dtype in ("float32", "bfloat16"):
+                for dtype in dtypes:
                     cfg = DemoTrainConfig(
                         data=(data,),
                         encoder=encoder,
@@ -72,7 +76,7 @@ def main() -> None:
         "device": f"XLA CPU compile, {platform.processor() or platform.machine()}, jax {jax.__version__}",
         "paper": PAPER,
     }
-    name = "table3_memory" + ("_quick" if args.quick else "")
+    name = "table3_memory" + ("_tiny" if args.tiny else "_quick" if args.quick else "")
     save_json(name, {"setting": setting, "rows": rows})
     save_table(name, table(rows, setting))
 

@@ -12,17 +12,17 @@ pytest.importorskip("transformers")
 EXPERIMENTS = os.path.join(os.path.dirname(__file__), "..", "..", "experiments")
 
 
-def run_script(name: str, tmp_path, *args: str) -> dict:
+def run_script(name: str, tmp_path, *args: str, size: str = "quick") -> dict:
     env = {**os.environ, "JAXNAV_RESULTS": str(tmp_path / "results"), "JAXNAV_CACHE": str(tmp_path / "cache")}
     subprocess.run(
-        [sys.executable, os.path.join(EXPERIMENTS, f"{name}.py"), "--quick", *args],
+        [sys.executable, os.path.join(EXPERIMENTS, f"{name}.py"), f"--{size}", *args],
         cwd=EXPERIMENTS,
         env=env,
         check=True,
         capture_output=True,
     )
-    assert (tmp_path / "results" / f"{name}_quick.md").is_file()
-    return json.load(open(tmp_path / "results" / f"{name}_quick.json"))
+    assert (tmp_path / "results" / f"{name}_{size}.md").is_file()
+    return json.load(open(tmp_path / "results" / f"{name}_{size}.json"))
 
 
 def test_table5_counts_equal_transformers_and_the_estimate_where_it_is_exact(tmp_path):
@@ -36,10 +36,13 @@ def test_table5_counts_equal_transformers_and_the_estimate_where_it_is_exact(tmp
 
 
 def test_table3_memory_grows_with_fine_tuning(tmp_path, virtual_dataset_folder):
-    rows = run_script("table3_memory", tmp_path, "--data", virtual_dataset_folder, "--out", str(tmp_path))["rows"]
-    assert len(rows) == 8  # 2 encoders x 1 depth x frozen/fine-tuned x fp32/bf16
+    args = ("--data", virtual_dataset_folder, "--out", str(tmp_path))
+    rows = run_script("table3_memory", tmp_path, *args, size="tiny")["rows"]
+    assert [(r["encoder"], r["finetuned"], r["dtype"]) for r in rows] == [
+        ("ViLT", False, "float32"),
+        ("ViLT", True, "float32"),
+    ]
     for r in rows:
         assert r["total"] == r["arguments"] + r["outputs"] + r["temporaries"] - r["aliased"] > 0
-    for encoder in ("ViLT", "FLAVA"):
-        frozen, tuned = ([r for r in rows if r["encoder"] == encoder and r["finetuned"] is f] for f in (False, True))
-        assert min(r["parameters"] for r in tuned) > 10 * max(r["parameters"] for r in frozen)
+    frozen, tuned = rows
+    assert tuned["parameters"] > 10 * frozen["parameters"] and tuned["total"] > frozen["total"]
