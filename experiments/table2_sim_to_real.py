@@ -32,19 +32,22 @@ def main() -> None:
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--encoder")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table2"))
+    parser.add_argument("--data", help="a folder with office-real/ and office-virtual/ collections (e.g. the demo's)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     size = "full" if args.full else "quick"
     encoder, n_real, n_virtual, epochs, eval_episodes = SIZES[size]
     encoder = args.encoder or encoder
-    data = {}
-    for scene, n in (("office-real", n_real), ("office-virtual", n_virtual)):
-        data[scene] = os.path.join(args.out, "data", scene)
-        collect(scene, n, data[scene], seed=0, workers=args.workers, progress=False)
+    data, episodes = {}, {"office-real": n_real, "office-virtual": n_virtual}
+    for scene, n in episodes.items():
+        data[scene] = os.path.join(args.data or os.path.join(args.out, "data"), scene)
+        collect(scene, n, data[scene], seed=0, workers=args.workers, progress=False)  # resumes: no-op when there
 
     def train(name: str, scene: str, init_from: str | None = None):
         run = os.path.join(args.out, name)
-        return run, train_fresh(run, data=(data[scene],), encoder=encoder, epochs=epochs, init_from=init_from)
+        return run, train_fresh(
+            run, data=(data[scene],), encoder=encoder, epochs=epochs, max_episodes=episodes[scene], init_from=init_from
+        )
 
     virtual_run, _ = train("virtual", "office-virtual")
     arms = {
