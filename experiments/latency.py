@@ -8,8 +8,10 @@ Writes experiments/results/latency.{md,json,png}. "Compressed" is what jaxnav do
 one token when it is observed, so a decision encodes one (state image, prompt) pair and feeds one token
 through the Decoder's key/value cache, whatever the history. "Full multimodal" is the alternative the
 paper measured at +0.07 s a pair: every decision re-encodes all t past (image, prompt) pairs and runs
-the policy over the whole history again. Times are medians of jitted calls after a warm-up, with the
-variants interleaved; real state images of office-real, the encoder's own processor included.
+the policy over the whole history again. Times are medians of `--repeats` jitted calls after a
+warm-up, each setting timed in turn; real state images of office-real, the encoder's own processor
+included. The encoder dominates a compressed decision, so its run-to-run spread (about +-20% here)
+is larger than the difference between 6, 7 and 8 layers.
 """
 
 import argparse
@@ -34,8 +36,10 @@ def main() -> None:
     parser.add_argument("--encoder", default="random:vilt-base")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "latency"))
     parser.add_argument("--data", help="an office-real collection to take state images from")
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    layers, width, heads, histories, full_histories, repeats = (6, 7, 8), 768, 12, (1, 10, 50, 100), (1, 2, 5, 10), 5
+    layers, width, heads, histories, full_histories = (6, 7, 8), 768, 12, (1, 10, 50, 100), (1, 2, 5, 10)
+    repeats = args.repeats
     encoder_name = args.encoder
     if args.quick:
         layers, width, heads, histories, full_histories, repeats = (1, 2), 32, 4, (1, 4), (1, 2), 2
