@@ -185,17 +185,21 @@ def main() -> None:
     }
     name = "dynamic_vocabulary" + ("_tiny" if args.tiny else "_quick" if args.quick else "")
     save_json(name, {"setting": setting, "rows": rows})
-    names = list(folders)
+    save_table(name, table(rows, setting))
+
+
+def table(rows: list[dict], setting: dict) -> list[str]:
+    """Success per head and variant, the order-invariance check, and the expert on the same seeds."""
+    names = list(dict.fromkeys(r["variant"] for r in rows))
     lines = ["| head | order invariance (max abs) | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for head in HEADS:
         by = {r["variant"]: r for r in rows if r["head"] == head}
         cells = " | ".join(f"{by[n]['success_rate']:.2f} (K={by[n]['options']})" for n in names)
         lines.append(f"| {head} | {by[names[0]]['order_invariance_max_abs']:.1e} | {cells} |")
-    lines += [
-        "",
-        "Closed-loop success; K = options. Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + ".",
-    ]
-    save_table(name, lines)
+    expert = {r["variant"]: r["expert_success_rate"] for r in rows}
+    lines.append("| expert (same seeds) | - | " + " | ".join(f"{expert[n]:.2f}" for n in names) + " |")
+    setting_text = "; ".join(f"{k}: {v}" for k, v in setting.items())
+    return [*lines, "", f"Closed-loop success; K = options. Setting: {setting_text}."]
 
 
 if __name__ == "__main__":
