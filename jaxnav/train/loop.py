@@ -119,8 +119,8 @@ def fit(
         total_steps = min(total_steps, config.max_train_steps)
 
     init_key, dropout_key = jax.random.split(jax.random.key(config.seed))
-    first = train[: config.batch_size]
-    example = model.pad(first, config.batch_size, *batch_shape(first, *buckets))
+    first_batch = train[: config.batch_size]
+    example = model.pad(first_batch, config.batch_size, *batch_shape(first_batch, *buckets))
     params = model.init(example, init_key)
     if initial_params is not None:
         check_same_shapes(initial_params, params)
