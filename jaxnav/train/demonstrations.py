@@ -75,6 +75,8 @@ class DemoTrainConfig:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_episodes is not None and self.max_episodes < 1:
             raise ValueError(f"max_episodes must be positive, got {self.max_episodes}")
+        if self.init_from and self.finetune:
+            raise ValueError("init_from starts the policy of a frozen-token run; it cannot be combined with finetune")
         if self.epochs <= self.warmup:
             raise ValueError(f"epochs ({self.epochs}) must exceed the warmup ({self.warmup})")
 
@@ -201,6 +203,11 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         "data": data_meta,
         "token_stats": stats.to_dict() if stats is not None else None,
     }
+    initial = None
+    if cfg.init_from:  # before the memory analysis compiles: a bad run folder fails at once
+        from jaxnav.train.checkpoint import load_policy
+
+        initial = load_policy(cfg.init_from, "last")[1]["params"]
     memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
     primary = jax.process_index() == 0  # with several hosts, one writes the run's files
     if primary:
@@ -208,13 +215,6 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         write_json(os.path.join(cfg.out, "memory.json"), memory)
     if cfg.progress:
         print("training step memory (XLA's analysis, per device):\n" + format_memory(memory))
-    initial = None
-    if cfg.init_from:
-        if cfg.finetune:
-            raise ValueError("init_from starts the policy of a frozen-token run; it cannot be combined with finetune")
-        from jaxnav.train.checkpoint import load_policy
-
-        initial = load_policy(cfg.init_from, "last")[1]["params"]
     result = fit(
         cfg.policy_config(),
         cfg.train_config(),

@@ -152,8 +152,6 @@ class FinetuneModel:
         return jax.lax.cond(step % self.reencode_every == 0, reencode, lambda s: s, model_state)
 
     def __call__(self, variables, batch, model_state, train: bool = False, rngs=None) -> jax.Array:
-        if not self.reencode_every:
-            model_state = {k: v for k, v in model_state.items() if k != "option_tokens"}
         return self.module.apply(variables, batch, model_state, train=train, rngs=rngs)
 
     def pad(self, episodes: Sequence[ImageEpisode], rows: int, steps: int, options: int) -> dict[str, np.ndarray]:
@@ -175,10 +173,6 @@ class FinetuneModel:
             out["labels"][i, :n] = np.where(e.labels == m, options, e.labels)
         out.update({STATE_PREFIX + k: v[index.reshape(-1)] for k, v in self.states.items()})
         return out
-
-    def encoder_of(self, params) -> Any:
-        """The encoder part of a parameter tree."""
-        return params[ENCODER]
 
 
 def prepare_inputs(

@@ -24,7 +24,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 DATA_AXIS = "data"
 
-# Set by launchers (SLURM, Kubernetes, a hand-written script); jax.distributed reads them itself.
+# Set by the launcher (SLURM, Kubernetes, a hand-written script); read here and passed to jax.distributed.
 DISTRIBUTED_ENV = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
 
 

@@ -222,3 +222,10 @@ def test_fit_starts_from_given_parameters_and_refuses_other_shapes(tmp_path):
     other = dataclasses.replace(POLICY, d_model=64)
     with pytest.raises(ValueError, match="initial parameters do not fit"):
         fit(other, TRAIN, train, val, str(tmp_path / "other"), initial_params=first.state.params)
+
+
+def test_init_from_and_finetune_are_refused_together():
+    from jaxnav.train import DemoTrainConfig
+
+    with pytest.raises(ValueError, match="cannot be combined with finetune"):
+        DemoTrainConfig(data=("d",), init_from="runs/virtual", finetune=True)
