@@ -1,28 +1,45 @@
-"""Reading Hugging Face checkpoints into Flax parameter trees.
+"""Reading Hugging Face checkpoints into Flax parameter trees, and writing them back.
 
 A folder written by `save_pretrained` holds config.json and model.safetensors or pytorch_model.bin,
 possibly sharded with an index json. Flax modules in this package are named after HF's modules, so a
 parameter path maps to a checkpoint key mechanically: `encoder.layer_3.attention.output.dense.kernel`
 <- `encoder.layer.3.attention.output.dense.weight` (transposed). Every key is accounted for: missing,
 unexpected and mis-shaped keys are errors that name the keys.
+
+Tensors are read one at a time (safetensors memory-mapped, torch pickles with mmap=True), cast and
+put on the device before the next is read, so loading holds the parameters once, not the whole state
+dict, a cast copy and the device copy together.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from typing import Any
 
+import jax
 import numpy as np
 from flax import traverse_util
 
+from jaxnav.atomic import atomic_write
+
 WEIGHT_FILES = ("model.safetensors", "pytorch_model.bin")
 INDEX_FILES = ("model.safetensors.index.json", "pytorch_model.bin.index.json")
+log = logging.getLogger("jaxnav.encoders")
 
 
 class CheckpointError(ValueError):
     """A checkpoint that does not fit the model; the message lists the offending keys."""
+
+
+def hub_download_patterns(repo_files: Iterable[str]) -> list[str]:
+    """What to fetch of a hub repo: configs, tokenizer files, and one weight format (safetensors when the
+    repo has it: repos such as dandelin/vilt-b32-mlm may hold both, and each is the whole model)."""
+    weights = "*.safetensors" if any(f.endswith(".safetensors") for f in repo_files) else "*.bin"
+    return ["*.json", "*.txt", "*.model", weights]
 
 
 def resolve_folder(name_or_path: str) -> str:
@@ -32,13 +49,14 @@ def resolve_folder(name_or_path: str) -> str:
     if os.path.exists(name_or_path):
         raise FileNotFoundError(f"{name_or_path} is a file; pass the folder that holds config.json")
     try:
-        from huggingface_hub import snapshot_download
+        import huggingface_hub
     except ImportError as e:
         raise FileNotFoundError(
             f"{name_or_path!r} is not a local folder, and huggingface_hub is not installed to fetch it"
         ) from e
     try:
-        return snapshot_download(name_or_path, allow_patterns=["*.json", "*.txt", "*.safetensors", "*.bin", "*.model"])
+        patterns = hub_download_patterns(huggingface_hub.list_repo_files(name_or_path))
+        return huggingface_hub.snapshot_download(name_or_path, allow_patterns=patterns)
     except Exception as e:  # the hub raises many kinds; the message is what matters to the user
         raise FileNotFoundError(f"{name_or_path!r} is not a local folder and could not be fetched: {e}") from e
 
@@ -54,35 +72,69 @@ def read_config(folder: str) -> dict:
             raise CheckpointError(f"{path} is not valid JSON: {e}") from e
 
 
-def _load_file(path: str) -> dict[str, np.ndarray]:
-    if path.endswith(".safetensors"):
-        from safetensors.numpy import load_file
+class TensorStore(Mapping):
+    """The tensors of a save_pretrained folder by key, each read from disk only when asked for."""
 
-        return load_file(path)
-    try:
-        import torch
-    except ImportError as e:
-        raise ImportError(f"reading {path} needs torch (pip install 'jaxnav[hf]')") from e
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    return {k: v.detach().float().numpy() if v.is_floating_point() else v.numpy() for k, v in state.items()}
+    def __init__(self, folder: str):
+        self.folder = folder
+        self._files = _weight_files(folder)
+        self._where: dict[str, Any] = {}  # key -> (open file, reader)
+        for path in self._files:
+            handle, keys, reader = _open(path)
+            self._where.update({k: (handle, reader) for k in keys})
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        handle, reader = self._where[key]
+        return reader(handle, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._where)
+
+    def __len__(self) -> int:
+        return len(self._where)
 
 
-def read_state_dict(folder: str) -> dict[str, np.ndarray]:
-    """All tensors of a save_pretrained folder as numpy arrays (safetensors preferred, shards joined)."""
+def _weight_files(folder: str) -> list[str]:
+    """The weight files of a folder: the shards of an index (safetensors first), or one whole file."""
     for index in INDEX_FILES:
         path = os.path.join(folder, index)
         if os.path.isfile(path):
             with open(path) as f:
-                shards = sorted(set(json.load(f)["weight_map"].values()))
-            state: dict[str, np.ndarray] = {}
-            for shard in shards:
-                state.update(_load_file(os.path.join(folder, shard)))
-            return state
+                try:
+                    shards = sorted(set(json.load(f)["weight_map"].values()))
+                except (json.JSONDecodeError, KeyError) as e:
+                    raise CheckpointError(f"{path} is not a weight index (a json with weight_map): {e}") from e
+            return [os.path.join(folder, s) for s in shards]
     for name in WEIGHT_FILES:
-        path = os.path.join(folder, name)
-        if os.path.isfile(path):
-            return _load_file(path)
+        if os.path.isfile(os.path.join(folder, name)):
+            return [os.path.join(folder, name)]
     raise FileNotFoundError(f"{folder} holds no weights ({', '.join(WEIGHT_FILES + INDEX_FILES)})")
+
+
+def _open(path: str) -> tuple[Any, list[str], Callable[[Any, str], np.ndarray]]:
+    """(handle, keys, read(handle, key)) of one weight file."""
+    if path.endswith(".safetensors"):
+        from safetensors import safe_open
+
+        handle = safe_open(path, framework="numpy")
+        return handle, list(handle.keys()), lambda h, k: h.get_tensor(k)
+    try:
+        import torch
+    except ImportError as e:
+        raise ImportError(f"reading {path} needs torch (pip install 'jaxnav[hf]')") from e
+    state = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+
+    def read(h, k):
+        v = h[k]
+        return v.detach().float().numpy() if v.is_floating_point() else v.numpy()
+
+    return state, list(state), read
+
+
+def read_state_dict(folder: str) -> dict[str, np.ndarray]:
+    """All tensors of a save_pretrained folder as numpy arrays (safetensors preferred, shards joined)."""
+    store = TensorStore(folder)
+    return {k: store[k] for k in store}
 
 
 def flax_to_hf_key(path: tuple[str, ...]) -> tuple[str, bool]:
@@ -96,37 +148,39 @@ def flax_to_hf_key(path: tuple[str, ...]) -> tuple[str, bool]:
     return f"{key}.{leaf}" if key else leaf, False
 
 
-def strip_prefix(state: dict[str, np.ndarray], prefixes: Iterable[str]) -> tuple[dict[str, np.ndarray], list[str]]:
-    """Keys under the first prefix that occurs (e.g. 'vilt.' of ViltForQuestionAnswering) with it removed;
-    the other keys (task heads) are returned as ignored. Without such a prefix everything is kept."""
+def strip_prefix(keys: Iterable[str], prefixes: Iterable[str]) -> tuple[dict[str, str], list[str]]:
+    """{model key: checkpoint key} under the first prefix that occurs (e.g. 'vilt.' of
+    ViltForQuestionAnswering), and the other checkpoint keys (task heads). Without a prefix, all kept."""
+    keys = list(keys)
     for prefix in prefixes:
-        if any(k.startswith(prefix) for k in state):
-            kept = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
-            return kept, sorted(k for k in state if not k.startswith(prefix))
-    return dict(state), []
+        if any(k.startswith(prefix) for k in keys):
+            kept = {k[len(prefix) :]: k for k in keys if k.startswith(prefix)}
+            return kept, sorted(k for k in keys if not k.startswith(prefix))
+    return {k: k for k in keys}, []
 
 
-def params_from_state_dict(state: dict[str, np.ndarray], abstract_params, ignore: Iterable[str] = ()) -> dict:
-    """Fill a Flax parameter tree (of ShapeDtypeStructs) from checkpoint tensors, checking every key.
-
-    `ignore` lists regular expressions of checkpoint keys that may be present and unused (buffers, heads).
-    """
-    flat = traverse_util.flatten_dict(abstract_params)
+def params_from_state_dict(
+    state: Mapping[str, np.ndarray], abstract_params, ignore: Iterable[str] = (), keys: Mapping[str, str] | None = None
+) -> dict:
+    """Fill a Flax parameter tree (of ShapeDtypeStructs) from checkpoint tensors, one tensor at a time
+    onto the device, checking every key. `keys` maps model keys to the checkpoint's (default: the same);
+    `ignore` lists regular expressions of model keys that may be present and unused (buffers)."""
+    keys = {k: k for k in state} if keys is None else keys
     out, used, problems = {}, set(), []
-    for path, spec in flat.items():
+    for path, spec in traverse_util.flatten_dict(abstract_params).items():
         key, transpose = flax_to_hf_key(path)
-        if key not in state:
+        if key not in keys:
             problems.append(f"missing weight {key!r} (for {'/'.join(path)})")
             continue
-        value = np.asarray(state[key])
+        value = state[keys[key]]
         value = value.T if transpose else value
         if value.shape != tuple(spec.shape):
             problems.append(f"{key!r} has shape {value.shape}, the model expects {tuple(spec.shape)}")
             continue
-        out[path] = value.astype(spec.dtype)
+        out[path] = jax.device_put(np.asarray(value, spec.dtype))
         used.add(key)
     patterns = [re.compile(p) for p in ignore]
-    unexpected = sorted(k for k in state if k not in used and not any(p.fullmatch(k) for p in patterns))
+    unexpected = sorted(k for k in keys if k not in used and not any(p.fullmatch(k) for p in patterns))
     problems += [f"unexpected weight {k!r}" for k in unexpected]
     if problems:
         shown = "\n  ".join(problems[:20]) + (f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else "")
@@ -141,3 +195,20 @@ def hf_state_dict_from_params(params) -> dict[str, np.ndarray]:
         key, transpose = flax_to_hf_key(path)
         out[key] = np.asarray(value).T if transpose else np.asarray(value)
     return out
+
+
+def write_checkpoint(folder: str, params, hf_config: dict[str, Any]) -> None:
+    """model.safetensors (float32, torch's layout) and config.json, each written beside and renamed."""
+    from safetensors.numpy import save_file
+
+    os.makedirs(folder, exist_ok=True)
+    state = {k: np.array(v, np.float32, order="C") for k, v in hf_state_dict_from_params(params).items()}
+    path = os.path.join(folder, "model.safetensors")
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        save_file(state, tmp, metadata={"format": "pt"})
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    atomic_write(os.path.join(folder, "config.json"), lambda f: f.write(json.dumps(hf_config, indent=2).encode()))

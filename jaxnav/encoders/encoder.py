@@ -1,11 +1,14 @@
 """`load_encoder`: a Hugging Face vision-language checkpoint as a jitted Flax encoder.
 
     enc = load_encoder("path/to/folder")       # or a hub id where the network allows
-    out = enc.forward(input_ids=..., attention_mask=..., token_type_ids=..., pixel_values=..., pixel_mask=...)
+    out = enc.forward(input_ids=..., pixel_values=...)   # HF's outputs: out.pooler_output, out["pooler_output"]
     tokens = enc.embed(images, texts)          # [B, d]: one token per (image, prompt) pair
+    enc.save_pretrained("out/")                # back to a transformers checkpoint (e.g. after fine-tuning)
 
 The model kind comes from config.json (`model_type`). Preprocessing is HF's own processor, loaded from
-the same folder (needs the `hf` extra); the model itself is pure JAX.
+the same folder (needs the `hf` extra); the model itself is pure JAX. `forward` traces under `jax.jit`:
+shapes are decided by the (padded) input shapes, never by values, and `preprocess` pads text and
+images to a few buckets, so a long run compiles once per bucket.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import logging
 import os
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -23,25 +27,24 @@ import numpy as np
 from flax import traverse_util
 
 from jaxnav.encoders.checkpoint import (
+    TensorStore,
     params_from_state_dict,
     read_config,
-    read_state_dict,
     resolve_folder,
     strip_prefix,
+    write_checkpoint,
 )
 from jaxnav.encoders.flava import FlavaConfig, FlavaModel
+from jaxnav.encoders.outputs import ModelOutput, as_model_output
 from jaxnav.encoders.vilt import ViltConfig, ViltModel
 
 TEXT_KEYS = ("input_ids", "attention_mask", "token_type_ids")
 TEXT_BUCKETS = (16, 32, 64, 128, 256, 512)
-PROCESSOR_FILES = (
-    "tokenizer.json",
-    "vocab.txt",
-    "tokenizer_config.json",
-    "preprocessor_config.json",
-    "processor_config.json",
-    "special_tokens_map.json",
-)
+IMAGE_BUCKET = 128  # pixels: ViLT canvases are padded up to a multiple (a multiple of both patch sizes)
+TOKENIZER_FILES = ("tokenizer.json", "vocab.txt", "tokenizer_config.json")
+IMAGE_PROCESSOR_FILES = ("preprocessor_config.json", "processor_config.json")
+PROCESSOR_FILES = (*TOKENIZER_FILES, *IMAGE_PROCESSOR_FILES, "special_tokens_map.json")
+log = logging.getLogger("jaxnav.encoders")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,13 +53,15 @@ class ModelKind:
 
     config_from_hf: Callable[[dict], Any]
     module: Callable[..., Any]
-    prepare: Callable[..., tuple[dict[str, jax.Array], dict[str, Any]]]  # (config, inputs, key) -> (arrays, static)
+    prepare: Callable[..., dict[str, Any]]  # (config, inputs, key) -> the module's keyword arguments
     input_keys: tuple[str, ...]
     prefixes: tuple[str, ...]  # of task-model checkpoints, e.g. "vilt." in ViltForQuestionAnswering
     ignore: tuple[str, ...]  # regexes of checkpoint keys that may be present and unused
     embeddings: dict[str, Callable[[dict], jax.Array]]  # name -> single token [B, d] from forward's dict
     default_embedding: str
     processor: Callable[[str, Any], Any]  # (folder, tokenizer) -> HF processor
+    trim: Callable[[Any, dict[str, Any], dict[str, Any]], dict[str, Any]]  # (config, inputs, out) -> HF's shapes
+    pads_images: bool  # whether images may be padded with a pixel mask (ViLT) or must keep their size (FLAVA)
 
 
 class Encoder:
@@ -71,14 +76,18 @@ class Encoder:
         dtype=jnp.float32,
         embedding: str | None = None,
         folder: str | None = None,
+        hf_config: dict[str, Any] | None = None,
+        precision: str | None = "highest",
     ):
         spec = KINDS[kind]
         self.kind = kind
         self.config = config
-        self.module = spec.module(config, dtype=dtype)
+        self.hf_config = hf_config
+        self.module = spec.module(config, dtype=dtype, precision=precision)
         self.params = params
         self.processor = processor
         self.folder = folder
+        self.precision = precision
         self.embedding = embedding or spec.default_embedding
         if self.embedding not in spec.embeddings:
             raise ValueError(f"{kind} embeddings are {sorted(spec.embeddings)}, got {self.embedding!r}")
@@ -90,26 +99,41 @@ class Encoder:
 
     @functools.cached_property
     def _apply(self):
-        def apply(params, arrays, static):
-            return self.module.apply({"params": params}, **arrays, **dict(static))
+        def apply(params, arrays, output_hidden_states):
+            out = self.module.apply({"params": params}, **arrays)
+            return out if output_hidden_states else drop_hidden_states(out)
 
         return jax.jit(apply, static_argnums=(2,))
 
-    def forward(self, patch_key: jax.Array | None = None, params: Any = None, **inputs: Any) -> dict[str, jax.Array]:
-        """HF-layout inputs (numpy or jax) -> HF's outputs as a dict of jax arrays. `params` overrides the
-        loaded parameters (e.g. to take gradients); `patch_key` is ViLT's patch-subset key."""
+    def compiles(self) -> int:
+        """How many input shapes the jitted forward has been compiled for."""
+        return self._apply._cache_size()
+
+    def forward(
+        self, patch_key: jax.Array | None = None, params: Any = None, output_hidden_states: bool = False, **inputs: Any
+    ) -> ModelOutput:
+        """HF-layout inputs (numpy or jax, `None` meaning HF's default) -> HF's outputs, attribute- and
+        key-accessible. `params` overrides the loaded parameters (e.g. to take gradients); `patch_key` is
+        ViLT's patch-subset key. Traceable: under jax.jit ViLT's image rows are the padded canvas's (masked
+        beyond the valid patches); called eagerly they are trimmed to HF's count."""
         unknown = set(inputs) - set(self._spec.input_keys)
         if unknown:
             raise TypeError(f"unexpected inputs {sorted(unknown)}; {self.kind} takes {list(self._spec.input_keys)}")
-        arrays, static = self._spec.prepare(self.config, inputs, patch_key)
-        return self._apply(self.params if params is None else params, arrays, tuple(sorted(static.items())))
+        arrays = self._spec.prepare(self.config, inputs, patch_key)
+        out = self._apply(self.params if params is None else params, arrays, output_hidden_states)
+        return as_model_output(self._spec.trim(self.config, arrays, out))
 
     def preprocess(
-        self, images: Sequence[Any], texts: Sequence[str], text_buckets: Sequence[int] = TEXT_BUCKETS
+        self,
+        images: Sequence[Any],
+        texts: Sequence[str],
+        text_buckets: Sequence[int] = TEXT_BUCKETS,
+        image_bucket: int = IMAGE_BUCKET,
     ) -> dict[str, np.ndarray]:
         """PIL images + strings -> model inputs, through HF's processor. Text is padded to the smallest
-        of `text_buckets` that holds the longest (capped at, and truncated to, the model's positions),
-        so a jitted forward compiles once per bucket rather than once per prompt length."""
+        of `text_buckets` that holds the longest (capped at, and truncated to, the model's positions);
+        ViLT images are padded (pixel_mask 0) to multiples of `image_bucket` pixels, so a jitted forward
+        compiles once per bucket rather than once per prompt length or image size."""
         if self.processor is None:
             raise RuntimeError(f"no processor was loaded (the folder {self.folder} has no tokenizer/processor files)")
         if len(images) != len(texts):
@@ -125,7 +149,10 @@ class Encoder:
             truncation=True,
             max_length=min(length, positions),
         )
-        return {key: np.asarray(v) for key, v in out.items() if key in self._spec.input_keys}
+        arrays = {key: np.asarray(v) for key, v in out.items() if key in self._spec.input_keys}
+        if self._spec.pads_images and image_bucket:
+            arrays = pad_images(arrays, image_bucket)
+        return arrays
 
     def embed(self, images: Sequence[Any], texts: Sequence[str], patch_key: jax.Array | None = None) -> jax.Array:
         """One token [B, d] per (image, text) pair: the pooler output by default (the seed's choice)."""
@@ -133,10 +160,22 @@ class Encoder:
             self.forward(patch_key=patch_key, **self.preprocess(images, texts))
         )
 
+    def save_pretrained(self, folder: str) -> str:
+        """Write the (possibly fine-tuned) parameters as a transformers checkpoint: model.safetensors,
+        config.json and the processor's files, each file written beside and renamed into place.
+        `transformers.{Vilt,Flava}Model.from_pretrained(folder)` loads it."""
+        if self.hf_config is None:
+            raise ValueError("this Encoder was built without its HF config (load it with load_encoder)")
+        write_checkpoint(folder, self.params, self.hf_config)
+        if self.processor is not None:
+            self.processor.save_pretrained(folder)
+        return folder
+
     def fingerprint(self) -> str:
-        """sha256 of what decides the tokens: kind, config, embedding choice, dtype, the processor's
-        files (tokenizer vocabulary, image settings) and every weight."""
-        h = hashlib.sha256(repr((self.kind, self.config, self.embedding, jnp.dtype(self.module.dtype).name)).encode())
+        """sha256 of what decides the tokens: kind, config, embedding choice, dtype, matmul precision, the
+        processor's files (tokenizer vocabulary, image settings) and every weight."""
+        dtype = jnp.dtype(self.module.dtype).name
+        h = hashlib.sha256(repr((self.kind, self.config, self.embedding, dtype, self.precision)).encode())
         for name in PROCESSOR_FILES:
             path = os.path.join(self.folder or "", name)
             if self.folder and os.path.isfile(path):
@@ -148,30 +187,49 @@ class Encoder:
         return h.hexdigest()
 
 
-def text_inputs(inputs: dict[str, Any], max_positions: int) -> tuple[dict[str, jax.Array], int]:
+def drop_hidden_states(out: dict[str, Any]) -> dict[str, Any]:
+    """The outputs without any `hidden_states` (HF returns them only when asked)."""
+    return {k: drop_hidden_states(v) if isinstance(v, dict) else v for k, v in out.items() if k != "hidden_states"}
+
+
+def pad_images(arrays: dict[str, np.ndarray], bucket: int) -> dict[str, np.ndarray]:
+    """pixel_values [B, C, H, W] and pixel_mask [B, H, W] zero-padded bottom/right to multiples of bucket."""
+    h, w = arrays["pixel_values"].shape[2:]
+    pad_h, pad_w = -h % bucket, -w % bucket
+    if not (pad_h or pad_w):
+        return arrays
+    b = arrays["pixel_values"].shape[0]
+    mask = arrays.get("pixel_mask", np.ones((b, h, w), np.int64))
+    return {
+        **arrays,
+        "pixel_values": np.pad(arrays["pixel_values"], ((0, 0), (0, 0), (0, pad_h), (0, pad_w))),
+        "pixel_mask": np.pad(mask, ((0, 0), (0, pad_h), (0, pad_w))),
+    }
+
+
+def text_inputs(inputs: dict[str, Any], max_positions: int) -> dict[str, jax.Array]:
     """input_ids [B, T] (required), attention_mask and token_type_ids (defaults: ones, zeros)."""
-    if "input_ids" not in inputs:
+    if inputs.get("input_ids") is None:
         raise ValueError("input_ids are required")
-    ids = np.asarray(inputs["input_ids"])
+    ids = jnp.asarray(inputs["input_ids"], jnp.int32)
     if ids.ndim != 2:
         raise ValueError(f"input_ids must be [B, T], got shape {ids.shape}")
     b, t = ids.shape
     if t > max_positions:
         raise ValueError(f"text has {t} tokens but the model has {max_positions} positions; truncate it")
-    arrays = {
-        "input_ids": jnp.asarray(ids, jnp.int32),
-        "attention_mask": jnp.asarray(inputs.get("attention_mask", np.ones((b, t))), jnp.int32),
-        "token_type_ids": jnp.asarray(inputs.get("token_type_ids", np.zeros((b, t))), jnp.int32),
-    }
-    for k in ("attention_mask", "token_type_ids"):
+    defaults = {"attention_mask": jnp.ones((b, t), jnp.int32), "token_type_ids": jnp.zeros((b, t), jnp.int32)}
+    arrays = {"input_ids": ids}
+    for k, default in defaults.items():
+        value = inputs.get(k)
+        arrays[k] = default if value is None else jnp.asarray(value, jnp.int32)
         if arrays[k].shape != (b, t):
             raise ValueError(f"{k} must be [{b}, {t}], got shape {arrays[k].shape}")
-    return arrays, b
+    return arrays
 
 
 def image_inputs(inputs: dict[str, Any], batch: int, channels: int, patch: int) -> jax.Array:
     """pixel_values [B, C, H, W] with H and W multiples of the patch."""
-    if "pixel_values" not in inputs:
+    if inputs.get("pixel_values") is None:
         raise ValueError("pixel_values are required")
     pixels = jnp.asarray(inputs["pixel_values"], jnp.float32)
     if pixels.ndim != 4 or pixels.shape[0] != batch or pixels.shape[1] != channels:
@@ -182,28 +240,46 @@ def image_inputs(inputs: dict[str, Any], batch: int, channels: int, patch: int) 
     return pixels
 
 
-def vilt_inputs(cfg: ViltConfig, inputs: dict[str, Any], patch_key) -> tuple[dict[str, jax.Array], dict[str, Any]]:
-    """ViLT's inputs, and the number of image tokens to keep (HF: the batch's most valid patches)."""
-    arrays, b = text_inputs(inputs, cfg.max_position_embeddings)
+def vilt_inputs(cfg: ViltConfig, inputs: dict[str, Any], patch_key) -> dict[str, Any]:
+    """ViLT's inputs: text, pixel_values, pixel_mask (default: all valid) and the patch-subset key."""
+    arrays = text_inputs(inputs, cfg.max_position_embeddings)
+    b = arrays["input_ids"].shape[0]
     pixels = image_inputs(inputs, b, cfg.num_channels, cfg.patch_size)
     h, w = pixels.shape[2:]
-    mask = np.asarray(inputs.get("pixel_mask", np.ones((b, h, w), np.int64)))
+    mask = inputs.get("pixel_mask")
+    mask = jnp.ones((b, h, w), jnp.int32) if mask is None else jnp.asarray(mask, jnp.int32)
     if mask.shape != (b, h, w):
         raise ValueError(f"pixel_mask must be [{b}, {h}, {w}], got shape {mask.shape}")
-    image_length = int(mask[:, :: cfg.patch_size, :: cfg.patch_size].astype(bool).sum((1, 2)).max())
+    return {**arrays, "pixel_values": pixels, "pixel_mask": mask, "patch_key": patch_key}
+
+
+def vilt_trim(cfg: ViltConfig, arrays: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
+    """Eagerly, the image rows cut to HF's count (the batch's most valid patches, capped at
+    max_image_length); under a trace the shapes stay as the canvas decides."""
+    mask = arrays["pixel_mask"]
+    if isinstance(mask, jax.core.Tracer):
+        return out
+    valid = int(np.asarray(mask)[:, :: cfg.patch_size, :: cfg.patch_size].astype(bool).sum((1, 2)).max())
     if cfg.max_image_length > 0:
-        if patch_key is None:
-            raise ValueError("config.max_image_length > 0 samples a subset of patches: pass patch_key")
-        image_length = min(image_length, cfg.max_image_length)
-    arrays.update(pixel_values=pixels, pixel_mask=jnp.asarray(mask, jnp.int32), patch_key=patch_key)
-    return arrays, {"image_length": image_length}
+        valid = min(valid, cfg.max_image_length)
+    keep = arrays["input_ids"].shape[1] + 1 + valid
+
+    def cut(x):
+        return x[:, :keep]
+
+    trimmed = {**out, "last_hidden_state": cut(out["last_hidden_state"])}
+    if "hidden_states" in out:
+        trimmed["hidden_states"] = tuple(cut(x) for x in out["hidden_states"])
+    return trimmed
 
 
-def flava_inputs(cfg: FlavaConfig, inputs: dict[str, Any], patch_key) -> tuple[dict[str, jax.Array], dict[str, Any]]:
-    """FLAVA's inputs: text and a [B, C, H, W] image (224 as HF; other multiples of the patch interpolate)."""
-    arrays, b = text_inputs(inputs, cfg.max_position_embeddings)
+def flava_inputs(cfg: FlavaConfig, inputs: dict[str, Any], patch_key) -> dict[str, Any]:
+    """FLAVA's inputs: text and a [B, C, H, W] image (the configured size as HF; other multiples of the
+    patch interpolate the positions)."""
+    arrays = text_inputs(inputs, cfg.max_position_embeddings)
+    b = arrays["input_ids"].shape[0]
     arrays["pixel_values"] = image_inputs(inputs, b, cfg.image.num_channels, cfg.image.patch_size)
-    return arrays, {}
+    return arrays
 
 
 def vilt_processor(folder: str, tokenizer):
@@ -231,6 +307,8 @@ KINDS: dict[str, ModelKind] = {
         {"pooler": lambda out: out["pooler_output"], "cls": lambda out: out["last_hidden_state"][:, 0]},
         "pooler",
         vilt_processor,
+        vilt_trim,
+        pads_images=True,
     ),
     "flava": ModelKind(
         FlavaConfig.from_hf_dict,
@@ -245,15 +323,28 @@ KINDS: dict[str, ModelKind] = {
         },
         "multimodal_cls",
         flava_processor,
+        lambda cfg, arrays, out: out,
+        pads_images=False,
     ),
 }
 
 
-def load_processor(folder: str, kind: str):
-    """HF's processor from the folder (PIL image processor, numpy tensors), or None without its files."""
-    if not any(
-        os.path.isfile(os.path.join(folder, f)) for f in ("tokenizer.json", "vocab.txt", "tokenizer_config.json")
-    ):
+def load_processor(folder: str, kind: str, require: bool = False):
+    """HF's processor from the folder (PIL image processor, numpy tensors); None (with a warning where
+    only part of it is there) when the folder lacks its files, or an error with `require`."""
+
+    expected = {"tokenizer": TOKENIZER_FILES, "image processor": IMAGE_PROCESSOR_FILES}
+    missing = {
+        what: names
+        for what, names in expected.items()
+        if not any(os.path.isfile(os.path.join(folder, f)) for f in names)
+    }
+    if missing:
+        detail = "; ".join(f"no {what} ({' / '.join(names)})" for what, names in missing.items())
+        if require:
+            raise FileNotFoundError(f"{folder} has no tokenizer/processor files: {detail}")
+        if len(missing) < len(expected):
+            log.warning("%s: %s, so no processor is loaded; pass model inputs to forward()", folder, detail)
         return None
     from transformers import AutoTokenizer
 
@@ -261,11 +352,17 @@ def load_processor(folder: str, kind: str):
 
 
 def load_encoder(
-    name_or_path: str, embedding: str | None = None, dtype=jnp.float32, require_processor: bool = False
+    name_or_path: str,
+    embedding: str | None = None,
+    dtype=jnp.float32,
+    require_processor: bool = False,
+    precision: str | None = "highest",
 ) -> Encoder:
     """A save_pretrained folder, a hub id, or 'random:<preset>[:<seed>]' (see `random_init`) -> Encoder.
-    The checkpoint may be the bare model or a task model (e.g. ViltForQuestionAnswering); task heads are
-    ignored."""
+    The checkpoint may be the bare model or a task model (e.g. ViltForQuestionAnswering); the task heads'
+    keys are ignored and listed in a warning. `precision` is the matmul precision the model traces
+    under ("highest": fp32 matmuls stay fp32 on accelerators, as in torch; None: JAX's default, TF32 on
+    recent GPUs)."""
     if name_or_path.startswith("random:"):
         from jaxnav.encoders.random_init import random_encoder_folder
 
@@ -277,22 +374,25 @@ def load_encoder(
         raise ValueError(f"{folder}/config.json has model_type {kind!r}; supported: {sorted(KINDS)}")
     spec = KINDS[kind]
     config = spec.config_from_hf(hf_config)
-    state, _ignored_heads = strip_prefix(read_state_dict(folder), spec.prefixes)
+    store = TensorStore(folder)
+    keys, ignored = strip_prefix(store, spec.prefixes)
+    if ignored:
+        log.warning(
+            "%s: %d checkpoint keys are not part of %s and were ignored: %s", folder, len(ignored), kind, ignored
+        )
     abstract = jax.eval_shape(lambda: init_params(kind, config))
-    params = jax.tree.map(jnp.asarray, params_from_state_dict(state, abstract, spec.ignore))
-    processor = load_processor(folder, kind)
-    if processor is None and require_processor:
-        raise FileNotFoundError(f"{folder} has no tokenizer/processor files (tokenizer.json, processor_config.json)")
-    return Encoder(kind, config, params, processor, dtype, embedding, folder)
+    params = params_from_state_dict(store, abstract, spec.ignore, keys)
+    processor = load_processor(folder, kind, require_processor)
+    return Encoder(kind, config, params, processor, dtype, embedding, folder, hf_config, precision)
 
 
 def init_params(kind: str, config: Any, key: jax.Array | None = None):
     """Randomly initialised parameters of a model kind (shapes only under eval_shape)."""
     spec = KINDS[kind]
-    size = config.image_size
+    h, w = config.image_shape
     dummy = {
         "input_ids": np.zeros((1, 2), np.int32),
-        "pixel_values": np.zeros((1, config.num_channels, size, size), np.float32),
+        "pixel_values": np.zeros((1, config.num_channels, h, w), np.float32),
     }
-    arrays, static = spec.prepare(config, dummy, jax.random.key(0))
-    return spec.module(config).init(jax.random.key(0) if key is None else key, **arrays, **static)["params"]
+    arrays = spec.prepare(config, dummy, jax.random.key(0))
+    return spec.module(config).init(jax.random.key(0) if key is None else key, **arrays)["params"]

@@ -2,9 +2,9 @@
 
 Image encoder (ViT-B/16), text encoder (pre-LN like the others), and the multimodal encoder over
 [mm_cls ; image ; text]. The image-to-multimodal and text-to-multimodal projections take the encoders'
-states *before* their final LayerNorm, as HF does. Extension: HF's FlavaModel only takes 224x224
-images; other sizes (multiples of the patch) work here by interpolating the position embeddings
-bicubically as torch does (a = -0.75, align_corners=False), and 224 is left untouched.
+states *before* their final LayerNorm, as HF does. Extension: HF's FlavaModel only takes images of the
+configured size; other sizes (multiples of the patch) work here by interpolating the position embeddings
+bicubically as torch does (a = -0.75, align_corners=False), and the configured size is left untouched.
 """
 
 from __future__ import annotations
@@ -17,7 +17,15 @@ import jax
 import jax.numpy as jnp
 
 from jaxnav.encoders.interpolate import resize_bicubic
-from jaxnav.encoders.layers import BertEmbeddings, Encoder, PatchEmbedding, Pooler, torch_linear
+from jaxnav.encoders.layers import (
+    BertEmbeddings,
+    image_patch_tokens,
+    matmul_precision,
+    torch_linear,
+    transformer_tower,
+)
+
+TOWERS = ("image_config", "text_config", "multimodal_config")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,12 +37,24 @@ class FlavaTowerConfig:
     num_attention_heads: int = 12
     intermediate_size: int = 3072
     layer_norm_eps: float = 1e-12
-    image_size: int = 224
+    image_size: int | tuple[int, int] = 224
     patch_size: int = 16
     num_channels: int = 3
+    mask_token: bool = True  # image tower: whether the checkpoint holds the (unused) mask token
     vocab_size: int = 30522
     type_vocab_size: int = 2
     max_position_embeddings: int = 512
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        """(height, width) of HF's image_size (an int, or [h, w])."""
+        size = self.image_size
+        return (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
+
+
+def tower_dict(d: dict[str, Any], key: str) -> dict[str, Any]:
+    """A tower's HF config, legacy `<key>_dict` values taking precedence as transformers gives them."""
+    return {**(d.get(key) or {}), **(d.get(f"{key}_dict") or {})}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,12 +73,16 @@ class FlavaConfig:
         return self.text.max_position_embeddings
 
     @property
-    def image_size(self) -> int:
-        return self.image.image_size
+    def image_shape(self) -> tuple[int, int]:
+        return self.image.image_shape
 
     @property
     def num_channels(self) -> int:
         return self.image.num_channels
+
+    @property
+    def patch_size(self) -> int:
+        return self.image.patch_size
 
     @classmethod
     def from_hf_dict(cls, d: dict[str, Any]) -> FlavaConfig:
@@ -67,11 +91,13 @@ class FlavaConfig:
         names = {f.name for f in dataclasses.fields(FlavaTowerConfig)}
 
         def tower(key, **defaults):
-            sub = {**defaults, **(d.get(key) or {})}
+            sub = {**defaults, **tower_dict(d, key)}
             if sub.get("hidden_act", "gelu") != "gelu" or not sub.get("qkv_bias", True):
                 raise ValueError(f"{key}: only hidden_act='gelu' with qkv_bias=True is supported")
             if key == "multimodal_config" and not sub.get("use_cls_token", True):
                 raise ValueError("multimodal_config.use_cls_token=False is not supported")
+            if isinstance(sub.get("image_size"), list):
+                sub["image_size"] = tuple(sub["image_size"])
             return FlavaTowerConfig(**{k: v for k, v in sub.items() if k in names})
 
         return cls(
@@ -82,91 +108,68 @@ class FlavaConfig:
         )
 
 
-def tower(c: FlavaTowerConfig, dtype, x: jax.Array, mask: jax.Array):
-    """Encoder + final LayerNorm + pooler, as submodules of the calling module (HF: encoder, layernorm,
-    pooler); returns (pre-LN states, post-LN states, pooled)."""
-    h = Encoder(
-        c.num_hidden_layers,
-        c.hidden_size,
-        c.num_attention_heads,
-        c.intermediate_size,
-        c.layer_norm_eps,
-        dtype,
-        name="encoder",
-    )(x, mask)
-    out = nn.LayerNorm(epsilon=c.layer_norm_eps, dtype=dtype, param_dtype=jnp.float32, name="layernorm")(h)
-    return h, out, Pooler(c.hidden_size, dtype, name="pooler")(out)
-
-
 class ImageEmbeddings(nn.Module):
     """cls + patches + positions (HF: image_model.embeddings; the unused mask_token is kept for loading)."""
 
     config: FlavaTowerConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
 
     @nn.compact
     def __call__(self, pixel_values: jax.Array) -> jax.Array:
         c = self.config
-        d, grid0 = c.hidden_size, c.image_size // c.patch_size
-        cls_token = self.param("cls_token", nn.initializers.normal(0.02), (1, 1, d))
-        self.param("mask_token", nn.initializers.zeros, (1, 1, d))
-        positions = self.param("position_embeddings", nn.initializers.normal(0.02), (1, grid0 * grid0 + 1, d))
-        patches = PatchEmbedding(d, c.patch_size, c.num_channels, self.dtype, name="patch_embeddings")(pixel_values)
-        b, gh, gw, _ = patches.shape
-        spatial = positions[0, 1:]
-        if (gh, gw) != (grid0, grid0):
-            spatial = resize_bicubic(spatial.reshape(grid0, grid0, d), gh, gw).reshape(gh * gw, d)
-        x = patches.reshape(b, gh * gw, d) + spatial.astype(self.dtype)
-        cls = jnp.broadcast_to(cls_token + positions[:, :1], (b, 1, d)).astype(self.dtype)
+        grid = (c.image_shape[0] // c.patch_size, c.image_shape[1] // c.patch_size)
+        if c.mask_token:
+            self.param("mask_token", nn.initializers.zeros, (1, 1, c.hidden_size))
+        patches, spatial, cls = image_patch_tokens(self, c, grid, pixel_values)
+        b, gh, gw, d = patches.shape
+        if (gh, gw) != grid:
+            if grid[0] != grid[1]:
+                raise ValueError(f"images of {c.image_shape} only: the position grid {grid} is not square")
+            spatial = resize_bicubic(spatial, gh, gw)
+        x = patches.reshape(b, gh * gw, d) + spatial.reshape(gh * gw, d).astype(self.dtype)
         return jnp.concatenate([cls, x], axis=1)
 
 
 class ImageModel(nn.Module):
     config: FlavaTowerConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
 
     @nn.compact
-    def __call__(self, pixel_values):
+    def __call__(self, pixel_values: jax.Array) -> dict[str, Any]:
         x = ImageEmbeddings(self.config, self.dtype, name="embeddings")(pixel_values)
-        return tower(self.config, self.dtype, x, jnp.ones(x.shape[:2], bool))
+        return transformer_tower(self, self.config, x, jnp.ones(x.shape[:2], bool))
 
 
 class TextModel(nn.Module):
     config: FlavaTowerConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
 
     @nn.compact
-    def __call__(self, input_ids, attention_mask, token_type_ids):
-        c = self.config
-        x = BertEmbeddings(
-            c.vocab_size,
-            c.type_vocab_size,
-            c.max_position_embeddings,
-            c.hidden_size,
-            c.layer_norm_eps,
-            self.dtype,
-            name="embeddings",
-        )(input_ids, token_type_ids)
-        return tower(c, self.dtype, x, attention_mask.astype(bool))
+    def __call__(self, input_ids: jax.Array, attention_mask: jax.Array, token_type_ids: jax.Array) -> dict[str, Any]:
+        x = BertEmbeddings(self.config, self.dtype, name="embeddings")(input_ids, token_type_ids)
+        return transformer_tower(self, self.config, x, attention_mask.astype(bool))
 
 
 class MultimodalModel(nn.Module):
     config: FlavaTowerConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
 
     @nn.compact
-    def __call__(self, x: jax.Array, mask: jax.Array):
+    def __call__(self, x: jax.Array, mask: jax.Array) -> dict[str, Any]:
         cls = self.param("cls_token", nn.initializers.normal(0.02), (1, 1, self.config.hidden_size))
         x = jnp.concatenate([jnp.broadcast_to(cls, (x.shape[0], 1, x.shape[2])).astype(self.dtype), x], axis=1)
         mask = jnp.concatenate([jnp.ones((x.shape[0], 1), bool), mask], axis=1)
-        return tower(self.config, self.dtype, x, mask)
+        return transformer_tower(self, self.config, x, mask)
 
 
 class FlavaModel(nn.Module):
-    """image_embeddings [B, 1+P, d], text_embeddings [B, T, d], multimodal_embeddings [B, 1+1+P+T, d]."""
+    """HF's FlavaModelOutput: image_embeddings [B, 1+P, d], text_embeddings [B, T, d],
+    multimodal_embeddings [B, 1+1+P+T, d], each tower's output ({image,text,multimodal}_output with
+    last_hidden_state, pooler_output, hidden_states), and the contrastive features [B, projection_dim]."""
 
     config: FlavaConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
+    precision: str | None = "highest"
 
     @nn.compact
     def __call__(
@@ -175,27 +178,33 @@ class FlavaModel(nn.Module):
         attention_mask: jax.Array,  # [B, T]
         token_type_ids: jax.Array,  # [B, T]
         pixel_values: jax.Array,  # [B, C, H, W]
-    ) -> dict[str, jax.Array]:
+    ) -> dict[str, Any]:
+        with matmul_precision(self.precision):
+            return self.towers(input_ids, attention_mask, token_type_ids, pixel_values)
+
+    def towers(self, input_ids, attention_mask, token_type_ids, pixel_values) -> dict[str, Any]:
         c = self.config
-        image_states, image_embeddings, image_pooled = ImageModel(c.image, self.dtype, name="image_model")(pixel_values)
-        text_states, text_embeddings, text_pooled = TextModel(c.text, self.dtype, name="text_model")(
-            input_ids, attention_mask, token_type_ids
-        )
+        image = ImageModel(c.image, self.dtype, name="image_model")(pixel_values)
+        text = TextModel(c.text, self.dtype, name="text_model")(input_ids, attention_mask, token_type_ids)
         mm_dim = c.multimodal.hidden_size
-        image_mm = torch_linear(mm_dim, "image_to_mm_projection", self.dtype)(image_states)  # pre-LN states
-        text_mm = torch_linear(mm_dim, "text_to_mm_projection", self.dtype)(text_states)
+        image_mm = torch_linear(mm_dim, "image_to_mm_projection", self.dtype)(image["hidden_states"][-1])  # pre-LN
+        text_mm = torch_linear(mm_dim, "text_to_mm_projection", self.dtype)(text["hidden_states"][-1])
         mm_mask = jnp.concatenate([jnp.ones(image_mm.shape[:2], bool), attention_mask.astype(bool)], axis=1)
-        _, mm_embeddings, mm_pooled = MultimodalModel(c.multimodal, self.dtype, name="multimodal_model")(
+        multimodal = MultimodalModel(c.multimodal, self.dtype, name="multimodal_model")(
             jnp.concatenate([image_mm, text_mm], axis=1), mm_mask
         )
         self.param("logit_scale", nn.initializers.constant(2.6592), ())
+        project = {n: torch_linear(c.projection_dim, f"{n}_projection", self.dtype) for n in ("image", "text")}
         return {
-            "image_embeddings": image_embeddings,
-            "text_embeddings": text_embeddings,
-            "multimodal_embeddings": mm_embeddings,
-            "multimodal_pooler_output": mm_pooled,
-            "image_pooler_output": image_pooled,
-            "text_pooler_output": text_pooled,
-            "image_features": torch_linear(c.projection_dim, "image_projection", self.dtype)(image_embeddings[:, 0]),
-            "text_features": torch_linear(c.projection_dim, "text_projection", self.dtype)(text_embeddings[:, 0]),
+            "image_embeddings": image["last_hidden_state"],
+            "image_output": image,
+            "text_embeddings": text["last_hidden_state"],
+            "text_output": text,
+            "multimodal_embeddings": multimodal["last_hidden_state"],
+            "multimodal_output": multimodal,
+            "multimodal_pooler_output": multimodal["pooler_output"],
+            "image_pooler_output": image["pooler_output"],
+            "text_pooler_output": text["pooler_output"],
+            "image_features": project["image"](image["last_hidden_state"][:, 0]),
+            "text_features": project["text"](text["last_hidden_state"][:, 0]),
         }

@@ -131,10 +131,9 @@ def write_random_encoder(preset: str, folder: str, seed: int = 0, texts: list[st
         raise ValueError(f"unknown encoder preset {preset!r}; choose from {sorted(PRESETS)}")
     import shutil
 
-    from safetensors.numpy import save_file
     from transformers import BertTokenizerFast
 
-    from jaxnav.encoders.checkpoint import hf_state_dict_from_params
+    from jaxnav.encoders.checkpoint import write_checkpoint
     from jaxnav.encoders.encoder import KINDS, init_params
     from jaxnav.sim.tasks import builtin_scene_texts  # the default corpus only; the model knows no scene
 
@@ -158,9 +157,7 @@ def write_random_encoder(preset: str, folder: str, seed: int = 0, texts: list[st
     tmp = f"{folder.rstrip('/')}.partial{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(tmp)
-    hf_config.save_pretrained(tmp)
-    state = {k: np.array(v, np.float32, order="C") for k, v in hf_state_dict_from_params(params).items()}
-    save_file(state, os.path.join(tmp, "model.safetensors"), metadata={"format": "pt"})
+    write_checkpoint(tmp, params, hf_config.to_diff_dict())
     _processor(kind, config, tokenizer).save_pretrained(tmp)
     shutil.rmtree(folder, ignore_errors=True)
     os.replace(tmp, folder)
@@ -178,7 +175,8 @@ def _processor(kind: str, config: Any, tokenizer):
     from transformers import FlavaProcessor
     from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
 
-    size = {"height": config.image_size, "width": config.image_size}
+    height, width = config.image_shape
+    size = {"height": height, "width": width}
     return FlavaProcessor(image_processor=FlavaImageProcessorPil(size=size, crop_size=size), tokenizer=tokenizer)
 
 

@@ -5,6 +5,10 @@ here they come in raster order, valid patches first and then the padded ones, wh
 with multinomial replaced by the identity. The pooled output does not depend on the order. With a
 positive `max_image_length` HF also keeps a random subset of the valid patches; here that subset is
 drawn from a PRNG key passed to the call (`patch_key`), so it is reproducible.
+
+The number of image tokens is decided by the input's shape, never its values, so the module traces
+under `jax.jit`: every patch of the (padded) canvas, or `max_image_length` of them. HF keeps only the
+batch's most valid patches; the extra rows here are masked padding (`Encoder.forward` trims them).
 """
 
 from __future__ import annotations
@@ -17,7 +21,16 @@ import jax
 import jax.numpy as jnp
 
 from jaxnav.encoders.interpolate import resize_bilinear_align_corners
-from jaxnav.encoders.layers import BertEmbeddings, Encoder, PatchEmbedding, Pooler
+from jaxnav.encoders.layers import BertEmbeddings, image_patch_tokens, matmul_precision, transformer_tower
+
+
+def square_size(value: Any, name: str) -> int:
+    """An HF size field (an int, or [h, w] with h == w) as an int."""
+    if isinstance(value, list | tuple):
+        if len(value) != 2 or value[0] != value[1]:
+            raise ValueError(f"{name} {value} is not square; ViLT (as transformers runs it) needs one size")
+        return int(value[0])
+    return int(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,14 +58,25 @@ class ViltConfig:
         if d.get("model_type") != "vilt":
             raise ValueError(f"config.json has model_type {d.get('model_type')!r}, expected 'vilt'")
         fields = {f.name for f in dataclasses.fields(cls)}
-        cfg = cls(**{k: v for k, v in d.items() if k in fields})
+        values = {k: v for k, v in d.items() if k in fields}
+        for name in ("image_size", "patch_size"):
+            if name in values:
+                values[name] = square_size(values[name], name)
+        cfg = cls(**values)
         if cfg.hidden_act != "gelu":
             raise ValueError(f"only hidden_act='gelu' (exact) is supported, got {cfg.hidden_act!r}")
         if not cfg.qkv_bias:
             raise ValueError("qkv_bias=False is not supported")
-        if isinstance(cfg.image_size, list | tuple) or isinstance(cfg.patch_size, list | tuple):
-            raise ValueError("non-square image_size / patch_size are not supported")
         return cfg
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        return (self.image_size, self.image_size)
+
+    def image_tokens(self, height: int, width: int) -> int:
+        """Image tokens kept for a padded canvas of this size (cls not counted)."""
+        patches = (height // self.patch_size) * (width // self.patch_size)
+        return min(patches, self.max_image_length) if self.max_image_length > 0 else patches
 
 
 def patch_order(valid: jax.Array, key: jax.Array | None = None) -> jax.Array:
@@ -66,10 +90,12 @@ def patch_order(valid: jax.Array, key: jax.Array | None = None) -> jax.Array:
 
 
 class ViltModel(nn.Module):
-    """last_hidden_state [B, T + 1 + L, d] and pooler_output [B, d] from text and one image per row."""
+    """last_hidden_state [B, T + 1 + L, d], pooler_output [B, d] and hidden_states (embeddings and every
+    layer, before the final LayerNorm) from text and one image per row."""
 
     config: ViltConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
+    precision: str | None = "highest"
 
     @nn.compact
     def __call__(
@@ -79,47 +105,27 @@ class ViltModel(nn.Module):
         token_type_ids: jax.Array,  # [B, T] int
         pixel_values: jax.Array,  # [B, C, H, W]
         pixel_mask: jax.Array,  # [B, H, W]
-        image_length: int | None = None,  # image tokens kept (HF: the batch's most valid patches)
-        patch_key: jax.Array | None = None,
-    ) -> dict[str, jax.Array]:
-        c = self.config
-        d = c.hidden_size
-        x, mask = ViltEmbeddings(c, self.dtype, name="embeddings")(
-            input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, image_length, patch_key
-        )
-        x = Encoder(
-            c.num_hidden_layers,
-            d,
-            c.num_attention_heads,
-            c.intermediate_size,
-            c.layer_norm_eps,
-            self.dtype,
-            name="encoder",
-        )(x, mask)
-        x = nn.LayerNorm(epsilon=c.layer_norm_eps, dtype=self.dtype, param_dtype=jnp.float32, name="layernorm")(x)
-        return {"last_hidden_state": x, "pooler_output": Pooler(d, self.dtype, name="pooler")(x)}
+        patch_key: jax.Array | None = None,  # needed when config.max_image_length > 0
+    ) -> dict[str, Any]:
+        with matmul_precision(self.precision):
+            x, mask = ViltEmbeddings(self.config, self.dtype, name="embeddings")(
+                input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, patch_key
+            )
+            return transformer_tower(self, self.config, x, mask)
 
 
 class ViltEmbeddings(nn.Module):
     """Text and image tokens with their modality embeddings, concatenated (HF: ViltEmbeddings)."""
 
     config: ViltConfig
-    dtype: jnp.dtype = jnp.float32
+    dtype: Any = jnp.float32
 
     @nn.compact
-    def __call__(self, input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, image_length, patch_key):
+    def __call__(self, input_ids, attention_mask, token_type_ids, pixel_values, pixel_mask, patch_key):
         """-> tokens [B, T + 1 + L, d] and the attention mask [B, T + 1 + L] bool."""
         c = self.config
-        text = BertEmbeddings(
-            c.vocab_size,
-            c.type_vocab_size,
-            c.max_position_embeddings,
-            c.hidden_size,
-            c.layer_norm_eps,
-            self.dtype,
-            name="text_embeddings",
-        )(input_ids, token_type_ids)
-        image, image_mask = self.visual_embed(pixel_values, pixel_mask, image_length, patch_key)
+        text = BertEmbeddings(c, self.dtype, name="text_embeddings")(input_ids, token_type_ids)
+        image, image_mask = self.visual_embed(pixel_values, pixel_mask, patch_key)
         # The modality table (text row 0, image row 1) is not the BERT token-type table inside text_embeddings.
         modality = nn.Embed(
             c.modality_type_vocab_size, c.hidden_size, name="token_type_embeddings", param_dtype=jnp.float32
@@ -129,24 +135,21 @@ class ViltEmbeddings(nn.Module):
         x = jnp.concatenate([text, image], axis=1)
         return x, jnp.concatenate([attention_mask.astype(bool), image_mask], axis=1)
 
-    def visual_embed(self, pixel_values, pixel_mask, image_length, patch_key):
+    def visual_embed(self, pixel_values, pixel_mask, patch_key):
         """Patch embeddings + per-image resized positions, cls first: -> [B, 1 + L, d], mask [B, 1 + L]."""
         c = self.config
-        d, p = c.hidden_size, c.patch_size
-        grid0 = c.image_size // p
-        cls_token = self.param("cls_token", nn.initializers.normal(0.02), (1, 1, d))
-        positions = self.param("position_embeddings", nn.initializers.normal(0.02), (1, grid0 * grid0 + 1, d))
-        patches = PatchEmbedding(d, p, c.num_channels, self.dtype, name="patch_embeddings")(pixel_values)
-        b, gh, gw, _ = patches.shape
+        p, grid0 = c.patch_size, c.image_size // c.patch_size
+        if c.max_image_length > 0 and patch_key is None:
+            raise ValueError("config.max_image_length > 0 samples a subset of patches: pass patch_key")
+        patches, spatial, cls = image_patch_tokens(self, c, (grid0, grid0), pixel_values)
+        b, gh, gw, d = patches.shape
         sub = pixel_mask[:, ::p, ::p].astype(bool)  # HF: nearest-neighbour downsampling of the mask
         rows, cols = sub[:, :, 0].sum(1), sub[:, 0, :].sum(1)  # valid rows down column 0, columns along row 0
-        spatial = positions[0, 1:].reshape(grid0, grid0, d)
         pos = jax.vmap(lambda h, w: resize_bilinear_align_corners(spatial, h, w, (gh, gw)))(rows, cols)
         x = (patches + pos.astype(self.dtype)).reshape(b, gh * gw, d)
         valid = sub.reshape(b, gh * gw)
-        order = patch_order(valid, patch_key)[:, : image_length or gh * gw]
+        key = patch_key if c.max_image_length > 0 else None
+        order = patch_order(valid, key)[:, : c.image_tokens(gh * p, gw * p)]
         x = jnp.take_along_axis(x, order[..., None], axis=1)
         valid = jnp.take_along_axis(valid, order, axis=1)
-        cls = jnp.broadcast_to(cls_token + positions[:, :1], (b, 1, d)).astype(self.dtype)
-        x = jnp.concatenate([cls, x], axis=1)
-        return x, jnp.concatenate([jnp.ones((b, 1), bool), valid], axis=1)
+        return jnp.concatenate([cls, x], axis=1), jnp.concatenate([jnp.ones((b, 1), bool), valid], axis=1)

@@ -23,8 +23,9 @@ def dense_init(std: float = 0.02) -> nn.initializers.Initializer:
 
 
 def layer_norm(eps: float, dtype: jnp.dtype, name: str) -> nn.LayerNorm:
-    """A LayerNorm whose statistics are float32 whatever `dtype` (flax computes them in at least float32)."""
-    return nn.LayerNorm(epsilon=eps, dtype=dtype, name=name)
+    """A LayerNorm with float32 statistics whatever `dtype`, and the exact variance E[(x - mean)^2]
+    (flax's default E[x^2] - E[x]^2 cancels catastrophically when the residual stream has a large mean)."""
+    return nn.LayerNorm(epsilon=eps, dtype=dtype, use_fast_variance=False, name=name)
 
 
 class CausalSelfAttention(nn.Module):

@@ -68,11 +68,9 @@ class EncoderPolicy(nn.Module):
     def encode(self, inputs: dict[str, jax.Array], mean: jax.Array, std: jax.Array) -> jax.Array:
         """Encoder inputs [N, ...] -> standardized tokens [N, D] (float32)."""
         extra = {}
-        if self.kind == "vilt":  # keep every patch (masked ones stay masked); a subset needs a key
-            limit = self.encoder_config.max_image_length
-            extra = {"image_length": limit if limit > 0 else None}
-            if limit > 0:  # HF samples the subset at random; without a dropout key, a fixed subset
-                extra["patch_key"] = self.make_rng("dropout") if self.has_rng("dropout") else jax.random.key(0)
+        if self.kind == "vilt" and self.encoder_config.max_image_length > 0:
+            # HF samples the patch subset at random; without a dropout key, a fixed subset
+            extra["patch_key"] = self.make_rng("dropout") if self.has_rng("dropout") else jax.random.key(0)
         tokens = self.spec.embeddings[self.embedding](self.encoder(**inputs, **extra)).astype(jnp.float32)
         return (tokens - mean) / std
 

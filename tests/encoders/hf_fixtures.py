@@ -121,15 +121,15 @@ def tiny_flava_config(**overrides):
     from transformers import FlavaConfig
 
     tower = dict(hidden_size=32, num_hidden_layers=2, num_attention_heads=4, intermediate_size=64)
-    return FlavaConfig(
+    fields = dict(
         image_config=dict(tower, image_size=64, patch_size=16),
         text_config=dict(tower, vocab_size=64, max_position_embeddings=24),
         multimodal_config=dict(tower, num_hidden_layers=1),
         image_codebook_config=dict(hidden_size=8, num_groups=1, num_blocks_per_group=1, vocab_size=16),
         hidden_size=32,
         projection_dim=24,
-        **overrides,
     )
+    return FlavaConfig(**{**fields, **overrides})
 
 
 def save_flava(folder, pretraining=False, safe=True, processor=True, seed=0):

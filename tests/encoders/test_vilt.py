@@ -44,9 +44,12 @@ def test_tiny_vilt_matches_transformers_on_mixed_sizes_and_padded_text(tmp_path)
     model = save_vilt(tmp_path)
     enc = load_encoder(str(tmp_path))
     assert enc.kind == "vilt" and enc.dim == 32
+    hf_canvas = enc.preprocess(images(sizes=((300, 500), (200, 200))), TEXTS, image_bucket=0)
+    assert hf_canvas["pixel_values"].shape[2:] == (96, 128)  # HF's processor pads to the batch's largest
+    assert_parity(enc, model, hf_canvas)
     inputs = enc.preprocess(images(sizes=((300, 500), (200, 200))), TEXTS)
     assert inputs["attention_mask"].min() == 0  # padded text
-    assert inputs["pixel_mask"].min() == 0 and inputs["pixel_values"].shape[2] != inputs["pixel_values"].shape[3]
+    assert inputs["pixel_values"].shape[2:] == (128, 128)  # and further to the bucket: more padding, same outputs
     assert_parity(enc, model, inputs)
     # The pooled output is the same whatever order HF's shuffle would have picked.
     tokens = enc.embed(images(sizes=((300, 500), (200, 200))), TEXTS)
