@@ -54,6 +54,16 @@ def test_a_second_run_makes_no_encoder_call_and_gives_the_same_tokens(virtual_da
     assert [list(t.labels) for t in episodes] == [list(e.actions) for e in dataset.episodes]
 
 
+def test_encoding_a_built_in_dataset_compiles_once_per_shape_bucket(
+    virtual_dataset_folder, tiny_encoder_folder, tmp_path
+):
+    fresh = load_encoder(tiny_encoder_folder, require_processor=True)  # nothing compiled yet
+    counting = CountingEncoder(fresh)
+    encode_dataset(read_dataset(virtual_dataset_folder), counting, str(tmp_path), batch_size=8, progress=False)
+    assert counting.calls >= 3
+    assert fresh.compiles() == len(counting.shapes) <= 2  # one per (text bucket, image bucket) met
+
+
 def test_another_encoder_gets_its_own_cache(virtual_dataset_folder, encoder, tmp_path):
     dataset = read_dataset(virtual_dataset_folder)
     a = encode_dataset(dataset, encoder, str(tmp_path), batch_size=8, progress=False)
