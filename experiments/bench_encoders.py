@@ -1,16 +1,19 @@
-"""Encoder speed: the jitted Flax forward against HF PyTorch eager on the same inputs and weights.
+"""Encoder speed: the jitted Flax forward beside HF PyTorch eager, interleaved in one process.
 
-    python experiments/bench_encoders.py   # ViLT and FLAVA, default configs -> experiments/results/bench_encoders.md
+    python experiments/bench_encoders.py            # ViLT and FLAVA, default configs -> results/bench_encoders.md
+    python experiments/bench_encoders.py --xla      # also XLA CPU flag variants against torch (ViLT)
 
-Each (model, framework, batch) runs in its own subprocess so that peak memory (max RSS) is its own.
-Inputs: 40 text tokens and 384x384 images (ViLT) or 224x224 (FLAVA); random weights saved once with
-save_pretrained.
+Per model, one process loads the same random weights (save_pretrained once) into torch fp32, torch bf16
+(the model cast to bfloat16: AMX on CPUs that have it), Flax fp32 and Flax bf16 (bf16 compute, fp32
+parameters), then runs them in turn, round after round, so that whatever else the machine does falls on
+all of them alike. Reported: min and median over the rounds, the first call (compile for Flax), the
+largest difference from torch fp32, and the load average before and after. Inputs: 40 text tokens and
+384x384 images (ViLT) or 224x224 (FLAVA).
 """
 
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -20,120 +23,177 @@ import numpy as np
 from common import save_table
 
 BATCHES = (1, 8)
-REPEATS = 10
+ROUNDS = 7
+SIDE = {"vilt": 384, "flava": 224}
+XLA_VARIANTS = {
+    "default": "",
+    "oneDNN": "--xla_cpu_use_onednn=true",
+    "no XNNPACK": "--xla_cpu_use_xnnpack=false",
+    "XNNPACK": "--xla_cpu_use_xnnpack=true",
+}
 
 
-MODELS = {"vilt": 384, "flava": 224}  # image side
-OUTPUT = {"vilt": "pooler_output", "flava": "multimodal_embeddings"}  # what is compared, [:, 0] for FLAVA
-
-
-def inputs(model, batch):
+def inputs(model: str, batch: int) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
-    side = MODELS[model]
     x = {
         "input_ids": rng.integers(1000, 30000, size=(batch, 40)),
         "attention_mask": np.ones((batch, 40), np.int64),
         "token_type_ids": np.zeros((batch, 40), np.int64),
-        "pixel_values": rng.normal(size=(batch, 3, side, side)).astype(np.float32),
+        "pixel_values": rng.normal(size=(batch, 3, SIDE[model], SIDE[model])).astype(np.float32),
     }
     if model == "vilt":
-        x["pixel_mask"] = np.ones((batch, side, side), np.int64)
+        x["pixel_mask"] = np.ones((batch, SIDE[model], SIDE[model]), np.int64)
     return x
 
 
-def token(model, out):
-    value = out[OUTPUT[model]] if isinstance(out, dict) else getattr(out, OUTPUT[model])
-    value = np.asarray(value if not hasattr(value, "numpy") else value.numpy(), np.float32)
-    return value[:, 0] if model == "flava" else value
+def token(model: str, out) -> np.ndarray:
+    """ViLT's pooler_output, FLAVA's multimodal_embeddings[:, 0], as float32 numpy."""
+    value = out["pooler_output"] if model == "vilt" else out["multimodal_embeddings"][:, 0]
+    return np.asarray(value.float().numpy() if hasattr(value, "float") else value, np.float32)
 
 
-def run_torch(model_name, folder, batch):
+def variants(model: str, folder: str, names: tuple[str, ...]):
+    """name -> (call(batch) -> token, first-call seconds per batch)."""
+    import jax
+    import jax.numpy as jnp
     import torch
     from transformers import FlavaModel, ViltModel
 
-    torch.set_num_threads(os.cpu_count())
-    model = {"vilt": ViltModel, "flava": FlavaModel}[model_name].from_pretrained(folder).eval()
-    x = {k: torch.from_numpy(v) for k, v in inputs(model_name, batch).items()}
-    times = []
-    with torch.no_grad():
-        t0 = time.perf_counter()
-        out = token(model_name, model(**x))
-        first = time.perf_counter() - t0
-        for _ in range(REPEATS):
-            t0 = time.perf_counter()
-            model(**x)
-            times.append(time.perf_counter() - t0)
-    return {"median_ms": 1e3 * np.median(times), "first_call_s": first, "pooler": out.tolist()}
-
-
-def run_jax(model_name, folder, batch, dtype):
-    import jax
-    import jax.numpy as jnp
-
     from jaxnav.encoders import load_encoder
 
-    enc = load_encoder(folder, dtype=jnp.bfloat16 if dtype == "bfloat16" else jnp.float32)
-    x = inputs(model_name, batch)
-    t0 = time.perf_counter()
-    out = token(model_name, jax.block_until_ready(enc.forward(**x)))
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        jax.block_until_ready(enc.forward(**x))
-        times.append(time.perf_counter() - t0)
-    return {
-        "median_ms": 1e3 * np.median(times),
-        "first_call_s": compile_s,
-        "pooler": np.asarray(out, np.float32).tolist(),
-    }
+    torch.set_num_threads(os.cpu_count())
+    out = {}
+    hf = {"vilt": ViltModel, "flava": FlavaModel}[model]
+    for name in names:
+        if name.startswith("torch"):
+            dtype = torch.bfloat16 if name.endswith("bf16") else torch.float32
+            net = hf.from_pretrained(folder, dtype=dtype).eval()
+
+            def call(x, net=net, dtype=dtype):
+                t = {
+                    k: torch.from_numpy(v).to(dtype) if v.dtype == np.float32 else torch.from_numpy(v)
+                    for k, v in x.items()
+                }
+                with torch.no_grad():
+                    return token(model, net(**t))
+
+        else:
+            enc = load_encoder(folder, dtype=jnp.bfloat16 if name.endswith("bf16") else jnp.float32)
+
+            def call(x, enc=enc):
+                return token(model, jax.block_until_ready(enc.forward(**x)))
+
+        out[name] = call
+    return out
 
 
-def child(model, kind, folder, batch):
-    result = run_torch(model, folder, batch) if kind == "torch" else run_jax(model, folder, batch, kind.split("-")[1])
-    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps(result))
+def measure(model: str, folder: str, names: tuple[str, ...]) -> dict:
+    calls = variants(model, folder, names)
+    load = [os.getloadavg()[0]]
+    rows = {}
+    for batch in BATCHES:
+        x = inputs(model, batch)
+        first, tokens = {}, {}
+        for name, call in calls.items():
+            t0 = time.perf_counter()
+            tokens[name] = call(x)
+            first[name] = time.perf_counter() - t0
+        times = {name: [] for name in calls}
+        for _ in range(ROUNDS):
+            for name, call in calls.items():
+                t0 = time.perf_counter()
+                call(x)
+                times[name].append(1e3 * (time.perf_counter() - t0))
+        ref = tokens[names[0]]
+        rows[batch] = {
+            name: {
+                "min_ms": min(times[name]),
+                "median_ms": float(np.median(times[name])),
+                "first_s": first[name],
+                "max_abs_diff": float(np.abs(tokens[name] - ref).max()),
+            }
+            for name in calls
+        }
+    load.append(os.getloadavg()[0])
+    return {"rows": rows, "load": load}
 
 
-def main():
+def child(model: str, folder: str, names: str) -> None:
+    print(json.dumps(measure(model, folder, tuple(names.split(",")))))
+
+
+def run_child(model: str, folder: str, names: tuple[str, ...], xla_flags: str = "") -> dict:
+    env = {**os.environ, "XLA_FLAGS": xla_flags}
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", model, folder, ",".join(names)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=env,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def save_default(model: str) -> str:
     import torch
     from transformers import FlavaConfig, FlavaModel, ViltConfig, ViltModel
 
+    folder = tempfile.mkdtemp()
+    torch.manual_seed(0)
+    cfg, cls = {"vilt": (ViltConfig, ViltModel), "flava": (FlavaConfig, FlavaModel)}[model]
+    cls(cfg()).save_pretrained(folder)
+    return folder
+
+
+def cell(r: dict) -> str:
+    return f"{r['min_ms']:.0f} / {r['median_ms']:.0f}"
+
+
+def main(xla: bool) -> None:
+    names = ("torch fp32", "torch bf16", "flax fp32", "flax bf16")
     lines = [
         f"CPU: {platform.machine()}, {os.cpu_count()} cores; default configs (ViLT 384x384, FLAVA 224x224), 40 text "
-        f"tokens; median of {REPEATS}; compared: ViLT pooler_output, FLAVA multimodal_embeddings[:, 0]",
+        f"tokens; ms as min / median of {ROUNDS} interleaved rounds; compared: ViLT pooler_output, FLAVA "
+        "multimodal_embeddings[:, 0]; diff = max |x - torch fp32|",
         "",
-        "| model | batch | HF PyTorch eager | Flax jit fp32 | Flax jit bf16 | Flax fp32 / PyTorch | compile fp32 "
-        "| peak RSS torch / jax fp32 | max abs error fp32 vs torch / bf16 vs fp32 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| model | batch | torch fp32 | torch bf16 | Flax fp32 | Flax bf16 | Flax fp32 / torch fp32 (min, median) "
+        "| Flax compile | diff Flax fp32 / torch bf16 / Flax bf16 | load avg before, after |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for model, (cfg_cls, model_cls) in (("vilt", (ViltConfig, ViltModel)), ("flava", (FlavaConfig, FlavaModel))):
-        folder = tempfile.mkdtemp()
-        torch.manual_seed(0)
-        model_cls(cfg_cls()).save_pretrained(folder)
-        for batch in BATCHES:
-            res = {}
-            for kind in ("torch", "jax-float32", "jax-bfloat16"):
-                out = subprocess.run(
-                    [sys.executable, __file__, model, kind, folder, str(batch)],
-                    capture_output=True,
-                    text=True,
-                    check=True,
-                )
-                res[kind] = json.loads(out.stdout.strip().splitlines()[-1])
-            t, f, h = res["torch"], res["jax-float32"], res["jax-bfloat16"]
-            err32 = np.abs(np.array(f["pooler"]) - np.array(t["pooler"])).max()
-            err16 = np.abs(np.array(h["pooler"]) - np.array(f["pooler"])).max()
+    folders = {}
+    for model in ("vilt", "flava"):
+        folders[model] = save_default(model)
+        res = run_child(model, folders[model], names)
+        for batch, r in res["rows"].items():
+            t, tb, f, fb = (r[n] for n in names)
             lines.append(
-                f"| {model} | {batch} | {t['median_ms']:.0f} ms | {f['median_ms']:.0f} ms | {h['median_ms']:.0f} ms "
-                f"| {f['median_ms'] / t['median_ms']:.2f} | {f['first_call_s']:.1f} s "
-                f"| {t['peak_rss_mb']:.0f} / {f['peak_rss_mb']:.0f} MB | {err32:.1e} / {err16:.1e} |"
+                f"| {model} | {batch} | {cell(t)} | {cell(tb)} | {cell(f)} | {cell(fb)} "
+                f"| {f['min_ms'] / t['min_ms']:.2f}, {f['median_ms'] / t['median_ms']:.2f} | {f['first_s']:.1f} s "
+                f"| {f['max_abs_diff']:.1e} / {tb['max_abs_diff']:.1e} / {fb['max_abs_diff']:.1e} "
+                f"| {res['load'][0]:.2f}, {res['load'][1]:.2f} |"
             )
+    if xla:
+        lines += [
+            "",
+            "XLA CPU flags tried against torch fp32 (ViLT, each a process of its own, interleaved inside):",
+            "",
+            "| XLA_FLAGS | batch | torch fp32 | Flax fp32 | Flax / torch (min, median) | diff | load avg |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for label, flags in XLA_VARIANTS.items():
+            res = run_child("vilt", folders["vilt"], ("torch fp32", "flax fp32"), flags)
+            for batch, r in res["rows"].items():
+                t, f = r["torch fp32"], r["flax fp32"]
+                lines.append(
+                    f"| {label} `{flags}` | {batch} | {cell(t)} | {cell(f)} "
+                    f"| {f['min_ms'] / t['min_ms']:.2f}, {f['median_ms'] / t['median_ms']:.2f} "
+                    f"| {f['max_abs_diff']:.1e} | {res['load'][0]:.2f}, {res['load'][1]:.2f} |"
+                )
     save_table("bench_encoders", lines)
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 5:
-        child(sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]))
+    if len(sys.argv) == 5 and sys.argv[1] == "--child":
+        child(*sys.argv[2:])
     else:
-        main()
+        main(xla="--xla" in sys.argv)

@@ -41,12 +41,14 @@ def _compiled(config: PolicyConfig):
     return keys, observe, act
 
 
-def new_cache(config: PolicyConfig, batch: int = 1) -> Cache:
+def new_cache(config: PolicyConfig, batch: int = 1, variables: Any = None) -> Cache:
     """Key/value buffers for a whole episode of `max_steps` state/action pairs."""
     head_dim = config.d_model // config.n_heads
     cache = empty_cache(config.n_layers, batch, 2 * config.max_steps, config.n_heads, head_dim)
-    # Committed to a device like the caches the steps return, so the first step compiles the only version.
-    return jax.device_put(cache, jax.devices()[0])
+    # Placed as the caches the steps return will be (they follow the parameters' sharding, e.g. the
+    # replicated mesh of a restored training checkpoint), so the first step compiles the only version.
+    leaf = jax.tree.leaves(variables)[0] if variables is not None else None
+    return jax.device_put(cache, leaf.sharding if isinstance(leaf, jax.Array) else jax.devices()[0])
 
 
 class Decoder:
@@ -73,7 +75,7 @@ class Decoder:
         self.option_mask = jnp.asarray(mask)[None]
         self._keys_fn, self._observe_fn, self._act_fn = _compiled(self.config)
         self._keys = self._keys_fn(variables, options[None])
-        self._cache = new_cache(self.config)
+        self._cache = new_cache(self.config, variables=variables)
         self.step = 0  # the timestep of the next state
         self.done = False
         self._awaiting_action = False

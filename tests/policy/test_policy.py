@@ -124,6 +124,24 @@ def test_decoder_compiles_once_however_long_the_history(model):
     assert dec._act_fn._cache_size() == 1
 
 
+def test_decoder_compiles_once_with_parameters_restored_onto_a_mesh(model):
+    """A training checkpoint restores its parameters replicated on the run's mesh; the fresh cache
+    must be placed like the caches the steps return, or the second observe compiles again."""
+    import dataclasses
+
+    from jaxnav.train.sharding import data_mesh, replicate
+
+    policy, v = model
+    config = dataclasses.replace(policy.config, dropout=0.125)  # its own compiled steps (no dropout at decoding)
+    s, _, o, *_ = make_inputs()
+    dec = Decoder(config, replicate(v, data_mesh(1)), o[0])
+    for t in range(3):
+        dec.observe(s[0, t])
+        dec.act(t % K)
+    assert dec._observe_fn._cache_size() == 1
+    assert dec._act_fn._cache_size() == 1
+
+
 def test_decoder_rejects_misuse(model):
     policy, v = model
     s, _, o, *_ = make_inputs()
