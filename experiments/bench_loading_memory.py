@@ -5,8 +5,8 @@ transformers' ViltModel.from_pretrained, each in a fresh process.
 
 transformers memory-maps safetensors, so its weights become resident only on the first forward: both
 sides are measured after one forward (batch 1, 384x384, 40 tokens). Added memory = the process's peak
-RSS (VmHWM) at the end minus its RSS once the libraries are imported. The two kinds alternate, ROUNDS
-processes each; min and median reported.
+RSS (VmHWM) at the end minus its RSS once the libraries are imported (and JAX's CPU backend started).
+The two kinds alternate, ROUNDS processes each; min and median reported.
 """
 
 import json
@@ -52,6 +52,7 @@ def child(kind: str, folder: str) -> None:
 
         from jaxnav.encoders import load_encoder
 
+        jax.devices()  # the backend started, as torch's is by its import: no model memory in either
         before = rss_mb("VmRSS")
         enc = load_encoder(folder)
         jax.block_until_ready(enc.forward(**inputs()).pooler_output)

@@ -6,8 +6,8 @@ parameter path maps to a checkpoint key mechanically: `encoder.layer_3.attention
 <- `encoder.layer.3.attention.output.dense.weight` (transposed). Every key is accounted for: missing,
 unexpected and mis-shaped keys are errors that name the keys.
 
-Tensors are read one at a time (safetensors memory-mapped, torch pickles with mmap=True), cast and
-put on the device before the next is read, so loading holds the parameters once, not the whole state
+Tensors are read one at a time (safetensors with plain file reads, torch pickles with mmap=True),
+cast and put on the device before the next is read, so loading holds the parameters once, not the whole state
 dict, a cast copy and the device copy together.
 """
 
@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
 import jax
+import ml_dtypes
 import numpy as np
 from flax import traverse_util
 
@@ -114,10 +115,8 @@ def _weight_files(folder: str) -> list[str]:
 def _open(path: str) -> tuple[Any, list[str], Callable[[Any, str], np.ndarray]]:
     """(handle, keys, read(handle, key)) of one weight file."""
     if path.endswith(".safetensors"):
-        from safetensors import safe_open
-
-        handle = safe_open(path, framework="numpy")
-        return handle, list(handle.keys()), lambda h, k: h.get_tensor(k)
+        header = safetensors_header(path)
+        return header, list(header), lambda h, k: read_safetensor(path, h[k])
     try:
         import torch
     except ImportError as e:
@@ -129,6 +128,52 @@ def _open(path: str) -> tuple[Any, list[str], Callable[[Any, str], np.ndarray]]:
         return v.detach().float().numpy() if v.is_floating_point() else v.numpy()
 
     return state, list(state), read
+
+
+SAFETENSORS_DTYPES = {
+    "F64": np.float64,
+    "F32": np.float32,
+    "F16": np.float16,
+    "BF16": ml_dtypes.bfloat16,
+    "I64": np.int64,
+    "I32": np.int32,
+    "I16": np.int16,
+    "I8": np.int8,
+    "U8": np.uint8,
+    "BOOL": np.bool_,
+}
+
+
+def safetensors_header(path: str) -> dict[str, dict[str, Any]]:
+    """{key: {"dtype", "shape", "data_offsets"}} of a .safetensors file, offsets made absolute.
+
+    Read here rather than through safetensors' numpy loader, which keeps the file's pages resident
+    for as long as its handle lives (the whole model, beside the device copy)."""
+    with open(path, "rb") as f:
+        size = int.from_bytes(f.read(8), "little")
+        try:
+            header = json.loads(f.read(size))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise CheckpointError(f"{path} is not a safetensors file (its header is not JSON): {e}") from e
+    header.pop("__metadata__", None)
+    for entry in header.values():
+        entry["data_offsets"] = [8 + size + o for o in entry["data_offsets"]]
+    return header
+
+
+def read_safetensor(path: str, entry: dict[str, Any]) -> np.ndarray:
+    """One tensor, read with plain file reads into a fresh array."""
+    if entry["dtype"] not in SAFETENSORS_DTYPES:
+        raise CheckpointError(f"{path}: dtype {entry['dtype']} is not supported")
+    dtype = np.dtype(SAFETENSORS_DTYPES[entry["dtype"]])
+    start, end = entry["data_offsets"]
+    with open(path, "rb") as f:
+        f.seek(start)
+        value = np.fromfile(f, dtype, count=(end - start) // dtype.itemsize)
+    if value.size * dtype.itemsize != end - start:
+        raise CheckpointError(f"{path} is truncated: a tensor ends at byte {end}")
+    value = value.reshape(entry["shape"])
+    return value.astype(np.float32) if dtype == ml_dtypes.bfloat16 else value
 
 
 def read_state_dict(folder: str) -> dict[str, np.ndarray]:
@@ -177,7 +222,7 @@ def params_from_state_dict(
         if value.shape != tuple(spec.shape):
             problems.append(f"{key!r} has shape {value.shape}, the model expects {tuple(spec.shape)}")
             continue
-        out[path] = jax.device_put(np.asarray(value, spec.dtype))
+        out[path] = jax.device_put(np.asarray(value, spec.dtype)).block_until_ready()  # then the host copy can go
         used.add(key)
     patterns = [re.compile(p) for p in ignore]
     unexpected = sorted(k for k in keys if k not in used and not any(p.fullmatch(k) for p in patterns))

@@ -18,7 +18,7 @@ torch = pytest.importorskip("torch")  # the [hf] extra; the suite installs it
 from hf_fixtures import images, randomize, save_vilt, tiny_flava_config  # noqa: E402
 from safetensors.numpy import load_file  # noqa: E402
 
-from jaxnav.encoders import load_encoder  # noqa: E402
+from jaxnav.encoders import CheckpointError, load_encoder  # noqa: E402
 from jaxnav.encoders.checkpoint import TensorStore, hub_download_patterns, params_from_state_dict  # noqa: E402
 from jaxnav.encoders.encoder import KINDS, init_params  # noqa: E402
 
@@ -152,3 +152,18 @@ def test_images_keep_their_outputs_through_the_bucket(tmp_path):
     a = enc.embed(images(sizes=((96, 96), (96, 160))), TEXTS)
     b = enc.forward(**enc.preprocess(images(sizes=((96, 96), (96, 160))), TEXTS, image_bucket=0)).pooler_output
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)
+
+
+def test_half_precision_and_damaged_safetensors(tmp_path):
+    model = save_vilt(tmp_path, processor=False)
+    model.to(torch.bfloat16).save_pretrained(tmp_path)  # as a hub repo may store it
+    enc = load_encoder(str(tmp_path))
+    expected = model.pooler.dense.weight.detach().float().numpy()
+    np.testing.assert_array_equal(np.asarray(enc.params["pooler"]["dense"]["kernel"]), expected.T)
+    path = tmp_path / "model.safetensors"
+    path.write_bytes(path.read_bytes()[:-100])
+    with pytest.raises(CheckpointError, match="truncated"):
+        load_encoder(str(tmp_path))
+    path.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00not json at all!")
+    with pytest.raises(CheckpointError, match="header is not JSON"):
+        load_encoder(str(tmp_path))
