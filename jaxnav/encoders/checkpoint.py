@@ -13,6 +13,7 @@ dict, a cast copy and the device copy together.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
 import os
@@ -227,10 +228,20 @@ def params_from_state_dict(
     patterns = [re.compile(p) for p in ignore]
     unexpected = sorted(k for k in keys if k not in used and not any(p.fullmatch(k) for p in patterns))
     problems += [f"unexpected weight {k!r}" for k in unexpected]
+    release_freed_host_memory()
     if problems:
         shown = "\n  ".join(problems[:20]) + (f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else "")
         raise CheckpointError(f"checkpoint does not match the model:\n  {shown}")
     return traverse_util.unflatten_dict(out)
+
+
+def release_freed_host_memory() -> None:
+    """Hand the host buffers freed while loading back to the OS (glibc keeps them in its heap once a
+    large free has raised its mmap threshold: ~40 MB for the default ViLT). Elsewhere a no-op."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def hf_state_dict_from_params(params) -> dict[str, np.ndarray]:

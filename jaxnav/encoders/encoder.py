@@ -97,6 +97,11 @@ class Encoder:
     def dim(self) -> int:
         return self.config.hidden_size
 
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """The HF input names `forward` takes."""
+        return self._spec.input_keys
+
     @functools.cached_property
     def _apply(self):
         def apply(params, arrays, output_hidden_states):

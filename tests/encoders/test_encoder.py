@@ -158,7 +158,7 @@ def test_save_pretrained_loads_in_transformers_with_the_same_outputs(tmp_path, k
     inputs = processor.from_pretrained(str(tmp_path / "tuned"))(
         images=images(), text=TEXTS, return_tensors="np", padding="max_length", max_length=16
     )
-    inputs = {k: v for k, v in inputs.items() if k in enc._spec.input_keys}
+    inputs = {k: v for k, v in inputs.items() if k in enc.input_keys}
     ref = hf_forward(model.eval(), inputs)
     np.testing.assert_allclose(
         np.asarray(enc.forward(**inputs)[POOLED[kind]]),
