@@ -54,9 +54,9 @@ class PolicyAgent:
     def __init__(self, run_dir: str, which: str = "best", encoder: str | None = None):
         from jaxnav.data.tokens import TokenStats
         from jaxnav.encoders import load_encoder
-        from jaxnav.train.checkpoint import load_encoder_params, load_policy
+        from jaxnav.train.checkpoint import load_run
 
-        policy, self.variables, meta = load_policy(run_dir, which)
+        policy, self.variables, meta, encoder_params = load_run(run_dir, which)
         self.config = policy.config
         run = meta.get("run", {})
         if "encoder" not in run:
@@ -65,7 +65,7 @@ class PolicyAgent:
         if self.encoder.fingerprint() != run["encoder_fingerprint"]:
             raise ValueError(f"the encoder {encoder or run['encoder']!r} is not the one {run_dir} was trained with")
         if run.get("finetuned"):  # the fingerprint above is of the weights fine-tuning started from
-            self.encoder.params = load_encoder_params(run_dir, which)
+            self.encoder.params = encoder_params
         self.stats = TokenStats.from_dict(run["token_stats"]) if run.get("token_stats") else None
 
     def _embed(self, images: Sequence[np.ndarray], texts: Sequence[str]) -> np.ndarray:

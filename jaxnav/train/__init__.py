@@ -1,7 +1,7 @@
 """Functional training: pure jitted steps, the paper's LR schedule, orbax checkpoints, the epoch loop,
 fine-tuning the encoder with the policy, data parallelism and XLA's memory analysis of a step."""
 
-from jaxnav.train.checkpoint import Checkpointer, load_encoder_params, load_policy, load_run_meta
+from jaxnav.train.checkpoint import Checkpointer, load_encoder_params, load_policy, load_run, load_run_meta
 from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
 from jaxnav.train.finetune import EncoderPolicy, FinetuneModel, finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, fit
@@ -39,6 +39,7 @@ __all__ = [
     "initialize_distributed",
     "load_encoder_params",
     "load_policy",
+    "load_run",
     "load_run_meta",
     "loss_and_metrics",
     "lr_schedule",

@@ -116,16 +116,22 @@ def _restore_params(run_dir: str, which: str, step: int | None) -> tuple[Any, di
     return params, meta
 
 
+def load_run(run_dir: str, which: str = "best", step: int | None = None) -> tuple[Policy, dict, dict, Any]:
+    """(policy, variables, meta, encoder params) from one restore of a run folder; the encoder params
+    are those a fine-tuned run trained, None for a run on frozen tokens."""
+    params, meta = _restore_params(run_dir, which, step)
+    encoder = None
+    if meta.get("run", {}).get("finetuned"):
+        params, encoder = params["policy"], params["encoder"]
+    return Policy(PolicyConfig.from_dict(meta["policy_config"])), {"params": params}, meta, encoder
+
+
 def load_policy(run_dir: str, which: str = "best", step: int | None = None) -> tuple[Policy, dict, dict]:
     """(policy, variables, meta) from a run folder; `which` is 'best' or 'last'. Of a fine-tuned run,
-    the policy's part (the encoder's comes from `load_encoder_params`)."""
-    params, meta = _restore_params(run_dir, which, step)
-    if meta.get("run", {}).get("finetuned"):
-        params = params["policy"]
-    return Policy(PolicyConfig.from_dict(meta["policy_config"])), {"params": params}, meta
+    the policy's part (`load_run` gives the encoder's too)."""
+    return load_run(run_dir, which, step)[:3]
 
 
 def load_encoder_params(run_dir: str, which: str = "best", step: int | None = None) -> Any:
     """The encoder parameters a fine-tuned run trained (None for a run on frozen tokens)."""
-    params, meta = _restore_params(run_dir, which, step)
-    return params["encoder"] if meta.get("run", {}).get("finetuned") else None
+    return load_run(run_dir, which, step)[3]
