@@ -80,7 +80,7 @@ class TensorStore(Mapping):
     def __init__(self, folder: str):
         self.folder = folder
         self._files = _weight_files(folder)
-        self._where: dict[str, Any] = {}  # key -> (open file, reader)
+        self._where: dict[str, Any] = {}  # key -> (its file's header or mmapped torch state, reader)
         for path in self._files:
             handle, keys, reader = _open(path)
             self._where.update({k: (handle, reader) for k in keys})
