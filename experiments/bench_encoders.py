@@ -53,7 +53,7 @@ def token(model: str, out) -> np.ndarray:
 
 
 def variants(model: str, folder: str, names: tuple[str, ...]):
-    """name -> (call(batch) -> token, first-call seconds per batch)."""
+    """name -> call(inputs) -> token [B, d] as float32 numpy, for each variant named."""
     import jax
     import jax.numpy as jnp
     import torch

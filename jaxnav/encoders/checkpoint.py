@@ -78,10 +78,8 @@ class TensorStore(Mapping):
     """The tensors of a save_pretrained folder by key, each read from disk only when asked for."""
 
     def __init__(self, folder: str):
-        self.folder = folder
-        self._files = _weight_files(folder)
         self._where: dict[str, Any] = {}  # key -> (its file's header or mmapped torch state, reader)
-        for path in self._files:
+        for path in _weight_files(folder):
             handle, keys, reader = _open(path)
             self._where.update({k: (handle, reader) for k in keys})
 

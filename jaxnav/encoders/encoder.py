@@ -203,8 +203,9 @@ def pad_images(arrays: dict[str, np.ndarray], bucket: int) -> dict[str, np.ndarr
     pad_h, pad_w = -h % bucket, -w % bucket
     if not (pad_h or pad_w):
         return arrays
-    b = arrays["pixel_values"].shape[0]
-    mask = arrays.get("pixel_mask", np.ones((b, h, w), np.int64))
+    mask = arrays.get("pixel_mask")
+    if mask is None:
+        mask = np.ones((arrays["pixel_values"].shape[0], h, w), np.int64)
     return {
         **arrays,
         "pixel_values": np.pad(arrays["pixel_values"], ((0, 0), (0, 0), (0, pad_h), (0, pad_w))),

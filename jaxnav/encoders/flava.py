@@ -80,10 +80,6 @@ class FlavaConfig:
     def num_channels(self) -> int:
         return self.image.num_channels
 
-    @property
-    def patch_size(self) -> int:
-        return self.image.patch_size
-
     @classmethod
     def from_hf_dict(cls, d: dict[str, Any]) -> FlavaConfig:
         if d.get("model_type") != "flava":
