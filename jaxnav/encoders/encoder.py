@@ -144,17 +144,17 @@ class Encoder:
         if len(images) != len(texts):
             raise ValueError(f"got {len(images)} images but {len(texts)} texts")
         positions = self.config.max_position_embeddings
-        longest = max(len(ids) for ids in self.processor.tokenizer(list(texts))["input_ids"])
-        length = min([b for b in text_buckets if b >= longest] + [positions])
         out = self.processor(
             images=list(images),
             text=list(texts),
             return_tensors="np",
-            padding="max_length",
+            padding="longest",
             truncation=True,
-            max_length=min(length, positions),
+            max_length=positions,
         )
         arrays = {key: np.asarray(v) for key, v in out.items() if key in self._spec.input_keys}
+        longest = arrays["input_ids"].shape[1]
+        arrays = pad_text(arrays, min([b for b in text_buckets if b >= longest] + [positions]), self.processor)
         if self._spec.pads_images and image_bucket:
             arrays = pad_images(arrays, image_bucket)
         return arrays
@@ -195,6 +195,18 @@ class Encoder:
 def drop_hidden_states(out: dict[str, Any]) -> dict[str, Any]:
     """The outputs without any `hidden_states` (HF returns them only when asked)."""
     return {k: drop_hidden_states(v) if isinstance(v, dict) else v for k, v in out.items() if k != "hidden_states"}
+
+
+def pad_text(arrays: dict[str, np.ndarray], length: int, processor: Any) -> dict[str, np.ndarray]:
+    """input_ids / attention_mask / token_type_ids [B, T] padded on the right to [B, length], as the
+    tokenizer pads (its pad id; mask and token types 0)."""
+    pad_id = processor.tokenizer.pad_token_id
+    extra = length - arrays["input_ids"].shape[1]
+    values = {"input_ids": pad_id, "attention_mask": 0, "token_type_ids": 0}
+    return {
+        k: np.pad(v, ((0, 0), (0, extra)), constant_values=values[k]) if k in values and extra else v
+        for k, v in arrays.items()
+    }
 
 
 def pad_images(arrays: dict[str, np.ndarray], bucket: int) -> dict[str, np.ndarray]:
