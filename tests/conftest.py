@@ -1,8 +1,14 @@
 import os
+import tempfile
 
 # Tests run on the CPU with exact float32 matmuls, whatever machine they land on.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
+# The numba kernels check every index under test: unchecked, an off-by-one silently reads a neighbour's
+# memory (a mutation study found such reads surviving). Numba's disk cache ignores the flag, so the
+# checked builds are cached apart from the ones users run.
+os.environ.setdefault("NUMBA_BOUNDSCHECK", "1")
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(tempfile.gettempdir(), "jaxnav-numba-boundscheck"))
 
 import sys  # noqa: E402
 

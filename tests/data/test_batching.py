@@ -64,6 +64,11 @@ def test_iterate_batches_is_a_seeded_permutation_per_epoch():
     assert order(0, 0) == order(0, 0)
     assert order(0, 0) != order(0, 1)
     assert order(None, 0) == list(range(10))
+    batches = list(iterate_batches(eps, 4, 0, 0, (2,), (2,)))
+    default_epoch = iterate_batches(eps, 4, 0, step_buckets=(2,), option_buckets=(2,))
+    assert all(np.array_equal(x["states"], y["states"]) for x, y in zip(default_epoch, batches, strict=True))
+    assert [b["states"].shape[0] for b in batches] == [4, 4, 4]  # 10 episodes: the last batch padded to 4
+    assert [int(b["step_mask"].any(1).sum()) for b in batches] == [4, 4, 2]
 
 
 def test_synthetic_episodes_follow_their_recipe():

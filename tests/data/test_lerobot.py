@@ -16,12 +16,33 @@ def read_jsonl(path):
     return [json.loads(line) for line in open(path)]
 
 
+def check_stats(stats, table, pixels):
+    """LeRobot's per-episode statistics, recomputed with NumPy from the written columns: per feature
+    dimension, and per colour channel ([3, 1, 1]) for the images on 0..1."""
+    assert set(stats) == set(table.column_names) - {"next.done"}
+    for name, got in stats.items():
+        if name == "observation.image":
+            values, axes, keep = pixels, (0, 1, 2), (3, 1, 1)
+        else:
+            values = np.asarray(table.column(name).to_pylist(), np.float64).reshape(table.num_rows, -1)
+            axes, keep = 0, None
+        for stat, reference in (("min", np.min), ("max", np.max), ("mean", np.mean), ("std", np.std)):
+            expected = reference(values, axis=axes)
+            np.testing.assert_allclose(got[stat], expected if keep is None else expected.reshape(keep), atol=1e-6)
+        assert got["count"] == [table.num_rows]
+
+
 def test_export_matches_the_dataset(virtual_dataset_folder, tmp_path):
+    leftover = tmp_path / "lerobot.partial"  # an export that was interrupted
+    leftover.mkdir()
+    (leftover / "stale.parquet").write_bytes(b"")
     out = export_lerobot(virtual_dataset_folder, str(tmp_path / "lerobot"))
+    assert not os.path.exists(os.path.join(out, "stale.parquet"))
     dataset = read_dataset(virtual_dataset_folder)
     info = json.load(open(os.path.join(out, "meta", "info.json")))
     frames = sum(len(ep.actions) for ep in dataset.episodes)
     assert info["codebase_version"] == "v2.1" and info["total_episodes"] == len(dataset.episodes)
+    assert info["fps"] == 1 and info["robot_type"] == "differential_drive"  # one frame per decision
     assert info["total_frames"] == frames and info["splits"] == {"train": f"0:{len(dataset.episodes)}"}
     tasks = read_jsonl(os.path.join(out, "meta", "tasks.jsonl"))
     assert sorted(t["task"] for t in tasks) == sorted({ep.prompt for ep in dataset.episodes})
@@ -43,14 +64,13 @@ def test_export_matches_the_dataset(virtual_dataset_folder, tmp_path):
             decoded = np.asarray(Image.open(io.BytesIO(r["observation.image"]["bytes"])))
             np.testing.assert_array_equal(decoded, np.asarray(ep.image(t)))
         pixels = np.stack([np.asarray(im) for im in ep.images()]) / 255.0
-        np.testing.assert_allclose(np.ravel(stats[e]["stats"]["observation.image"]["mean"]), pixels.mean((0, 1, 2)))
-        np.testing.assert_allclose(stats[e]["stats"]["observation.state"]["max"], ep.poses.max(0))
+        check_stats(stats[e]["stats"], table, pixels)
         index += len(rows)
     options = json.load(open(os.path.join(out, "meta", "options.json")))
     assert [o["name"] for o in options["options"]] == [o.name for o in dataset.options]
     assert options["eos"] == len(dataset.options)
     first = os.path.join(out, "meta", options["options"][0]["image"])
     np.testing.assert_array_equal(np.asarray(Image.open(first)), np.asarray(dataset.options[0].image()))
-    with pytest.raises(FileExistsError):
+    with pytest.raises(FileExistsError, match="exists; export writes a new folder"):
         export_lerobot(virtual_dataset_folder, out)
     assert not os.path.exists(out + ".partial")

@@ -119,7 +119,26 @@ def test_token_stats_standardize_states_and_options():
     z = stats.apply(everything)
     np.testing.assert_allclose(z.mean(0), 0, atol=1e-5)
     np.testing.assert_allclose(z.std(0), 1, atol=1e-4)
-    assert (
-        TokenStats.from_dict(json.loads(json.dumps(stats.to_dict()))).apply(options).tolist()
-        == stats.apply(options).tolist()
-    )
+    again = TokenStats.from_dict(json.loads(json.dumps(stats.to_dict())))
+    assert again.apply(options).tolist() == stats.apply(options).tolist()
+    assert again.mean.dtype == again.std.dtype == z.dtype == np.float32
+
+
+def test_token_stats_count_each_vocabulary_once_and_guard_constant_dimensions():
+    from jaxnav.data.batching import TokenEpisode
+
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(0.0, 1.0, (3, 4)), rng.normal(5.0, 1.0, (2, 4))  # two scenes' vocabularies
+    states = [rng.normal(size=(2, 4)) for _ in range(3)]
+    for s in states:
+        s[:, 0] = 7.0  # one dimension never varies
+    a[:, 0] = b[:, 0] = 7.0
+    eps = [TokenEpisode(states[0], a, np.array([0, 3])), TokenEpisode(states[1], b, np.array([1, 2])),
+           TokenEpisode(states[2], a, np.array([2, 3]))]
+    stats = TokenStats.of(eps, eps=1e-3)
+    everything = np.concatenate([*states, a, b]).astype(np.float64)  # float64 reference, a counted once
+    np.testing.assert_allclose(stats.mean, everything.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(stats.std, everything.std(0) + 1e-3, rtol=1e-6)  # eps added, never taken away
+    np.testing.assert_array_equal(stats.apply(states[0])[:, 0], 0.0)
+    with pytest.raises(ValueError, match="at least one episode"):
+        TokenStats.of([])

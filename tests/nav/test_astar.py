@@ -113,3 +113,19 @@ def test_expansion_limit_is_a_status_not_a_hang():
     blocked = np.zeros((200, 200), bool)
     result = astar_search(blocked, (0, 0), (199, 199), max_expansions=50)
     assert result.path is None and result.status == "limit" and result.expansions == 50
+
+
+def test_the_heuristic_guides_the_search_to_every_goal_cell_including_the_first():
+    """On an open grid A* expands far fewer cells than Dijkstra towards any goal, cell (0, 0) included
+    (the search's own index 0: a goal test written `> 0` would silently turn the heuristic off there)."""
+    from jaxnav.nav.search import FOUND, grid_search
+
+    passable, cost = np.ones((30, 30), bool), np.zeros((30, 30))
+    for goal in ((0, 0), (0, 29), (29, 0), (15, 15)):
+        start = np.array([29 - goal[0], 29 - goal[1]]) if goal != (15, 15) else np.array([0, 0])
+        counts = []
+        for weight in (1.0, 0.0):
+            *_, expansions, outcome = grid_search(passable, cost, start, np.array(goal), False, weight, 900)
+            assert outcome == FOUND
+            counts.append(expansions)
+        assert counts[0] < counts[1] / 4, (goal, counts)

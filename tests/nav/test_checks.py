@@ -49,6 +49,24 @@ def test_16_bit_pgm_maps_read_as_map_server(tmp_path, maxval):
     np.testing.assert_array_equal(grid.data, np.flipud(expected))
 
 
+def test_16_bit_pgm_header_is_parsed_as_the_netpbm_format_says(tmp_path):
+    """Comments and runs of whitespace between the fields, the smallest wide maxval (256) and bytes after
+    the raster, against values written by hand; PIL's own reading of such files differs between versions."""
+    from jaxnav.nav.grid import _read_wide_pgm
+
+    values = np.array([[0, 1, 255], [256, 100, 7]])
+    path = tmp_path / "map.pgm"
+    path.write_bytes(b"P5\n# made by hand\n3 \t # width\n\n2\n# maxval next\n256\n"
+                     + values.astype(">u2").tobytes() + b"trailing")
+    read, maxval = _read_wide_pgm(str(path))
+    np.testing.assert_array_equal(read, values)
+    assert maxval == 256.0 and read.dtype == np.float64
+    write_pgm16(tmp_path / "narrow.pgm", values.clip(0, 255), maxval=255)
+    assert _read_wide_pgm(str(tmp_path / "narrow.pgm")) is None  # 8-bit PGMs are PIL's to read
+    (tmp_path / "map.png").write_bytes(b"\x89PNG")
+    assert _read_wide_pgm(str(tmp_path / "map.png")) is None
+
+
 def test_16_bit_png_of_a_real_map_equals_its_8_bit_original(tmp_path):
     folder = os.path.join(SHARED_MAPS, "aws_small_house")
     if not os.path.isdir(folder):

@@ -127,3 +127,25 @@ def test_a_beam_through_a_corner_does_not_leak_between_diagonal_cells():
     r = lidar_scan(grid, (2.5, 2.5, math.pi / 4), n_beams=4, max_range=30.0)[2]
     ref = exact_traversal(grid.occupied, 2.5, 2.5, math.cos(math.pi / 4), math.sin(math.pi / 4), 30.0)
     assert np.isfinite(r) and r == pytest.approx(ref, abs=1e-6)
+
+
+def test_beams_that_leave_the_map_through_an_open_edge_hit_nothing():
+    """Each edge open in turn, the opposite edge walled, and a ledge beside the beam's lane near the open
+    edge (so the tracing steps cell by cell up to it): a read one cell past the last column lands in the
+    next row's first cell (row-major) and one before the first wraps round to the walled edge, so an
+    off-by-one bound would report a hit there."""
+    lane, n = 5, 12
+    for yaw, vertical, open_high in ((0.0, False, True), (math.pi, False, False), (math.pi / 2, True, True),
+                                     (-math.pi / 2, True, False)):
+        data = np.zeros((n, n), np.int8)
+        walled, ledge = (0, slice(n - 4, n)) if open_high else (n - 1, slice(0, 4))
+        if vertical:  # the beam runs along column `lane`
+            data[walled, :] = 100
+            data[ledge, lane + 1] = 100
+        else:  # along row `lane`
+            data[:, walled] = 100
+            data[lane + 1, ledge] = 100
+        start = 6.5
+        pose = (lane + 0.5, start) if vertical else (start, lane + 0.5)
+        r = lidar_scan(OccupancyGrid(data, 1.0), (*pose, yaw), n_beams=4, max_range=30.0)[2]
+        assert np.isinf(r), (yaw, r)
