@@ -25,8 +25,8 @@ demo: install-hf
 	$(BIN)/jaxnav demo
 
 test: install-dev
-	$(BIN)/ruff check jaxnav tests experiments
+	$(BIN)/ruff check jaxnav tests experiments tools
 	$(BIN)/python -m pytest
 
 lint: install-dev
-	$(BIN)/ruff check jaxnav tests experiments
+	$(BIN)/ruff check jaxnav tests experiments tools

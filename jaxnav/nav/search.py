@@ -122,7 +122,7 @@ def descend(field, passable, cost, start):
             if total < best:
                 best = total
                 best_k = k
-        if best_k < 0 or not best < np.inf or len(rows) > h * w:
+        if best_k < 0 or len(rows) > h * w:  # stuck (no finite neighbour), or a cycle
             return np.empty((0, 2), np.int64)
         r, c = r + DR[best_k], c + DC[best_k]
         rows.append(r)

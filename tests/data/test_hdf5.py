@@ -120,10 +120,11 @@ def test_bad_files_name_what_is_wrong(virtual, tmp_path):
     expect("integer actions must be", replace("actions/data_0", np.array([0, 0, 0])))
     expect("states must be uint8", replace("states/data_0", np.zeros((3, 112, 224, 3), np.float32)))
     assert len(virtual.episodes[0].actions) == 3  # the shapes above are for this episode
-    with open(os.path.join(tmp_path, "tasks.txt"), "w") as fh:
-        fh.write("only one prompt\n")
-    with pytest.raises(DatasetError, match="1 prompts, but the file has episode data_5"):
-        import_hdf5(path, VIRTUAL, out)
+    for count in (1, 5):  # data_0 .. data_5 need six prompts; five is one short
+        with open(os.path.join(tmp_path, "tasks.txt"), "w") as fh:
+            fh.write("a prompt\n" * count)
+        with pytest.raises(DatasetError, match=f"{count} prompts, but the file has episode data_5"):
+            import_hdf5(path, VIRTUAL, out)
     os.remove(os.path.join(tmp_path, "tasks.txt"))
     with pytest.raises(DatasetError, match="tasks.txt: missing"):
         import_hdf5(path, VIRTUAL, out)

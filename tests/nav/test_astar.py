@@ -10,7 +10,12 @@ from jaxnav.nav.search import grid_search, path_cost
 
 
 def dijkstra_reference(blocked, start, goal, cost):
-    """scipy's Dijkstra on the same 8-connected graph, built cell by cell."""
+    """scipy's Dijkstra on the same 8-connected graph: the cost from start to goal."""
+    return dijkstra_costs(blocked, start, cost)[goal[0] * blocked.shape[1] + goal[1]]
+
+
+def dijkstra_costs(blocked, start, cost):
+    """scipy's Dijkstra on the same 8-connected graph, built cell by cell: the cost to every cell [H * W]."""
     h, w = blocked.shape
     rows, cols, weights = [], [], []
     for r in range(h):
@@ -28,7 +33,7 @@ def dijkstra_reference(blocked, start, goal, cost):
                     cols.append(nr * w + nc)
                     weights.append(math.hypot(dr, dc) * (1.0 + cost[nr, nc]))
     graph = csr_matrix((weights, (rows, cols)), shape=(h * w, h * w))
-    return dijkstra(graph, indices=start[0] * w + start[1])[goal[0] * w + goal[1]]
+    return dijkstra(graph, indices=start[0] * w + start[1])
 
 
 def random_case(rng):
@@ -129,3 +134,20 @@ def test_the_heuristic_guides_the_search_to_every_goal_cell_including_the_first(
             assert outcome == FOUND
             counts.append(expansions)
         assert counts[0] < counts[1] / 4, (goal, counts)
+
+
+def test_a_search_without_a_goal_is_dijkstra_to_every_cell():
+    """No goal (-1): the whole cost field, exact for every cell, cell (0, 0) free and reachable (a search
+    that mistook 'no goal' for goal index 0 would stop there)."""
+    from jaxnav.nav.search import FOUND, grid_search
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        blocked = rng.random((12, 15)) < 0.25
+        blocked[0, 0] = False
+        cost = rng.uniform(0, 2, blocked.shape)
+        free = np.argwhere(~blocked)
+        start = free[rng.integers(len(free))]
+        g, _, _, outcome = grid_search(~blocked, cost, start, np.array([-1, -1]), False, 1.0, blocked.size)
+        assert outcome == FOUND  # every reachable cell settled
+        np.testing.assert_allclose(g.ravel(), dijkstra_costs(blocked, tuple(start), cost), rtol=1e-9)

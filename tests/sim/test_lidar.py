@@ -149,3 +149,18 @@ def test_beams_that_leave_the_map_through_an_open_edge_hit_nothing():
         pose = (lane + 0.5, start) if vertical else (start, lane + 0.5)
         r = lidar_scan(OccupancyGrid(data, 1.0), (*pose, yaw), n_beams=4, max_range=30.0)[2]
         assert np.isinf(r), (yaw, r)
+
+
+def test_diagonal_beams_through_cell_corners_agree_with_the_exact_traversal_on_random_grids():
+    """Beams at 45 degrees from cell centres pass exactly through cell corners at every cell: there the
+    side cells count, one side occupied or the other, at the map's edges too (corners of cluttered grids)."""
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        data = np.where(rng.random((9, 9)) < 0.3, 100, 0).astype(np.int8)
+        grid = OccupancyGrid(data, 1.0)
+        for r, c in np.argwhere(data == 0):
+            for k in range(4):
+                yaw = math.pi / 4 + k * math.pi / 2
+                ours = lidar_scan(grid, (c + 0.5, r + 0.5, yaw), n_beams=4, max_range=20.0)[2]
+                ref = exact_traversal(grid.occupied, c + 0.5, r + 0.5, math.cos(yaw), math.sin(yaw), 20.0)
+                assert (ours == ref) if math.isinf(ref) else ours == pytest.approx(ref, abs=1e-5), (r, c, k)

@@ -95,3 +95,27 @@ def test_two_processes_match_one_device(one_device, tmp_path):
     assert all(p.returncode == 0 for p in procs), errors
     assert_same_run(one_device[FROZEN], np.load(out), variant)
     assert sorted(os.listdir(tmp_path / "runs" / variant / "last")) == ["6"]  # one checkpoint, written together
+
+
+def test_distributed_initialization_reads_the_three_launch_variables(monkeypatch):
+    """In process, with jax.distributed.initialize recorded rather than run (the two-process test runs it
+    for real, in subprocesses)."""
+    import jax
+
+    from jaxnav.train.sharding import initialize_distributed
+
+    calls = []
+    monkeypatch.setattr(jax.distributed, "initialize", lambda **kwargs: calls.append(kwargs))
+    monkeypatch.setattr(jax.config, "update", lambda *args: calls.append(args))
+    for k in ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID"):
+        monkeypatch.delenv(k, raising=False)
+    assert initialize_distributed() is False and calls == []
+    monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "10.0.0.1:1234")
+    monkeypatch.setenv("JAX_NUM_PROCESSES", "3")
+    assert initialize_distributed() is False  # one variable missing: a single process
+    monkeypatch.setenv("JAX_PROCESS_ID", "2")
+    assert initialize_distributed() is True
+    assert calls == [
+        ("jax_cpu_collectives_implementation", "gloo"),
+        {"coordinator_address": "10.0.0.1:1234", "num_processes": 3, "process_id": 2},
+    ]
