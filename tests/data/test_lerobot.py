@@ -28,7 +28,9 @@ def check_stats(stats, table, pixels):
             axes, keep = 0, None
         for stat, reference in (("min", np.min), ("max", np.max), ("mean", np.mean), ("std", np.std)):
             expected = reference(values, axis=axes)
-            np.testing.assert_allclose(got[stat], expected if keep is None else expected.reshape(keep), atol=1e-6)
+            expected = expected if keep is None else expected.reshape(keep)
+            assert np.shape(got[stat]) == expected.shape, (name, stat)  # per dimension, never one number
+            np.testing.assert_allclose(got[stat], expected, atol=1e-6)
         assert got["count"] == [table.num_rows]
 
 
@@ -74,3 +76,44 @@ def test_export_matches_the_dataset(virtual_dataset_folder, tmp_path):
     with pytest.raises(FileExistsError, match="exists; export writes a new folder"):
         export_lerobot(virtual_dataset_folder, out)
     assert not os.path.exists(out + ".partial")
+
+
+def hf_feature(arrow_type):
+    """The `datasets` feature of an arrow column type (its Image, Sequence and Value rules)."""
+    import pyarrow as pa
+
+    if pa.types.is_struct(arrow_type) and {f.name for f in arrow_type} == {"bytes", "path"}:
+        return {"_type": "Image"}
+    if pa.types.is_fixed_size_list(arrow_type):
+        return {"_type": "Sequence", "length": arrow_type.list_size, "feature": hf_feature(arrow_type.value_type)}
+    return {"_type": "Value", "dtype": np.dtype(arrow_type.to_pandas_dtype()).name}
+
+
+def test_feature_metadata_describes_every_column(virtual_dataset_folder, tmp_path):
+    """info.json (LeRobot) and the parquet's `huggingface` metadata (datasets) against the written columns."""
+    out = export_lerobot(virtual_dataset_folder, str(tmp_path / "lerobot"))
+    dataset = read_dataset(virtual_dataset_folder)
+    info = json.load(open(os.path.join(out, "meta", "info.json")))
+    table = pq.read_table(os.path.join(out, info["data_path"].format(episode_chunk=0, episode_index=0)))
+    hf = json.loads(table.schema.metadata[b"huggingface"])["info"]["features"]
+    assert set(hf) == set(info["features"]) == set(table.column_names)
+    first = table.slice(0, 1).to_pylist()[0]
+    for field in table.schema:
+        assert hf[field.name] == hf_feature(field.type), field.name
+        feature = info["features"][field.name]
+        if field.name == "observation.image":
+            image = np.asarray(Image.open(io.BytesIO(first[field.name]["bytes"])))
+            assert feature["dtype"] == "image" and feature["shape"] == list(image.shape)
+        else:
+            value = hf[field.name].get("feature", hf[field.name])
+            assert feature["dtype"] == value["dtype"], field.name
+            assert feature["shape"] == [np.size(first[field.name])], field.name
+        assert feature["names"] is None or len(feature["names"]) == feature["shape"][-1], field.name
+    episodes = read_jsonl(os.path.join(out, "meta", "episodes.jsonl"))
+    assert episodes == [
+        {"episode_index": e, "tasks": [ep.prompt], "length": len(ep.actions)} for e, ep in enumerate(dataset.episodes)
+    ]
+    options = json.load(open(os.path.join(out, "meta", "options.json")))["options"]
+    assert [o["index"] for o in options] == list(range(len(dataset.options)))
+    for o, ref in zip(options, dataset.options, strict=True):
+        assert o["description"] == ref.description and o["pose"] == pytest.approx(list(ref.pose))

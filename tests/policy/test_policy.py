@@ -1,3 +1,6 @@
+import math
+
+import flax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -241,5 +244,29 @@ def test_fixed_class_head_scores_positions_not_options():
     assert logits.shape == (1, 2, 6) and np.all(logits[..., 3:5] <= -1e8)
     other = np.asarray(policy.apply(variables, states, states, options[:, ::-1] * 3.0, *masks))
     np.testing.assert_array_equal(other[..., :3], logits[..., :3])  # blind to which option is where
+    fewer = np.asarray(policy.apply(variables, states, states, options[:, :2], jnp.ones((1, 2), bool), masks[1]))
+    assert fewer.shape == (1, 2, 3)  # two options (fewer than its classes) and EOS
+    np.testing.assert_array_equal(fewer[..., :2], logits[..., :2])
+    np.testing.assert_array_equal(fewer[..., 2], logits[..., 5])
+    assert variables["params"]["head"]["hidden"]["kernel"].shape == (32, 32)  # the MLP keeps the model width
     with pytest.raises(ValueError, match="fixed_classes"):
         PolicyConfig(head="fixed")
+
+
+def test_initialization_is_gpt2s():
+    """Dense kernels N(0, 0.02), the residual projections N(0, 0.02 / sqrt(2 n_layers)), biases zero,
+    LayerNorm scales one."""
+    cfg = PolicyConfig(d_model=256, n_layers=3, n_heads=4, max_steps=4)
+    s, a, o, om, sm, _ = make_inputs(t=2)
+    params = Policy(cfg).init(jax.random.key(0), s, a, o, om, sm)["params"]
+    kernels = {"/".join(k): np.asarray(v) for k, v in flax.traverse_util.flatten_dict(params).items()}
+    assert sum(k.endswith(("/proj/kernel", "fc_proj/kernel")) for k in kernels) == 2 * cfg.n_layers
+    for name, value in kernels.items():
+        if name.endswith("bias"):
+            assert not value.any(), name
+        elif name.endswith("scale"):
+            assert (value == 1).all(), name
+        elif name.endswith("kernel") and value.size >= 4096:
+            residual = name.endswith(("/proj/kernel", "fc_proj/kernel"))
+            expected = 0.02 / math.sqrt(2 * cfg.n_layers) if residual else 0.02
+            assert abs(value.std() - expected) < 0.05 * expected, (name, value.std(), expected)
