@@ -122,7 +122,7 @@ class PoseTrack:
         if i == 0:
             first = f"the first is at {self.times[0]:.3f} s" if self.times else "there are none"
             raise BagImportError(f"{self.name}: no pose at or before t = {t:.3f} s ({first})")
-        if not interpolate or i == len(self.times) or self.times[i] == self.times[i - 1]:
+        if not interpolate or i == len(self.times):  # bisect_right: times[i - 1] <= t < times[i]
             return self.poses[i - 1]
         (t0, p0), (t1, p1) = (self.times[i - 1], self.poses[i - 1]), (self.times[i], self.poses[i])
         a = (t - t0) / (t1 - t0)

@@ -1,3 +1,4 @@
+import math
 import os
 import shutil
 
@@ -290,3 +291,49 @@ def test_vocabulary_errors_name_the_entry(tmp_path, real_bag):
         yaml.safe_dump(doc, open(path, "w"))
         with pytest.raises(DatasetError, match=message):
             import_bags([bag], scene_map(REAL), path, str(tmp_path / "out"))
+
+
+def test_pose_track_interpolates_in_time_and_yaw_the_short_way_round():
+    """Against values worked by hand: linear in time between the samples around t, yaw across +-pi the
+    short way, the newest sample when not interpolating, the last pose held after the end."""
+    from jaxnav.data.rosbag import BagImportError, PoseTrack
+
+    track = PoseTrack("/amcl_pose")
+    for t, pose in ((1.0, (0.0, 0.0, 3.0)), (2.0, (1.0, -2.0, -3.0)), (4.0, (3.0, 2.0, -3.0))):
+        track.add(t, pose)
+    x, y, yaw = track.at(1.25)  # a quarter of the way; yaw 3.0 -> -3.0 is +0.283 rad through pi
+    assert (x, y) == pytest.approx((0.25, -0.5))
+    assert yaw == pytest.approx(3.0 + 0.25 * (2 * math.pi - 6.0))
+    assert track.at(3.0) == pytest.approx((2.0, 0.0, -3.0))  # half way along the second, longer interval
+    assert track.at(3.0, interpolate=False) == (1.0, -2.0, -3.0)
+    assert track.at(2.0) == (1.0, -2.0, -3.0) and track.at(9.0) == (3.0, 2.0, -3.0)
+    track.add(4.0, (5.0, 5.0, 0.0))  # two samples at one time: the later one holds from then on
+    assert track.at(4.0) == (5.0, 5.0, 0.0) and track.at(3.0) == pytest.approx((2.0, 0.0, -3.0))
+    with pytest.raises(BagImportError, match=r"no pose at or before t = 0.500 s \(the first is at 1.000 s\)"):
+        track.at(0.5)
+    with pytest.raises(BagImportError, match="non-finite pose"):
+        track.add(5.0, (0.0, float("nan"), 0.0))
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "8UC3", "8UC4", "mono8", "8UC1"])
+def test_every_8_bit_encoding_decodes_to_the_same_rgb(encoding):
+    """sensor_msgs/Image rows with padding past width x channels (step), channels in the encoding's order
+    (cv_bridge's 8UC3 / 8UC4 are BGR / BGRA), against the RGB written by hand."""
+    import types
+
+    from jaxnav.data.rosbag import decode_image
+
+    rgb = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3) * 7 + 1
+    grey = encoding in ("mono8", "8UC1")
+    if grey:
+        rgb = np.repeat(rgb[..., :1], 3, axis=2)
+    channels = {"rgb8": [0, 1, 2], "bgr8": [2, 1, 0], "rgba8": [0, 1, 2, 0], "bgra8": [2, 1, 0, 0],
+                "8UC3": [2, 1, 0], "8UC4": [2, 1, 0, 0], "mono8": [0], "8UC1": [0]}[encoding]  # fmt: skip
+    pixels = rgb[..., channels]
+    if len(channels) == 4:
+        pixels[..., 3] = 255  # alpha
+    step = 3 * len(channels) + 5
+    rows = np.zeros((2, step), np.uint8)
+    rows[:, : 3 * len(channels)] = pixels.reshape(2, -1)
+    msg = types.SimpleNamespace(encoding=encoding, width=3, height=2, step=step, data=rows.tobytes())
+    np.testing.assert_array_equal(decode_image(msg, "sensor_msgs/msg/Image"), rgb)
