@@ -80,3 +80,17 @@ def test_unknown_space_settings():
 def test_bad_config_is_rejected():
     with pytest.raises(ValueError, match="inflation_radius"):
         CostmapConfig(inscribed_radius=0.5, inflation_radius=0.2)
+
+
+def test_collision_masks_follow_the_cost_codes():
+    """lethal(): obstacle cells; in_collision(): those and the inscribed ring (a robot centred there
+    touches an obstacle), against the robot's radius measured from the obstacle cell centres."""
+    data = np.zeros((21, 21), np.int8)
+    data[10, 10] = 100
+    cfg = CostmapConfig(inscribed_radius=0.12, inflation_radius=0.5)
+    costmap = inflate(OccupancyGrid(data, 0.05), cfg)
+    rows, cols = np.indices(data.shape)
+    distance = np.hypot(rows - 10, cols - 10) * 0.05
+    np.testing.assert_array_equal(costmap.lethal(), data == 100)
+    np.testing.assert_array_equal(costmap.in_collision(), distance <= 0.12 + 1e-9)
+    assert costmap.in_collision().sum() > costmap.lethal().sum() == 1
