@@ -72,7 +72,9 @@ def test_integer_actions_and_unmatched_goals(virtual, tmp_path):
         f["actions/data_1"][...] = goals
     with pytest.warns(UserWarning, match="1 goals matched no waypoint"):
         report = import_hdf5(path, VIRTUAL, str(tmp_path / "skip"))
-    assert report.episodes == len(virtual.episodes) - 1 and "matches no waypoint" in report.unmatched_goals[0]
+    assert report.episodes == len(virtual.episodes) - 1
+    goal = [round(float(v), 3) for v in goals[0, :3]]  # the message names the pose, rounded to the mm
+    assert f"step 0: goal {goal} matches no waypoint" in report.unmatched_goals[0]
     assert read_dataset(str(tmp_path / "skip")).episodes[0].actions == virtual.episodes[0].actions
     kept = import_hdf5(path, VIRTUAL, str(tmp_path / "keep"), Hdf5ImportConfig(keep_unmatched=True))
     assert kept.dataset.episodes[1].actions == virtual.episodes[1].actions[1:]
