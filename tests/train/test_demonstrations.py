@@ -22,3 +22,26 @@ def test_a_config_file_then_the_command_line(tmp_path, suffix):
     path.write_text(json.dumps({"epoch": 3}) if suffix == ".json" else "epoch: 3\n")
     with pytest.raises(ValueError, match=r"unknown fields \['epoch'\]"):
         DemoTrainConfig.from_file(str(path))
+
+
+def test_the_command_reaches_the_policy_and_the_trainer():
+    """Every field `jaxnav train` passes on arrives, each set away from its default."""
+    cfg = DemoTrainConfig(
+        data=("d",), d_model=48, layers=2, heads=3, max_steps=9, head="cosine", cosine_learned_temperature=False,
+        dropout=0.1, dtype="bfloat16", batch_size=6, epochs=11, warmup=3, lr=1e-3, weight_decay=0.2,
+        max_train_steps=17, seed=5, grad_accum=2, devices=1, loss_average="step", checkpoint_every=7,
+        progress=False, finetune=True, encoder_lr=1e-5,
+    )  # fmt: skip
+    policy = cfg.policy_config()
+    assert (policy.d_model, policy.n_layers, policy.n_heads, policy.max_steps) == (48, 2, 3, 9)
+    assert (policy.head, policy.cosine_learned_temperature, policy.dropout, policy.dtype) == (
+        "cosine", False, 0.1, "bfloat16")  # fmt: skip
+    assert DemoTrainConfig(data=("d",), head="fixed", fixed_classes=4).policy_config().fixed_classes == 4
+    train = cfg.train_config()
+    assert (train.batch_size, train.epochs, train.max_train_steps, train.seed) == (6, 11, 17, 5)
+    assert (train.grad_accum, train.devices, train.loss_average, train.checkpoint_every) == (2, 1, "step", 7)
+    assert train.progress is False and train.optimizer.weight_decay == 0.2
+    schedule = train.optimizer.schedule
+    assert (schedule.peak_lr, schedule.warmup, schedule.cosine) == (1e-3, 3, 8)
+    assert train.optimizer.group_lr == (("encoder", 1e-5),)
+    assert DemoTrainConfig(data=("d",)).train_config().optimizer.group_lr == ()
