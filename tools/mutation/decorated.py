@@ -86,12 +86,16 @@ def run_group(
     subprocess.run([cosmic_ray, "init", config, session], cwd=scratch, check=True)
     db = sqlite3.connect(session)
     ranges = {m: decorated_line_ranges(os.path.join(scratch, m)) for m in modules}
-    rows = db.execute("select job_id, module_path, operator_name, start_pos_row from mutation_specs").fetchall()
-    inside = sorted(
+    # Job ids are random per session: sample in the order of the mutations themselves, so a seed repeats.
+    rows = db.execute(
+        "select job_id, module_path, operator_name, start_pos_row from mutation_specs "
+        "order by module_path, start_pos_row, start_pos_col, operator_name, occurrence"
+    ).fetchall()
+    inside = [
         job
         for job, module, operator, row in rows
         if not any(u in operator for u in UNREALISTIC) and any(a <= row <= b for a, b, _ in ranges[module])
-    )
+    ]
     keep = set(random.Random(args.seed).sample(inside, min(args.per_group, len(inside))))
     drop = [(job,) for job, *_ in rows if job not in keep]
     db.executemany("delete from mutation_specs where job_id = ?", drop)
