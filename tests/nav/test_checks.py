@@ -67,6 +67,16 @@ def test_16_bit_pgm_header_is_parsed_as_the_netpbm_format_says(tmp_path):
     assert _read_wide_pgm(str(tmp_path / "map.png")) is None
 
 
+def test_32_bit_float_tiff_maps_read_on_0_to_1(tmp_path):
+    """A float image (PIL mode "F") holds grey levels on 0..1: the same map as its 8-bit levels / 255."""
+    grey8 = np.array([[0, 254, 205], [100, 200, 255]], np.float64)
+    Image.fromarray((grey8 / 255).astype(np.float32), mode="F").save(tmp_path / "map.tif")
+    assert Image.open(tmp_path / "map.tif").mode == "F"
+    grid = OccupancyGrid.from_yaml(map_yaml(tmp_path, "map.tif"))
+    expected = np.where((255 - grey8) / 255 > 0.65, 100, np.where((255 - grey8) / 255 < 0.196, 0, -1))
+    np.testing.assert_array_equal(grid.data, np.flipud(expected))
+
+
 def test_16_bit_png_of_a_real_map_equals_its_8_bit_original(tmp_path):
     folder = os.path.join(SHARED_MAPS, "aws_small_house")
     if not os.path.isdir(folder):
