@@ -151,3 +151,18 @@ def test_a_search_without_a_goal_is_dijkstra_to_every_cell():
         g, _, _, outcome = grid_search(~blocked, cost, start, np.array([-1, -1]), False, 1.0, blocked.size)
         assert outcome == FOUND  # every reachable cell settled
         np.testing.assert_allclose(g.ravel(), dijkstra_costs(blocked, tuple(start), cost), rtol=1e-9)
+
+
+def test_descending_from_a_cell_the_goal_cannot_reach_gives_no_path():
+    """An infinite cost-to-go at the start (walled off from the goal): an empty path, not a walk."""
+    from jaxnav.nav.search import descend, grid_search
+
+    passable = np.ones((10, 10), bool)
+    passable[:, 5] = False  # a wall cuts the grid in two
+    cost = np.zeros(passable.shape)
+    field, *_ = grid_search(passable, cost, np.array([2, 8]), np.array([-1, -1]), True, 1.0, passable.size)
+    field = field.reshape(passable.shape)
+    assert np.isinf(field[2, 2])
+    assert descend(field, passable, cost, np.array([2, 2])).shape == (0, 2)
+    path = descend(field, passable, cost, np.array([9, 9]))
+    assert tuple(path[0]) == (9, 9) and tuple(path[-1]) == (2, 8)
