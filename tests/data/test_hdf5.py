@@ -52,8 +52,9 @@ def test_seed_layout_round_trip(virtual, tmp_path, channels_first, goal_rows):
     report = import_hdf5(path, VIRTUAL, str(tmp_path / "out"))
     assert report.episodes == len(virtual.episodes) and not report.skipped
     imported = read_dataset(str(tmp_path / "out"))
-    for a, b in zip(imported.episodes, virtual.episodes, strict=True):
+    for i, (a, b) in enumerate(zip(imported.episodes, virtual.episodes, strict=True)):
         assert a.prompt == b.prompt and a.actions == b.actions
+        assert a.hidden["source"] == {"file": os.path.basename(path), "episode": i}  # where it came from
         np.testing.assert_allclose(a.poses, b.poses, atol=1e-12)
         for t in range(len(a.actions)):
             x, y = np.asarray(a.image(t)), np.asarray(b.image(t))
