@@ -71,12 +71,20 @@ def test_options_are_re_encoded_at_the_set_rate_with_the_encoder_of_their_step(s
     """N = 4 over six steps re-encodes at steps 0 and 4; N = 6 only at step 0, with the initial encoder,
     so the tokens held after six steps are the loaded encoder's though the encoder itself has moved."""
     encoder, dataset = setup
-    counts = {}
+    counts, results = {}, {}
     for every in (4, 6):
         model, train, _ = _model(setup, every)
         result = fit(POLICY, config(), train, [], str(tmp_path / str(every)), model=model)  # 2 steps x 3 epochs
-        counts[every] = int(result.state.model_state["reencodes"])
+        counts[every], results[every] = int(result.state.model_state["reencodes"]), result
     assert counts == {4: 2, 6: 1}
+    # Stopped after step 3 and resumed: the held tokens and their count come back with the checkpoint.
+    model, train, _ = _model(setup, 4)
+    fit(POLICY, config(max_train_steps=3), train, [], str(tmp_path / "resumed"), model=model)
+    model, train, _ = _model(setup, 4)
+    resumed = fit(POLICY, config(), train, [], str(tmp_path / "resumed"), model=model)
+    assert int(resumed.state.model_state["reencodes"]) == 2
+    straight = results[4].state.model_state["option_tokens"]
+    np.testing.assert_array_equal(np.asarray(resumed.state.model_state["option_tokens"]), np.asarray(straight))
     held = np.asarray(result.state.model_state["option_tokens"])
     images = [o.image() for o in dataset.options]
     direct = np.asarray(encoder.embed(images, [o.description for o in dataset.options]))
