@@ -263,8 +263,10 @@ def test_bad_bags_are_clear_errors(tmp_path, real_bag):
     wrong = BagImportConfig(BagTopics(task="/scan"))
     with pytest.raises(BagImportError, match="task topic /scan has type sensor_msgs/msg/LaserScan"):
         import_bags([bag], scene_map(REAL), REAL, out, wrong)
-    with pytest.raises(DatasetError, match="every episode was skipped"):
+    with pytest.raises(DatasetError, match=r"every episode was skipped(.|\n)*within 0.0001 s \(the newest is"):
         import_bags([bag], scene_map(REAL), REAL, out, BagImportConfig(sensor_tolerance=1e-4))
+    with pytest.raises(BagImportError, match="no bags given"):
+        import_bags([], scene_map(REAL), REAL, out)
     with pytest.raises(ValueError, match="sensor_tolerance"):
         BagImportConfig(sensor_tolerance=float("nan"))
     assert not os.path.exists(os.path.join(out, "episodes"))
