@@ -1,3 +1,4 @@
+import json
 import math
 import os
 import shutil
@@ -59,6 +60,7 @@ def test_ros1_bag_round_trip(real_bag, tmp_path):
     report = import_bags([bag], scene_map(REAL), REAL, str(tmp_path / "data"))
     assert report.episodes == 8 and not report.skipped and not report.unmatched_goals
     dataset = read_dataset(str(tmp_path / "data"))
+    assert json.load(open(tmp_path / "data" / "manifest.json"))["source"]["kind"] == "rosbag"
     assert_matches(dataset, truth)
     names = [o.name for o in dataset.options]
     assert names == ["fridge", "outside", "hall_left", "hall_right", "start"]
