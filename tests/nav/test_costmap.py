@@ -80,6 +80,7 @@ def test_unknown_space_settings():
 def test_bad_config_is_rejected():
     with pytest.raises(ValueError, match="inflation_radius"):
         CostmapConfig(inscribed_radius=0.5, inflation_radius=0.2)
+    assert CostmapConfig(inscribed_radius=0.2, inflation_radius=0.2).inflation_radius == 0.2  # no inflation ring
 
 
 def test_collision_masks_follow_the_cost_codes():

@@ -148,3 +148,19 @@ def test_memory_analysis_reports_the_four_figures(tmp_path):
         )
         assert figures["parameters"] <= figures["arguments"]
     assert big["parameters"] > 2 * small["parameters"] and big["total"] > small["total"]
+
+
+def test_fine_tuned_tokens_are_standardized_by_the_token_statistics(setup):
+    """The options the encoder re-encodes are (token - mean) / std, as the cached tokens of a frozen run."""
+    from jaxnav.data.batching import batch_shape
+    from jaxnav.data.tokens import TokenStats
+
+    encoder, dataset = setup
+    images = [o.image() for o in dataset.options]
+    direct = np.asarray(encoder.embed(images, [o.description for o in dataset.options]), np.float64)
+    rng = np.random.default_rng(0)
+    stats = TokenStats(direct.mean(0).astype(np.float32), rng.uniform(0.5, 2.0, direct.shape[1]).astype(np.float32))
+    model, train, _ = finetune_model(encoder, POLICY, [(dataset, [0, 1], [])], stats, 4, False)
+    params = model.init(model.pad(train, 2, *batch_shape(train, (4,), (2,))), jax.random.key(0))
+    state = model.refresh(params, model.init_state(params), jax.numpy.int32(0))
+    np.testing.assert_allclose(np.asarray(state["option_tokens"]), stats.apply(direct), atol=1e-4)
