@@ -45,3 +45,21 @@ def test_the_command_reaches_the_policy_and_the_trainer():
     assert (schedule.peak_lr, schedule.warmup, schedule.cosine) == (1e-3, 3, 8)
     assert train.optimizer.group_lr == (("encoder", 1e-5),)
     assert DemoTrainConfig(data=("d",)).train_config().optimizer.group_lr == ()
+
+
+def test_training_refuses_an_encoder_folder_without_its_processor(tiny_encoder_folder, tmp_path):
+    """Training encodes raw images and prompts, so a weights-only folder is an error before any work."""
+    import os
+    import shutil
+
+    from jaxnav.encoders.encoder import IMAGE_PROCESSOR_FILES
+    from jaxnav.train.demonstrations import train_on_demonstrations
+
+    weights_only = shutil.copytree(tiny_encoder_folder, tmp_path / "weights-only")
+    for name in IMAGE_PROCESSOR_FILES:
+        if os.path.exists(weights_only / name):
+            os.remove(weights_only / name)
+    cfg = DemoTrainConfig(data=(str(tmp_path / "no-data"),), encoder=str(weights_only), out=str(tmp_path / "run"))
+    with pytest.raises(FileNotFoundError, match="no image processor"):
+        train_on_demonstrations(cfg)
+    assert not os.path.exists(tmp_path / "run")
