@@ -7,7 +7,7 @@ disk and runs a test command per mutant, which reaches them. It does so in a scr
 tracked files, one session per group below, on the mutants whose lines fall inside a decorated
 function, a seeded random sample of `--per-group` each (all of them is thousands of processes).
 
-    python tools/mutation/decorated.py --per-group 60 --seed 0 --out tools/mutation/results/decorated.json
+    python tools/mutation/decorated.py --per-group 50 --seed 0 --out /tmp/decorated.json
 
 Needs cosmic-ray in its own virtual environment (`--cosmic-ray`), the project's in `.venv`.
 """

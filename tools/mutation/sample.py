@@ -4,7 +4,7 @@ The modules of issue 15 make about 8,300 mutants; each runs the tests that reach
 them take hours on 2 cores. A random sample of a few hundred measures the score to a few points.
 
     mutmut run --max-children 2 $(python tools/mutation/sample.py names --n 400 --seed 0)
-    python tools/mutation/sample.py report --n 400 --seed 0 --out tools/mutation/results/mutmut.json
+    python tools/mutation/sample.py report --n 400 --seed 0
 
 `names` needs the mutants generated (any `mutmut run`, even interrupted, writes them to mutants/).
 """
