@@ -104,16 +104,18 @@ def test_gradient_accumulation_equals_one_big_batch(tmp_path, average):
         option_buckets=(8,),
         progress=False,
     )
-    runs = {a: fit(POLICY, dataclasses.replace(cfg, grad_accum=a), train, [], str(tmp_path / str(a))) for a in (1, 4)}
-    np.testing.assert_allclose(
-        [r["train"]["loss"] for r in runs[4].history], [r["train"]["loss"] for r in runs[1].history], rtol=1e-6
-    )
-    assert runs[4].history[-1]["step"] == runs[1].history[-1]["step"] == 9  # optimizer steps, not micro-steps
+    accum = (1, 2, 4)
+    runs = {a: fit(POLICY, dataclasses.replace(cfg, grad_accum=a), train, [], str(tmp_path / str(a))) for a in accum}
     ref = runs[1].state.params
     ref = {**ref, "head": {**ref["head"], "key": {"kernel": ref["head"]["key"]["kernel"]}}}
-    got = runs[4].state.params
-    got = {**got, "head": {**got["head"], "key": {"kernel": got["head"]["key"]["kernel"]}}}  # see test_parallel
-    assert _max_change(got, ref) <= 1e-5
+    for a in accum[1:]:
+        np.testing.assert_allclose(
+            [r["train"]["loss"] for r in runs[a].history], [r["train"]["loss"] for r in runs[1].history], rtol=1e-6
+        )
+        assert runs[a].history[-1]["step"] == runs[1].history[-1]["step"] == 9  # optimizer steps, not micro-steps
+        got = runs[a].state.params
+        got = {**got, "head": {**got["head"], "key": {"kernel": got["head"]["key"]["kernel"]}}}  # see test_parallel
+        assert _max_change(got, ref) <= 1e-5
 
 
 def test_bfloat16_trains_within_a_stated_tolerance_of_float32(tmp_path):
