@@ -2,6 +2,7 @@ import json
 import math
 import os
 import shutil
+import types
 
 import numpy as np
 import pytest
@@ -12,7 +13,14 @@ pytest.importorskip("rosbags")
 
 from jaxnav.data.bag_recorder import _Messages, record_bag  # noqa: E402
 from jaxnav.data.episodes import DatasetError, read_dataset  # noqa: E402
-from jaxnav.data.rosbag import BagImportConfig, BagImportError, BagTopics, import_bags  # noqa: E402
+from jaxnav.data.rosbag import (  # noqa: E402
+    BagImportConfig,
+    BagImportError,
+    BagTopics,
+    PoseTrack,
+    decode_image,
+    import_bags,
+)
 from jaxnav.sim.scene import BUILTIN  # noqa: E402
 
 REAL = os.path.join(BUILTIN, "office-real")
@@ -300,8 +308,6 @@ def test_vocabulary_errors_name_the_entry(tmp_path, real_bag):
 def test_pose_track_interpolates_in_time_and_yaw_the_short_way_round():
     """Against values worked by hand: linear in time between the samples around t, yaw across +-pi the
     short way, the newest sample when not interpolating, the last pose held after the end."""
-    from jaxnav.data.rosbag import BagImportError, PoseTrack
-
     track = PoseTrack("/amcl_pose")
     for t, pose in ((1.0, (0.0, 0.0, 3.0)), (2.0, (1.0, -2.0, -3.0)), (4.0, (3.0, 2.0, -3.0))):
         track.add(t, pose)
@@ -323,10 +329,6 @@ def test_pose_track_interpolates_in_time_and_yaw_the_short_way_round():
 def test_every_8_bit_encoding_decodes_to_the_same_rgb(encoding):
     """sensor_msgs/Image rows with padding past width x channels (step), channels in the encoding's order
     (cv_bridge's 8UC3 / 8UC4 are BGR / BGRA), against the RGB written by hand."""
-    import types
-
-    from jaxnav.data.rosbag import decode_image
-
     rgb = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3) * 7 + 1
     grey = encoding in ("mono8", "8UC1")
     if grey:

@@ -6,7 +6,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from jaxnav.nav import astar, astar_search
-from jaxnav.nav.search import grid_search, path_cost
+from jaxnav.nav.search import FOUND, descend, grid_search, path_cost
 
 
 def dijkstra_reference(blocked, start, goal, cost):
@@ -123,8 +123,6 @@ def test_expansion_limit_is_a_status_not_a_hang():
 def test_the_heuristic_guides_the_search_to_every_goal_cell_including_the_first():
     """On an open grid A* expands far fewer cells than Dijkstra towards any goal, cell (0, 0) included
     (the search's own index 0: a goal test written `> 0` would silently turn the heuristic off there)."""
-    from jaxnav.nav.search import FOUND, grid_search
-
     passable, cost = np.ones((30, 30), bool), np.zeros((30, 30))
     for goal in ((0, 0), (0, 29), (29, 0), (15, 15)):
         start = np.array([29 - goal[0], 29 - goal[1]]) if goal != (15, 15) else np.array([0, 0])
@@ -139,8 +137,6 @@ def test_the_heuristic_guides_the_search_to_every_goal_cell_including_the_first(
 def test_a_search_without_a_goal_is_dijkstra_to_every_cell():
     """No goal (-1): the whole cost field, exact for every cell, cell (0, 0) free and reachable (a search
     that mistook 'no goal' for goal index 0 would stop there)."""
-    from jaxnav.nav.search import FOUND, grid_search
-
     rng = np.random.default_rng(5)
     for _ in range(20):
         blocked = rng.random((12, 15)) < 0.25
@@ -155,8 +151,6 @@ def test_a_search_without_a_goal_is_dijkstra_to_every_cell():
 
 def test_descending_from_a_cell_the_goal_cannot_reach_gives_no_path():
     """An infinite cost-to-go at the start (walled off from the goal): an empty path, not a walk."""
-    from jaxnav.nav.search import descend, grid_search
-
     passable = np.ones((10, 10), bool)
     passable[:, 5] = False  # a wall cuts the grid in two
     cost = np.zeros(passable.shape)

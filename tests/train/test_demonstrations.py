@@ -1,8 +1,11 @@
 import json
+import os
+import shutil
 
 import pytest
 
-from jaxnav.train.demonstrations import DemoTrainConfig
+from jaxnav.encoders.encoder import IMAGE_PROCESSOR_FILES
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 
 @pytest.mark.parametrize("suffix", [".json", ".yaml", ".yml"])
@@ -49,12 +52,6 @@ def test_the_command_reaches_the_policy_and_the_trainer():
 
 def test_training_refuses_an_encoder_folder_without_its_processor(tiny_encoder_folder, tmp_path):
     """Training encodes raw images and prompts, so a weights-only folder is an error before any work."""
-    import os
-    import shutil
-
-    from jaxnav.encoders.encoder import IMAGE_PROCESSOR_FILES
-    from jaxnav.train.demonstrations import train_on_demonstrations
-
     weights_only = shutil.copytree(tiny_encoder_folder, tmp_path / "weights-only")
     for name in IMAGE_PROCESSOR_FILES:
         if os.path.exists(weights_only / name):

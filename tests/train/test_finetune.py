@@ -106,16 +106,16 @@ def test_gradient_accumulation_equals_one_big_batch(tmp_path, average):
     )
     accum = (1, 2, 4)
     runs = {a: fit(POLICY, dataclasses.replace(cfg, grad_accum=a), train, [], str(tmp_path / str(a))) for a in accum}
-    ref = runs[1].state.params
-    ref = {**ref, "head": {**ref["head"], "key": {"kernel": ref["head"]["key"]["kernel"]}}}
+    def without_key_bias(params):  # see test_parallel: its gradient is float noise that Adam amplifies
+        return {**params, "head": {**params["head"], "key": {"kernel": params["head"]["key"]["kernel"]}}}
+
+    ref = without_key_bias(runs[1].state.params)
     for a in accum[1:]:
         np.testing.assert_allclose(
             [r["train"]["loss"] for r in runs[a].history], [r["train"]["loss"] for r in runs[1].history], rtol=1e-6
         )
         assert runs[a].history[-1]["step"] == runs[1].history[-1]["step"] == 9  # optimizer steps, not micro-steps
-        got = runs[a].state.params
-        got = {**got, "head": {**got["head"], "key": {"kernel": got["head"]["key"]["kernel"]}}}  # see test_parallel
-        assert _max_change(got, ref) <= 1e-5
+        assert _max_change(without_key_bias(runs[a].state.params), ref) <= 1e-5
 
 
 def test_bfloat16_trains_within_a_stated_tolerance_of_float32(tmp_path):

@@ -23,6 +23,8 @@ import sqlite3
 import subprocess
 import tempfile
 
+from jaxnav.atomic import write_json
+
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 # (name, modules, the tests that cover them, seconds after which a mutant counts as hanging: about 10x
@@ -47,6 +49,7 @@ GROUPS = [
 # a decorator here removes a compiler (numba, jax.jit), which leaves the results unchanged.
 UNREALISTIC = ("LShift", "RShift", "BitOr", "BitAnd", "BitXor", "RemoveDecorator")
 SKIPPED_DECORATORS = {"staticmethod", "classmethod"}  # mutmut 3 mutates these itself
+KILLED = ("killed", "timeout")  # a mutant that hangs the tests is caught too
 
 
 def decorated_line_ranges(path: str) -> list[tuple[int, int, str]]:
@@ -116,7 +119,7 @@ def run_group(
         }
         for m, row, op, outcome, worker, diff in results
     ]
-    killed = sum(m["outcome"] in ("killed", "timeout") for m in mutants)  # a mutant that hangs is caught too
+    killed = sum(m["outcome"] in KILLED for m in mutants)
     return {
         "group": name,
         "tests": tests,
@@ -130,29 +133,26 @@ def run_group(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--per-group", type=int, default=60)
+    parser.add_argument("--per-group", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cosmic-ray", default="/tmp/crvenv", help="the virtual environment holding cosmic-ray")
     parser.add_argument("--groups", nargs="*", default=[g[0] for g in GROUPS])
-    parser.add_argument("--out", default=os.path.join(ROOT, "tools", "mutation", "results", "decorated.json"))
+    # No default: tools/mutation/results/decorated.json holds the reviewed run (re-tests, equivalents).
+    parser.add_argument("--out", required=True)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="jaxnav-cosmic-ray-") as parent:
         scratch = os.path.join(parent, "repo")
         os.makedirs(scratch)
         copy_tracked(scratch)
-        os.symlink(
-            os.path.realpath(os.path.join(ROOT, "..", "shared")), os.path.join(parent, "shared")
-        )  # tests' ../shared
+        shared = os.path.realpath(os.path.join(ROOT, "..", "shared"))
+        os.symlink(shared, os.path.join(parent, "shared"))  # where the tests look for the real maps
         groups = [run_group(*group, args, scratch) for group in GROUPS if group[0] in args.groups]
     print(f"{'group':16s} {'in scope':>8s} {'sampled':>7s} {'killed':>6s} {'score':>6s}")
     for g in groups:
         score = g["killed"] / max(g["sampled"], 1)
         print(f"{g['group']:16s} {g['in_scope']:8d} {g['sampled']:7d} {g['killed']:6d} {score:6.0%}")
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump({"seed": args.seed, "per_group": args.per_group, "groups": groups}, f, indent=1)
-    os.replace(tmp, args.out)
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    write_json(args.out, {"seed": args.seed, "per_group": args.per_group, "groups": groups})
 
 
 if __name__ == "__main__":

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import os
 import random
 import re
 import subprocess
+
+from jaxnav.atomic import write_json
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 MUTMUT = os.path.join(ROOT, ".venv", "bin", "mutmut")
@@ -66,20 +67,9 @@ def main() -> None:
     killed = sum(total[s] for s in KILLED)
     print(f"{'all':34s} " + " ".join(f"{total[s]:9d}" for s in statuses) + f"   {killed / sum(total.values()):5.0%}")
     if args.out:
-        tmp = args.out + ".tmp"
-        os.makedirs(os.path.dirname(args.out), exist_ok=True)
-        with open(tmp, "w") as f:
-            json.dump(
-                {
-                    "n": args.n,
-                    "seed": args.seed,
-                    "generated": len(results),
-                    "status": {name: results[name] for name in chosen},
-                },
-                f,
-                indent=1,
-            )
-        os.replace(tmp, args.out)
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        status = {name: results[name] for name in chosen}
+        write_json(args.out, {"n": args.n, "seed": args.seed, "generated": len(results), "status": status})
 
 
 if __name__ == "__main__":
