@@ -24,6 +24,7 @@ from jaxnav.sim.env import make_env
 from jaxnav.sim.world import lidar_panel, stack_state_image
 
 STORAGES = ("ros1", "sqlite3", "mcap")
+TF_PERIOD = 0.25  # seconds between the map -> odom corrections of pose_source="odom" (AMCL-like)
 
 
 @dataclasses.dataclass
@@ -149,15 +150,26 @@ def _record_episode(
     world = env.world
     dt = 1.0 / env.navigator.config.dwa.controller_frequency
 
+    def map_to_odom(time: float) -> np.ndarray:
+        return np.array([0.5 + 1e-3 * time, -0.3, 0.2 + 5e-4 * time])  # a slowly drifting localisation
+
+    # AMCL corrects map -> odom a few times a second, odometry comes with every pose: an importer has
+    # to interpolate the correction between its samples.
+    next_tf = [t]
+
+    def publish_tf(time: float) -> None:
+        tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(time, "map", "odom", map_to_odom(time))])
+        write(topics.tf, time, tf)
+        next_tf[0] = time + TF_PERIOD
+
     def publish_pose(time: float, pose: np.ndarray) -> None:
         if pose_source == "amcl":
             cov = m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(pose), covariance=np.zeros(36))
             write(topics.pose, time, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(time, "map"), cov))
             return
-        map_to_odom = np.array([0.5 + 1e-3 * time, -0.3, 0.2 + 5e-4 * time])  # a slowly drifting localisation
-        odom_pose = compose_2d(_inverse(map_to_odom), pose)
-        tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(time, "map", "odom", map_to_odom)])
-        write(topics.tf, time, tf)
+        odom_pose = compose_2d(_inverse(map_to_odom(time)), pose)
+        if time >= next_tf[0]:
+            publish_tf(time)
         zero = np.zeros(36)
         twist = m.t["geometry_msgs/msg/TwistWithCovariance"](
             twist=m.t["geometry_msgs/msg/Twist"](
@@ -224,6 +236,8 @@ def _record_episode(
         t = t + 0.05 + len(trajectory) * dt + 0.2
         if truncated:
             raise RuntimeError(f"episode seed {seed}: the expert ran past the step limit")
+    if pose_source == "odom":
+        publish_tf(t + 0.1)  # a correction after the last frame, so no frame's pose is extrapolated
     return RecordedEpisode(env.task.prompt, actions, poses, images), t + 0.2
 
 

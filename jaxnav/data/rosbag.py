@@ -117,11 +117,20 @@ class PoseTrack:
         self.times.append(t)
         self.poses.append(pose)
 
-    def at(self, t: float, interpolate: bool = True) -> tuple[float, float, float]:
+    def _after_newest(self, t: float) -> int:
+        """i with times[i - 1] <= t < times[i] (bisect_right); an error if no sample is at or before t."""
         i = bisect.bisect_right(self.times, t)
         if i == 0:
             first = f"the first is at {self.times[0]:.3f} s" if self.times else "there are none"
             raise BagImportError(f"{self.name}: no pose at or before t = {t:.3f} s ({first})")
+        return i
+
+    def newest_time(self, t: float) -> float:
+        """The stamp of the newest sample at or before t."""
+        return self.times[self._after_newest(t) - 1]
+
+    def at(self, t: float, interpolate: bool = True) -> tuple[float, float, float]:
+        i = self._after_newest(t)
         if not interpolate or i == len(self.times):  # bisect_right: times[i - 1] <= t < times[i]
             return self.poses[i - 1]
         (t0, p0), (t1, p1) = (self.times[i - 1], self.poses[i - 1]), (self.times[i], self.poses[i])
@@ -296,7 +305,14 @@ def read_recording(paths: Sequence[str], config: BagImportConfig) -> _Recording:
             f"(it has {config.map_frame} -> {sorted(from_map)})"
         )
     tf_track = from_map[odom_frame]
-    return _Recording(prompts, lambda t, i=True: compose_2d(tf_track.at(t, i), odom_track.at(t, i)), ignored)
+
+    def pose(t: float, interpolate: bool) -> tuple[float, float, float]:
+        """The odometry at t (or its newest sample) composed with the map -> odom correction at the
+        same stamp, interpolated between the corrections as tf2 looks a transform up."""
+        stamp = t if interpolate else odom_track.newest_time(t)
+        return compose_2d(tf_track.at(stamp), odom_track.at(stamp))
+
+    return _Recording(prompts, pose, ignored)
 
 
 def _state_image(grid: OccupancyGrid, pose, d: _Decision, tolerance: float) -> np.ndarray:

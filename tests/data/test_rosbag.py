@@ -58,9 +58,10 @@ def assert_matches(dataset, truth, camera_exact=True):
 
 @pytest.fixture(scope="module")
 def real_bag(tmp_path_factory):
-    """A ROS 1 bag of eight office-real expert episodes (raw rgb8 frames, AMCL poses); every waypoint is visited."""
+    """A ROS 1 bag of eight office-real expert episodes (raw rgb8 frames, AMCL poses); every waypoint is
+    visited. The recorder's defaults: office-real, ROS 1, raw frames, AMCL."""
     path = str(tmp_path_factory.mktemp("bags") / "real.bag")
-    return path, record_bag(path, "office-real", episodes=8, seed=5, storage="ros1")
+    return path, record_bag(path, episodes=8, seed=5)
 
 
 def test_ros1_bag_round_trip(real_bag, tmp_path):
@@ -316,11 +317,14 @@ def test_pose_track_interpolates_in_time_and_yaw_the_short_way_round():
     assert yaw == pytest.approx(3.0 + 0.25 * (2 * math.pi - 6.0))
     assert track.at(3.0) == pytest.approx((2.0, 0.0, -3.0))  # half way along the second, longer interval
     assert track.at(3.0, interpolate=False) == (1.0, -2.0, -3.0)
+    assert (track.newest_time(3.0), track.newest_time(2.0), track.newest_time(9.0)) == (2.0, 2.0, 4.0)
     assert track.at(2.0) == (1.0, -2.0, -3.0) and track.at(9.0) == (3.0, 2.0, -3.0)
     track.add(4.0, (5.0, 5.0, 0.0))  # two samples at one time: the later one holds from then on
     assert track.at(4.0) == (5.0, 5.0, 0.0) and track.at(3.0) == pytest.approx((2.0, 0.0, -3.0))
     with pytest.raises(BagImportError, match=r"no pose at or before t = 0.500 s \(the first is at 1.000 s\)"):
         track.at(0.5)
+    with pytest.raises(BagImportError, match="no pose at or before t = 0.999 s"):
+        track.newest_time(0.999)
     with pytest.raises(BagImportError, match="non-finite pose"):
         track.add(5.0, (0.0, float("nan"), 0.0))
 

@@ -270,3 +270,22 @@ def test_initialization_is_gpt2s():
             residual = name.endswith(("/proj/kernel", "fc_proj/kernel"))
             expected = 0.02 / math.sqrt(2 * cfg.n_layers) if residual else 0.02
             assert abs(value.std() - expected) < 0.05 * expected, (name, value.std(), expected)
+
+
+def test_bfloat16_policy_computes_every_layer_in_bfloat16_from_float32_parameters():
+    """dtype="bfloat16" reaches every matmul (the GPT's included); parameters stay float32 and the
+    logits come out of the float32 masking."""
+    cfg = PolicyConfig(d_model=32, n_layers=2, n_heads=4, max_steps=8, dtype="bfloat16")
+    s, a, o, om, sm, _ = make_inputs(d=32)
+    policy = Policy(cfg)
+    variables = policy.init(jax.random.key(0), s, a, o, om, sm)
+    assert {x.dtype for x in jax.tree.leaves(variables)} == {jnp.dtype(jnp.float32)}
+    logits, state = policy.apply(
+        variables, s, a, o, om, sm, capture_intermediates=lambda mdl, _: isinstance(mdl, flax.linen.Dense)
+    )
+    dense = flax.traverse_util.flatten_dict(state["intermediates"])
+    assert sum(k[:2] == ("gpt", "block_1") for k in dense) == 4  # qkv, proj, fc, fc_proj
+    assert {"/".join(k): v[0].dtype for k, v in dense.items()} == {
+        "/".join(k): jnp.dtype(jnp.bfloat16) for k in dense
+    }
+    assert logits.dtype == jnp.float32
