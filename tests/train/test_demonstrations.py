@@ -2,10 +2,13 @@ import json
 import os
 import shutil
 
+import jax
 import pytest
 
+from jaxnav.data.episodes import read_dataset
+from jaxnav.encoders import load_encoder
 from jaxnav.encoders.encoder import IMAGE_PROCESSOR_FILES
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
 
 
 @pytest.mark.parametrize("suffix", [".json", ".yaml", ".yml"])
@@ -59,4 +62,37 @@ def test_training_refuses_an_encoder_folder_without_its_processor(tiny_encoder_f
     cfg = DemoTrainConfig(data=(str(tmp_path / "no-data"),), encoder=str(weights_only), out=str(tmp_path / "run"))
     with pytest.raises(FileNotFoundError, match="no image processor"):
         train_on_demonstrations(cfg)
+    assert not os.path.exists(tmp_path / "run")
+
+
+def _small(folder, encoder, tmp_path, **kw):
+    return DemoTrainConfig(
+        data=(folder,), encoder=encoder, out=str(tmp_path / "run"), cache=str(tmp_path / "cache"), epochs=2,
+        warmup=1, layers=1, heads=2, d_model=16, batch_size=2, max_train_steps=1, progress=False, **kw,
+    )  # fmt: skip
+
+
+def test_the_run_records_its_data_and_the_episodes_it_trained_on(virtual_dataset_folder, tiny_encoder_folder, tmp_path):
+    """config.json names each dataset's scene and splits the finished episodes into train and validation."""
+    cfg = _small(virtual_dataset_folder, tiny_encoder_folder, tmp_path, val_fraction=0.34)
+    result = train_on_demonstrations(cfg)
+    (record,) = json.load(open(tmp_path / "run" / "config.json"))["run"]["data"]
+    dataset = read_dataset(virtual_dataset_folder)
+    finished = {j for j, e in enumerate(dataset.episodes) if e.success}
+    assert record["scene"] == dataset.scene == "office-virtual"
+    assert record["path"] == os.path.abspath(virtual_dataset_folder)
+    assert set(record["train"]) | set(record["val"]) == finished and not set(record["train"]) & set(record["val"])
+    assert len(record["val"]) == round(0.34 * len(finished)) == result.val_episodes
+    assert len(record["train"]) == result.train_episodes and record["excluded"] == len(dataset.episodes) - len(finished)
+
+
+def test_memory_of_the_frozen_and_the_fine_tuned_step(virtual_dataset_folder, tiny_encoder_folder, tmp_path):
+    """`jaxnav train --memory` in process: fine-tuning adds the encoder's parameters and both Adam moments
+    to the step's arguments; nothing is trained or written."""
+    encoder = load_encoder(tiny_encoder_folder)
+    frozen = training_memory(_small(virtual_dataset_folder, tiny_encoder_folder, tmp_path))
+    tuned = training_memory(_small(virtual_dataset_folder, tiny_encoder_folder, tmp_path, finetune=True))
+    assert set(frozen) >= {"arguments", "outputs", "temporaries", "total"}
+    encoder_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(encoder.params))
+    assert frozen["arguments"] > 0 and tuned["arguments"] - frozen["arguments"] >= 3 * encoder_bytes
     assert not os.path.exists(tmp_path / "run")
