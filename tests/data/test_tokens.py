@@ -133,8 +133,11 @@ def test_token_stats_count_each_vocabulary_once_and_guard_constant_dimensions():
     for s in states:
         s[:, 0] = 7.0  # one dimension never varies
     a[:, 0] = b[:, 0] = 7.0
-    eps = [TokenEpisode(states[0], a, np.array([0, 3])), TokenEpisode(states[1], b, np.array([1, 2])),
-           TokenEpisode(states[2], a, np.array([2, 3]))]
+    eps = [
+        TokenEpisode(states[0], a, np.array([0, 3])),
+        TokenEpisode(states[1], b, np.array([1, 2])),
+        TokenEpisode(states[2], a, np.array([2, 3])),
+    ]
     stats = TokenStats.of(eps, eps=1e-3)
     everything = np.concatenate([*states, a, b]).astype(np.float64)  # float64 reference, a counted once
     np.testing.assert_allclose(stats.mean, everything.mean(0), rtol=1e-6)

@@ -56,8 +56,9 @@ def test_16_bit_pgm_header_is_parsed_as_the_netpbm_format_says(tmp_path):
 
     values = np.array([[0, 1, 255], [256, 100, 7]])
     path = tmp_path / "map.pgm"
-    path.write_bytes(b"P5\n# made by hand\n3 \t # width\n\n2\n# maxval next\n256\n"
-                     + values.astype(">u2").tobytes() + b"trailing")
+    path.write_bytes(
+        b"P5\n# made by hand\n3 \t # width\n\n2\n# maxval next\n256\n" + values.astype(">u2").tobytes() + b"trailing"
+    )
     read, maxval = _read_wide_pgm(str(path))
     np.testing.assert_array_equal(read, values)
     assert maxval == 256.0 and read.dtype == np.float64

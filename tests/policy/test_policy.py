@@ -285,7 +285,5 @@ def test_bfloat16_policy_computes_every_layer_in_bfloat16_from_float32_parameter
     )
     dense = flax.traverse_util.flatten_dict(state["intermediates"])
     assert sum(k[:2] == ("gpt", "block_1") for k in dense) == 4  # qkv, proj, fc, fc_proj
-    assert {"/".join(k): v[0].dtype for k, v in dense.items()} == {
-        "/".join(k): jnp.dtype(jnp.bfloat16) for k in dense
-    }
+    assert {"/".join(k): v[0].dtype for k, v in dense.items()} == {"/".join(k): jnp.dtype(jnp.bfloat16) for k in dense}
     assert logits.dtype == jnp.float32

@@ -135,8 +135,12 @@ def test_beams_that_leave_the_map_through_an_open_edge_hit_nothing():
     next row's first cell (row-major) and one before the first wraps round to the walled edge, so an
     off-by-one bound would report a hit there."""
     lane, n = 5, 12
-    for yaw, vertical, open_high in ((0.0, False, True), (math.pi, False, False), (math.pi / 2, True, True),
-                                     (-math.pi / 2, True, False)):
+    for yaw, vertical, open_high in (
+        (0.0, False, True),
+        (math.pi, False, False),
+        (math.pi / 2, True, True),
+        (-math.pi / 2, True, False),
+    ):
         data = np.zeros((n, n), np.int8)
         walled, ledge = (0, slice(n - 4, n)) if open_high else (n - 1, slice(0, 4))
         if vertical:  # the beam runs along column `lane`

@@ -106,6 +106,7 @@ def test_gradient_accumulation_equals_one_big_batch(tmp_path, average):
     )
     accum = (1, 2, 4)
     runs = {a: fit(POLICY, dataclasses.replace(cfg, grad_accum=a), train, [], str(tmp_path / str(a))) for a in accum}
+
     def without_key_bias(params):  # see test_parallel: its gradient is float noise that Adam amplifies
         return {**params, "head": {**params["head"], "key": {"kernel": params["head"]["key"]["kernel"]}}}
 
