@@ -136,13 +136,11 @@ def fit(
     )
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
-    meta = {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config), "run": run_meta or {}}
+    meta = run_record(policy_config, config, run_meta)
+    check_run_folder(run_dir, meta, resume)
     ckpt = Checkpointer(run_dir, config.checkpoint_every, config.keep_checkpoints)
     epoch_sums: dict[str, float] = {}  # metric sums of the current epoch's steps before the restored step
     if ckpt.latest_step() is not None:
-        if not resume:
-            raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
-        check_resumable(os.path.join(run_dir, "config.json"), meta)
         state, restored = ckpt.restore(state)
         epoch_sums = restored.get("epoch_sums", {})
     state = replicate(state, mesh)
@@ -237,6 +235,21 @@ class MetricsLog:
             return
         with open(self.path, "a") as f:
             f.write(json.dumps(record) + "\n")
+
+
+def run_record(policy_config: PolicyConfig, config: TrainConfig, run_meta: dict[str, Any] | None) -> dict[str, Any]:
+    """What a run's config.json holds, and what a resume is compared against."""
+    return {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config), "run": run_meta or {}}
+
+
+def check_run_folder(run_dir: str, meta: dict[str, Any], resume: bool) -> None:
+    """Refuse a folder that holds a run, unless resuming it with the same configs and data (`meta`);
+    cheap, so callers check before they compile or train anything."""
+    if not os.path.isdir(os.path.join(run_dir, "last")) or Checkpointer(run_dir).latest_step() is None:
+        return
+    if not resume:
+        raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
+    check_resumable(os.path.join(run_dir, "config.json"), meta)
 
 
 def check_resumable(config_path: str, meta: dict[str, Any]) -> None:
