@@ -1,6 +1,10 @@
+import json
+import os
+
 import numpy as np
 import pytest
 
+from jaxnav.data.episodes import read_dataset
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop, summarize_agent
 
 
@@ -69,6 +73,13 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     )
     result = train_on_demonstrations(cfg)
     assert result.train_episodes + result.val_episodes == 80
+    (record,) = json.load(open(tmp_path / "run" / "config.json"))["run"]["data"]  # what trained on what
+    dataset = read_dataset(data)
+    finished = {j for j, e in enumerate(dataset.episodes) if e.success}
+    assert record["scene"] == dataset.scene == "office-virtual" and record["path"] == os.path.abspath(data)
+    assert set(record["train"]) | set(record["val"]) == finished and not set(record["train"]) & set(record["val"])
+    assert len(record["val"]) == round(0.2 * len(finished)) == result.val_episodes
+    assert record["excluded"] == len(dataset.episodes) - len(finished) == result.excluded
     assert result.fit.history[-1]["train"]["step_accuracy"] > 0.9
     held_out = EvalConfig(run=cfg.out, scene="office-virtual", episodes=8, seed=9000, progress=False)
     report = evaluate_closed_loop(held_out)

@@ -5,7 +5,6 @@ import shutil
 import jax
 import pytest
 
-from jaxnav.data.episodes import read_dataset
 from jaxnav.encoders import load_encoder
 from jaxnav.encoders.encoder import IMAGE_PROCESSOR_FILES
 from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
@@ -70,20 +69,6 @@ def _small(folder, encoder, tmp_path, **kw):
         data=(folder,), encoder=encoder, out=str(tmp_path / "run"), cache=str(tmp_path / "cache"), epochs=2,
         warmup=1, layers=1, heads=2, d_model=16, batch_size=2, max_train_steps=1, progress=False, **kw,
     )  # fmt: skip
-
-
-def test_the_run_records_its_data_and_the_episodes_it_trained_on(virtual_dataset_folder, tiny_encoder_folder, tmp_path):
-    """config.json names each dataset's scene and splits the finished episodes into train and validation."""
-    cfg = _small(virtual_dataset_folder, tiny_encoder_folder, tmp_path, val_fraction=0.34)
-    result = train_on_demonstrations(cfg)
-    (record,) = json.load(open(tmp_path / "run" / "config.json"))["run"]["data"]
-    dataset = read_dataset(virtual_dataset_folder)
-    finished = {j for j, e in enumerate(dataset.episodes) if e.success}
-    assert record["scene"] == dataset.scene == "office-virtual"
-    assert record["path"] == os.path.abspath(virtual_dataset_folder)
-    assert set(record["train"]) | set(record["val"]) == finished and not set(record["train"]) & set(record["val"])
-    assert len(record["val"]) == round(0.34 * len(finished)) == result.val_episodes
-    assert len(record["train"]) == result.train_episodes and record["excluded"] == len(dataset.episodes) - len(finished)
 
 
 def test_memory_of_the_frozen_and_the_fine_tuned_step(virtual_dataset_folder, tiny_encoder_folder, tmp_path):
