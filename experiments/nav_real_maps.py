@@ -81,15 +81,20 @@ def run_map(path: str, n: int, seed: int = 0) -> dict:
     }
 
 
-def plan_timing(path: str, n: int = 20, seed: int = 0) -> dict:
-    """Plans at the target's size: a 30 x 51 m window of the SLAM map (the one with the most free cells
-    among a few) resampled from 0.1 m to 0.03 m cells (nearest), 1000 x 1700 cells; far-apart pairs."""
+def large_window(path: str) -> tuple[OccupancyGrid, tuple[int, int]]:
+    """The target's size: a 30 x 51 m window of the SLAM map (the one with the most free cells among a
+    few) resampled from 0.1 m to 0.03 m cells (nearest), 1700 x 1000 cells; and the window's corner."""
     big = OccupancyGrid.from_yaml(path)
     h, w = 510, 300  # cells at 0.1 m: 51 x 30 m
     windows = [(r, c) for r in range(0, big.shape[0] - h, 150) for c in range(0, big.shape[1] - w, 150)]
     r, c = max(windows, key=lambda rc: int((big.data[rc[0] : rc[0] + h, rc[1] : rc[1] + w] == 0).sum()))
     data = np.repeat(np.repeat(big.data[r : r + h, c : c + w], 10, axis=0), 10, axis=1)[::3, ::3]
-    grid = OccupancyGrid(data[:1700, :1000], 0.03)
+    return OccupancyGrid(data[:1700, :1000], 0.03), (r, c)
+
+
+def plan_timing(path: str, n: int = 20, seed: int = 0) -> dict:
+    """Plans on large_window(path) between n far-apart pairs."""
+    grid, (r, c) = large_window(path)
     costmap = inflate(grid)
     planner = GlobalPlanner(costmap)
     planner.plan(*sample_pairs(grid, costmap, 1, seed + 1)[0])  # compiles the searches once

@@ -8,7 +8,6 @@ globally).
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numba
@@ -41,6 +40,51 @@ def _distance(dr, dc, octile):
 
 
 @numba.njit(cache=True)
+def _before(f, tie, a, b):
+    """Whether cell a leaves the open list before cell b: lower f, then the deeper (tie = -g), then the
+    lower index."""
+    if f[a] != f[b]:
+        return f[a] < f[b]
+    if tie[a] != tie[b]:
+        return tie[a] < tie[b]
+    return a < b
+
+
+@numba.njit(cache=True)
+def _sift_up(heap, pos, f, tie, i):
+    v = heap[i]
+    while i > 0:
+        parent = (i - 1) // 2
+        u = heap[parent]
+        if not _before(f, tie, v, u):
+            break
+        heap[i] = u
+        pos[u] = i
+        i = parent
+    heap[i] = v
+    pos[v] = i
+
+
+@numba.njit(cache=True)
+def _sift_down(heap, pos, f, tie, n, i):
+    v = heap[i]
+    while True:
+        child = 2 * i + 1
+        if child >= n:
+            break
+        if child + 1 < n and _before(f, tie, heap[child + 1], heap[child]):
+            child += 1
+        u = heap[child]
+        if not _before(f, tie, u, v):
+            break
+        heap[i] = u
+        pos[u] = i
+        i = child
+    heap[i] = v
+    pos[v] = i
+
+
+@numba.njit(cache=True)
 def grid_search(passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False):
     """Dijkstra / A* from `source`; stops at `target` when target[0] >= 0, else settles every cell.
 
@@ -52,15 +96,27 @@ def grid_search(passable, cost, source, target, reverse, heuristic_weight, max_e
     g = np.full(h * w, np.inf)
     parent = np.full(h * w, -1, np.int64)
     closed = np.zeros(h * w, np.bool_)
+    # The open list: a binary heap of cells keyed by (f, -g, cell) with decrease-key (pos: each open
+    # cell's slot, -1 when not open), so a cell is in it at most once.
+    heap = np.empty(h * w, np.int64)
+    pos = np.full(h * w, -1, np.int64)
+    f = np.empty(h * w)
+    tie = np.empty(h * w)
     s = source[0] * w + source[1]
     t = target[0] * w + target[1] if target[0] >= 0 else -1
     g[s] = 0.0
-    heap = [(0.0, 0.0, s)]
+    f[s] = tie[s] = 0.0
+    heap[0] = s
+    pos[s] = 0
+    n = 1
     expansions = 0
-    while len(heap) > 0:
-        _, _, u = heapq.heappop(heap)
-        if closed[u]:
-            continue
+    while n > 0:
+        u = heap[0]
+        pos[u] = -1
+        n -= 1
+        if n > 0:
+            heap[0] = heap[n]
+            _sift_down(heap, pos, f, tie, n, 0)
         closed[u] = True
         expansions += 1
         if u == t:
@@ -80,10 +136,18 @@ def grid_search(passable, cost, source, target, reverse, heuristic_weight, max_e
             if ng < g[v]:
                 g[v] = ng
                 parent[v] = u
-                f = ng
+                f[v] = ng
                 if t >= 0:
-                    f += heuristic_weight * _distance(vr - target[0], vc - target[1], octile)
-                heapq.heappush(heap, (f, -ng, v))  # ties go to the deeper node
+                    f[v] += heuristic_weight * _distance(vr - target[0], vc - target[1], octile)
+                tie[v] = -ng  # ties go to the deeper node
+                if pos[v] < 0:
+                    heap[n] = v
+                    pos[v] = n
+                    n += 1
+                i = pos[v]
+                _sift_up(heap, pos, f, tie, i)
+                if pos[v] == i:  # f can round to its old value while -g grew: then v may sink
+                    _sift_down(heap, pos, f, tie, n, i)
     return g, parent, expansions, EXHAUSTED if t >= 0 else FOUND
 
 

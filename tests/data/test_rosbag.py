@@ -325,6 +325,8 @@ def test_pose_track_interpolates_in_time_and_yaw_the_short_way_round():
         track.at(0.5)
     with pytest.raises(BagImportError, match="no pose at or before t = 0.999 s"):
         track.newest_time(0.999)
+    with pytest.raises(BagImportError, match=r"/odom: no pose at or before t = 1.000 s \(there are none\)"):
+        PoseTrack("/odom").at(1.0)
     with pytest.raises(BagImportError, match="non-finite pose"):
         track.add(5.0, (0.0, float("nan"), 0.0))
 

@@ -158,9 +158,15 @@ def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
         fit(dataclasses.replace(POLICY, n_layers=2), TRAIN, train, val, run, run_meta={"data": "a"})
     with pytest.raises(ValueError, match=r"run.data: 'a' -> 'b'"):
         fit(POLICY, TRAIN, train, val, run, run_meta={"data": "b"})
+    with pytest.raises(ValueError, match=rf"train_config.batch_size: {TRAIN.batch_size} -> 2"):
+        fit(POLICY, dataclasses.replace(TRAIN, batch_size=2), train, val, run, run_meta={"data": "a"})
     with pytest.raises(FileExistsError, match="already holds a run"):
         fit(POLICY, TRAIN, train, val, run, resume=False, run_meta={"data": "a"})
     assert int(fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"}).state.step) == TRAIN.epochs * 2
+    crashed = tmp_path / "crashed"  # killed before its first checkpoint: an empty last/, no run to refuse
+    os.makedirs(crashed / "last")
+    one_step = dataclasses.replace(TRAIN, max_train_steps=1)
+    assert int(fit(POLICY, one_step, train, val, str(crashed), resume=False).state.step) == 1
 
 
 def test_step_buckets_are_capped_at_max_steps_and_longer_episodes_refused(tmp_path):
