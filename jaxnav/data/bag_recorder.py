@@ -50,10 +50,12 @@ class _Messages:
     """Builds messages of one typestore (ROS 1 headers have a seq field, ROS 2's do not)."""
 
     def __init__(self, ros1: bool):
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
         self.ros1 = ros1
         self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        if ros1:  # noetic's /tf type, which rosbags' ROS 1 store does not carry
+            self.ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
         self.t = self.ts.types
 
     def serialize(self, msg: Any) -> bytes:

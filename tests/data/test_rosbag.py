@@ -3,6 +3,7 @@ import math
 import os
 import shutil
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,14 +86,21 @@ def test_ros1_bag_round_trip(real_bag, tmp_path):
         assert_same_state(np.asarray(option.image()), at[0])
 
 
-@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
-def test_ros2_bags_with_compressed_frames_and_odometry(tmp_path, storage):
-    bag = str(tmp_path / storage)
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_bags_with_compressed_frames_and_odometry(tmp_path, storage):
+    bag = str(tmp_path / storage) + (".bag" if storage == "ros1" else "")
     truth = record_bag(
         bag, "office-virtual", episodes=3, seed=1, storage=storage, image="compressed", pose_source="odom"
     )
     import_bags([bag], scene_map(VIRTUAL), VIRTUAL, str(tmp_path / "data"))
     assert_matches(read_dataset(str(tmp_path / "data")), truth)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(bag)]) as reader:
+        count = {c.topic: c.msgcount for c in reader.connections}
+        last = {c.topic: max(t for _, t, _ in reader.messages([c])) for c in reader.connections}
+    assert 0 < 3 * count["/tf"] < count["/amcl_pose"]  # the correction at 4 Hz, the odometry at 20 Hz
+    assert last["/tf"] > last["/camera/image_raw"]  # no frame's pose is extrapolated past a correction
 
 
 def test_jpeg_frames_of_another_size_are_resized(tmp_path):
@@ -194,6 +202,18 @@ def _hand_made_bag(path, events):
             elif kind == "pose":
                 cov = m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(np.array(value)), covariance=np.zeros(36))
                 write("/amcl_pose", t, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(t, "map"), cov))
+            elif kind == "odom":
+                zero = m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+                msg = m.t["nav_msgs/msg/Odometry"](
+                    header=m.header(t, "odom"), child_frame_id="base_link",
+                    pose=m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(np.array(value)), covariance=np.zeros(36)),
+                    twist=m.t["geometry_msgs/msg/TwistWithCovariance"](
+                        twist=m.t["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36)
+                    ),
+                )  # fmt: skip
+                write("/odom", t, msg)
+            elif kind == "tf":  # map -> odom
+                write("/tf", t, m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(t, "map", "odom", np.array(value))]))
             elif kind == "goal":
                 msg = m.t["geometry_msgs/msg/PoseStamped"](m.header(t, value[3]), m.pose(np.array(value[:3])))
                 write("/move_base_simple/goal", t, msg)
@@ -253,6 +273,40 @@ def test_hand_made_bag_repeated_goals_frames_and_stale_sensors(tmp_path):
     image = np.asarray(ep.image(0))
     np.testing.assert_array_equal(image[:112], 90)  # bgr8 of a grey frame
     assert (image[112:, :, 2] > 0).sum() == 2  # only the in-range readings 1.0 and 2.0 are drawn
+
+
+def test_hand_made_odometry_bag_goal_between_samples(tmp_path):
+    """Odometry at 1 Hz and map -> odom corrections at 0.5 Hz, a goal between the samples: the pose at the
+    goal is the odometry interpolated there composed with the correction interpolated there; the last
+    state the newest odometry with the correction at its stamp. Worked by hand (yaw 0 corrections)."""
+    fridge = (1.3, 6.6, 1.9198621771937625)
+    events = [
+        (0.5, "goal", (*fridge, "map")),  # before any prompt: ignored
+        (1.0, "tf", (0.0, 0.0, 0.0)),
+        (1.0, "odom", (3.0, 3.5, 0.0)),
+        (1.0, "task", "Go to the fridge."),
+        (1.1, "sensors", None),
+        (1.5, "goal", (*fridge, "map")),
+        (2.0, "odom", (1.0, 6.0, 0.0)),
+        (3.0, "tf", (0.6, 0.0, 0.0)),
+        (3.0, "odom", (0.7, 6.6, 1.9)),
+        (3.1, "sensors", None),
+        (3.2, "tf", (1.6, 0.0, 0.0)),  # the recording ends here
+    ]
+    bag = str(tmp_path / "odom.bag")
+    _hand_made_bag(bag, events)
+    vocab = str(tmp_path / "waypoints.yaml")
+    doc = yaml.safe_load(open(os.path.join(REAL, "scene.yaml")))
+    yaml.safe_dump({"name": "lab", "waypoints": doc["waypoints"][:1]}, open(vocab, "w"))  # the fridge
+    config = BagImportConfig(topics=BagTopics(pose="/odom"))
+    report = import_bags([bag], scene_map(REAL), vocab, str(tmp_path / "data"), config)
+    assert report.episodes == 1 and report.ignored_goals == 1
+    ep = report.dataset.episodes[0]
+    assert list(ep.actions) == [0, len(report.dataset.options)]
+    # at 1.5 s: odometry half way from (3, 3.5) to (1, 6) = (2, 4.75); correction a quarter of 0.6 = 0.15
+    np.testing.assert_allclose(ep.poses[0], (2.15, 4.75, 0.0), atol=1e-12)
+    # the end (3.2 s): the newest odometry (3.0 s) and the correction at 3.0 s, not at 3.2 s
+    np.testing.assert_allclose(ep.poses[1], (1.3, 6.6, 1.9), atol=1e-12)
 
 
 def test_bad_bags_are_clear_errors(tmp_path, real_bag):
