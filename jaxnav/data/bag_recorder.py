@@ -55,7 +55,8 @@ class _Messages:
         self.ros1 = ros1
         self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
         if ros1:  # noetic's /tf type, which rosbags' ROS 1 store does not carry
-            self.ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+            tf_message = get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage")
+            self.ts.register(tf_message)
         self.t = self.ts.types
 
     def serialize(self, msg: Any) -> bytes:

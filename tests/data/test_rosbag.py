@@ -203,17 +203,18 @@ def _hand_made_bag(path, events):
                 cov = m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(np.array(value)), covariance=np.zeros(36))
                 write("/amcl_pose", t, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(t, "map"), cov))
             elif kind == "odom":
-                zero = m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+                zero, cov = m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0), np.zeros(36)
                 msg = m.t["nav_msgs/msg/Odometry"](
                     header=m.header(t, "odom"), child_frame_id="base_link",
-                    pose=m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(np.array(value)), covariance=np.zeros(36)),
+                    pose=m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(np.array(value)), covariance=cov),
                     twist=m.t["geometry_msgs/msg/TwistWithCovariance"](
                         twist=m.t["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36)
                     ),
                 )  # fmt: skip
                 write("/odom", t, msg)
             elif kind == "tf":  # map -> odom
-                write("/tf", t, m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(t, "map", "odom", np.array(value))]))
+                tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(t, "map", "odom", np.array(value))])
+                write("/tf", t, tf)
             elif kind == "goal":
                 msg = m.t["geometry_msgs/msg/PoseStamped"](m.header(t, value[3]), m.pose(np.array(value[:3])))
                 write("/move_base_simple/goal", t, msg)
