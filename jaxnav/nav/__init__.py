@@ -6,7 +6,7 @@ plan = planner.plan(start_xy, goal_xy)            # Plan(status, poses, length, 
 result = Navigator().navigate(robot, goal_pose)   # NavResult(reached, reason, time, ...)
 """
 
-from jaxnav.nav.astar import SearchResult, astar, astar_search
+from jaxnav.nav.astar import SearchGrid, SearchResult, astar, astar_search
 from jaxnav.nav.control import PID, DiffDriveConfig, PIDConfig, WheelController, body_velocity, wheel_speeds
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap, CostmapConfig, inflate, inflation_cost
 from jaxnav.nav.dwa import DWAConfig, DWAPlanner, DWAResult
@@ -40,6 +40,7 @@ __all__ = [
     "PlanStatus",
     "PlannerConfig",
     "Robot",
+    "SearchGrid",
     "SearchResult",
     "WheelController",
     "astar",

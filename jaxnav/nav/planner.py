@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from scipy import ndimage
 
-from jaxnav.nav.astar import astar_search
+from jaxnav.nav.astar import SearchGrid
 from jaxnav.nav.checks import finite_pose
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
 from jaxnav.nav.search import descend, grid_search, path_cost
@@ -99,6 +99,7 @@ class GlobalPlanner:
         self.passable = (costs < INSCRIBED) | (unknown & config.allow_unknown)
         self.cell_cost = config.cost_weight * np.where(unknown, INSCRIBED - 1, costs).astype(np.float64) / 252.0
         self.labels, _ = ndimage.label(self.passable, structure=_FOUR)
+        self.search_grid = SearchGrid(~self.passable, self.cell_cost)  # plans run one at a time on a planner
         self._fields: dict[tuple[int, int], DistanceField] = {}
 
     @property
@@ -171,13 +172,8 @@ class GlobalPlanner:
         goal_cell, snapped, failure = self._resolve_goal(goal, component)
         if failure:
             return failure
-        result = astar_search(
-            ~self.passable,
-            tuple(start_cell),
-            tuple(goal_cell),
-            self.cell_cost,
-            self.config.max_expansions,
-            self.config.heuristic,
+        result = self.search_grid.search(
+            tuple(start_cell), tuple(goal_cell), self.config.max_expansions, self.config.heuristic
         )
         if result.path is None:
             status = PlanStatus.LIMIT if result.status == "limit" else PlanStatus.UNREACHABLE
@@ -192,8 +188,9 @@ class GlobalPlanner:
         key = (int(goal_cell[0]), int(goal_cell[1]))
         if key not in self._fields:
             g, *_ = grid_search(
-                self.passable, self.cell_cost, goal_cell, np.array([-1, -1]), True, 0.0, self.passable.size
-            )
+                self.passable, self.cell_cost, goal_cell, np.array([-1, -1]), True, 0.0, self.passable.size,
+                False, self.search_grid.moves,
+            )  # fmt: skip
             goal_xy = tuple(goal[:2]) if not snapped else tuple(self.grid.cell_to_world(goal_cell))
             self._fields[key] = DistanceField(g.reshape(self.passable.shape), key, goal_xy, snapped)
         return self._fields[key]

@@ -8,6 +8,7 @@ globally).
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numba
@@ -31,6 +32,23 @@ def _can_step(passable, r, c, k):
 
 
 @numba.njit(cache=True)
+def legal_moves(passable):
+    """Bit k of cell i (row-major) set when move k from it is allowed: [H*W] uint8. Built once per grid,
+    it replaces the bounds, passability and corner tests of every relaxation (experiments/bench_open_list.py)."""
+    h, w = passable.shape
+    moves = np.zeros(h * w, np.uint8)
+    for r in range(h):
+        for c in range(w):
+            if passable[r, c]:
+                m = 0
+                for k in range(8):
+                    if _can_step(passable, r, c, k):
+                        m |= 1 << k
+                moves[r * w + c] = m
+    return moves
+
+
+@numba.njit(cache=True)
 def _distance(dr, dc, octile):
     """Euclidean, or octile (the exact 8-connected length on an empty grid), distance in cells."""
     if octile:
@@ -40,115 +58,74 @@ def _distance(dr, dc, octile):
 
 
 @numba.njit(cache=True)
-def _before(f, tie, a, b):
-    """Whether cell a leaves the open list before cell b: lower f, then the deeper (tie = -g), then the
-    lower index."""
-    if f[a] != f[b]:
-        return f[a] < f[b]
-    if tie[a] != tie[b]:
-        return tie[a] < tie[b]
-    return a < b
+def new_scratch(n):
+    """Buffers for many searches of one n-cell grid: g, parent, a stamp per cell, the search count."""
+    return np.empty(n), np.empty(n, np.int64), np.zeros(n, np.int64), np.zeros(1, np.int64)
 
 
 @numba.njit(cache=True)
-def _sift_up(heap, pos, f, tie, i):
-    v = heap[i]
-    while i > 0:
-        parent = (i - 1) // 2
-        u = heap[parent]
-        if not _before(f, tie, v, u):
-            break
-        heap[i] = u
-        pos[u] = i
-        i = parent
-    heap[i] = v
-    pos[v] = i
-
-
-@numba.njit(cache=True)
-def _sift_down(heap, pos, f, tie, n, i):
-    v = heap[i]
-    while True:
-        child = 2 * i + 1
-        if child >= n:
-            break
-        if child + 1 < n and _before(f, tie, heap[child + 1], heap[child]):
-            child += 1
-        u = heap[child]
-        if not _before(f, tie, u, v):
-            break
-        heap[i] = u
-        pos[u] = i
-        i = child
-    heap[i] = v
-    pos[v] = i
-
-
-@numba.njit(cache=True)
-def grid_search(passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False):
+def grid_search(
+    passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False, moves=None, scratch=None
+):
     """Dijkstra / A* from `source`; stops at `target` when target[0] >= 0, else settles every cell.
 
     passable [H, W] bool, cost [H, W] float64 >= 0. With reverse=True the cost paid is that of the cell
     left, so g becomes the cost-to-go *to* source (a distance field towards a goal).
-    Returns (g [H*W], parent [H*W], expansions, outcome).
+    Returns (g [H*W], parent [H*W], expansions, outcome): inf and -1 where the search did not reach.
+    For callers that search one grid many times: moves, the grid's `legal_moves`; scratch, its
+    `new_scratch`, whose buffers are returned unreset (g and parent hold only on the cells the search
+    reached, enough to backtrack a path) instead of two fresh arrays filled cell by cell.
     """
+    if moves is None:
+        moves = legal_moves(passable)
     h, w = passable.shape
-    g = np.full(h * w, np.inf)
-    parent = np.full(h * w, -1, np.int64)
-    closed = np.zeros(h * w, np.bool_)
-    # The open list: a binary heap of cells keyed by (f, -g, cell) with decrease-key (pos: each open
-    # cell's slot, -1 when not open), so a cell is in it at most once.
-    heap = np.empty(h * w, np.int64)
-    pos = np.full(h * w, -1, np.int64)
-    f = np.empty(h * w)
-    tie = np.empty(h * w)
+    own = scratch is None
+    if scratch is None:
+        scratch = new_scratch(h * w)
+    g, parent, stamp, searches = scratch
+    searches[0] += 1
+    seen, closed = 2 * searches[0], 2 * searches[0] + 1  # this search's stamps: g and parent set; settled
+    flat_cost = cost.ravel()
+    offset = DR * w + DC
     s = source[0] * w + source[1]
     t = target[0] * w + target[1] if target[0] >= 0 else -1
-    g[s] = 0.0
-    f[s] = tie[s] = 0.0
-    heap[0] = s
-    pos[s] = 0
-    n = 1
+    g[s], parent[s], stamp[s] = 0.0, -1, seen
+    heap = [(0.0, 0.0, s)]
     expansions = 0
-    while n > 0:
-        u = heap[0]
-        pos[u] = -1
-        n -= 1
-        if n > 0:
-            heap[0] = heap[n]
-            _sift_down(heap, pos, f, tie, n, 0)
-        closed[u] = True
+    outcome = EXHAUSTED if t >= 0 else FOUND
+    while len(heap) > 0:
+        _, _, u = heapq.heappop(heap)
+        if stamp[u] == closed:
+            continue
+        stamp[u] = closed
         expansions += 1
         if u == t:
-            return g, parent, expansions, FOUND
+            outcome = FOUND
+            break
         if expansions >= max_expansions:
-            return g, parent, expansions, LIMIT
+            outcome = LIMIT
+            break
         ur, uc = u // w, u % w
+        allowed = moves[u]
         for k in range(8):
-            if not _can_step(passable, ur, uc, k):
+            if not (allowed >> k) & 1:
                 continue
-            vr, vc = ur + DR[k], uc + DC[k]
-            v = vr * w + vc
-            if closed[v]:
+            v = u + offset[k]
+            if stamp[v] == closed:
                 continue
-            paid = cost[ur, uc] if reverse else cost[vr, vc]
+            paid = flat_cost[u] if reverse else flat_cost[v]
             ng = g[u] + STEP[k] * (1.0 + paid)
-            if ng < g[v]:
-                g[v] = ng
-                parent[v] = u
-                f[v] = ng
+            if stamp[v] != seen or ng < g[v]:
+                g[v], parent[v], stamp[v] = ng, u, seen
+                f = ng
                 if t >= 0:
-                    f[v] += heuristic_weight * _distance(vr - target[0], vc - target[1], octile)
-                tie[v] = -ng  # ties go to the deeper node
-                if pos[v] < 0:
-                    heap[n] = v
-                    pos[v] = n
-                    n += 1
-                i = pos[v]
-                _sift_up(heap, pos, f, tie, i)
-                if pos[v] == i:  # f can round to its old value while -g grew: then v may sink
-                    _sift_down(heap, pos, f, tie, n, i)
-    return g, parent, expansions, EXHAUSTED if t >= 0 else FOUND
+                    f += heuristic_weight * _distance(ur + DR[k] - target[0], uc + DC[k] - target[1], octile)
+                heapq.heappush(heap, (f, -ng, v))  # ties go to the deeper node
+    if own:
+        for i in range(h * w):
+            if stamp[i] < seen:
+                g[i], parent[i] = np.inf, -1
+    return g, parent, expansions, outcome
 
 
 @numba.njit(cache=True)

@@ -5,7 +5,7 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from jaxnav.nav import astar, astar_search
+from jaxnav.nav import SearchGrid, astar, astar_search
 from jaxnav.nav.search import FOUND, descend, grid_search, path_cost
 
 
@@ -160,3 +160,42 @@ def test_descending_from_a_cell_the_goal_cannot_reach_gives_no_path():
     assert descend(field, passable, cost, np.array([2, 2])).shape == (0, 2)
     path = descend(field, passable, cost, np.array([9, 9]))
     assert tuple(path[0]) == (9, 9) and tuple(path[-1]) == (2, 8)
+
+
+def test_legal_moves_are_the_graphs_edges():
+    """Bit k of a cell: move k (search.DR, DC) stays on the grid, lands on a free cell and, if diagonal,
+    passes two free cells; checked cell by cell on random grids."""
+    from jaxnav.nav.search import DC, DR, legal_moves
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        blocked, start, goal = random_case(rng)
+        h, w = blocked.shape
+        moves = legal_moves(~blocked)
+        for r in range(h):
+            for c in range(w):
+                for k in range(8):
+                    nr, nc = r + DR[k], c + DC[k]
+                    legal = not blocked[r, c] and 0 <= nr < h and 0 <= nc < w and not blocked[nr, nc]
+                    legal = legal and (k < 4 or not (blocked[nr, c] or blocked[r, nc]))
+                    assert bool(moves[r * w + c] >> k & 1) == legal, (r, c, k)
+
+
+def test_one_search_grid_searched_many_times_equals_fresh_searches():
+    """A SearchGrid reuses its buffers from search to search (as a planner does), a stopped (limit)
+    search among them: every result equals a fresh astar_search, and the cost scipy's Dijkstra."""
+    rng = np.random.default_rng(11)
+    blocked = rng.random((30, 40)) < 0.3
+    cost = rng.uniform(0, 2, blocked.shape)
+    grid = SearchGrid(blocked, cost)
+    free = [tuple(int(v) for v in p) for p in np.argwhere(~blocked)]
+    for i in range(30):
+        start, goal = (free[j] for j in rng.choice(len(free), 2, replace=False))
+        limit = 5 if i % 7 == 3 else None
+        shared, fresh = grid.search(start, goal, limit), astar_search(blocked, start, goal, cost, limit)
+        assert (shared.status, shared.expansions, shared.cost) == (fresh.status, fresh.expansions, fresh.cost)
+        if fresh.path is not None:
+            np.testing.assert_array_equal(shared.path, fresh.path)
+            assert math.isclose(shared.cost, dijkstra_reference(blocked, start, goal, cost), rel_tol=1e-9)
+    with pytest.raises(ValueError, match=r"goal \(30, 0\) is outside the 30x40 grid"):
+        grid.search(free[0], (30, 0))
