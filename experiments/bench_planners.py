@@ -157,8 +157,10 @@ def bench_grids(lines):
         t_python = 1e3 * (time.perf_counter() - t0)
         assert abs(py_len - ours.cost) < 1e-6 * ours.cost and abs(ref - ours.cost) < 1e-6 * ours.cost
         passable, zero = ~blocked, np.zeros(blocked.shape)
+        field_args = (passable, zero, np.array(goal), np.array([-1, -1]), True, 0.0, blocked.size)
+        grid_search(*field_args)  # compiled for a field search once
         t0 = time.perf_counter()
-        field = grid_search(passable, zero, np.array(goal), np.array([-1, -1]), True, 0.0, blocked.size)[0]
+        field = grid_search(*field_args)[0]
         t_field = 1e3 * (time.perf_counter() - t0)
         field = field.reshape(blocked.shape)
         cells = descend(field, passable, zero, np.array(start))

@@ -9,14 +9,15 @@ python experiments/nav_real_maps.py [goals per map] [maps folder]   # writes exp
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
 
 import numpy as np
+from common import RESULTS, save_json
 from scipy import ndimage
 
+from jaxnav.atomic import write_text
 from jaxnav.nav import INSCRIBED, GlobalPlanner, KinematicRobot, Navigator, OccupancyGrid, inflate
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -146,11 +147,11 @@ def main(n: int = 20, folder: str = SHARED_MAPS) -> None:
         )
         results.append({"plan_timing": timing})
     print(text)
-    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "nav_real_maps.json"), "w") as f:
-        json.dump(results, f, indent=1)
-    with open(os.path.join(HERE, "results", "nav_real_maps.md"), "w") as f:
-        f.write(f"# Navigation on real maps ({n} random far-apart goals a map, default settings)\n\n{text}\n")
+    save_json("nav_real_maps", results)
+    write_text(
+        os.path.join(RESULTS, "nav_real_maps.md"),
+        f"# Navigation on real maps ({n} random far-apart goals a map, default settings)\n\n{text}\n",
+    )
 
 
 if __name__ == "__main__":

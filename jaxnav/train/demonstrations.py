@@ -151,6 +151,11 @@ def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, 
     return np.sort(order[n_val:]), np.sort(order[:n_val])
 
 
+def _command(cfg: DemoTrainConfig) -> dict[str, Any]:
+    """The fields of cfg a run records and a resume compares (JSON types)."""
+    return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RUNTIME_FIELDS}))
+
+
 def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTrainResult:
     """Encode every dataset (cached), split, standardize and fit; the run folder is cfg.out."""
     from jaxnav.encoders import load_encoder
@@ -194,9 +199,8 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
             cfg.reencode_options,
             cfg.progress,
         )
-    command = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RUNTIME_FIELDS}
     run_meta = {
-        "command": json.loads(json.dumps(command)),
+        "command": _command(cfg),
         "encoder": cfg.encoder,
         "encoder_fingerprint": encoder.fingerprint(),
         "finetuned": cfg.finetune,
@@ -208,7 +212,9 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         from jaxnav.train.checkpoint import load_policy
 
         initial = load_policy(cfg.init_from, "last")[1]["params"]
-    check_run_folder(cfg.out, run_record(cfg.policy_config(), cfg.train_config(), run_meta), cfg.resume)
+    meta_defaults = {"command": _command(DemoTrainConfig(data=cfg.data))}
+    defaults = run_record(PolicyConfig(), TrainConfig(), meta_defaults)
+    check_run_folder(cfg.out, run_record(cfg.policy_config(), cfg.train_config(), run_meta), cfg.resume, defaults)
     memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
     primary = jax.process_index() == 0  # with several hosts, one writes the run's files
     if primary:
@@ -226,6 +232,7 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         run_meta=run_meta,
         model=model,
         initial_params=initial,
+        run_meta_defaults=meta_defaults,
     )
     if primary:
         from jaxnav.eval.pictures import plot_curves

@@ -87,6 +87,7 @@ def fit(
     run_meta: dict[str, Any] | None = None,
     model: Any = None,
     initial_params: Any = None,
+    run_meta_defaults: dict[str, Any] | None = None,
 ) -> FitResult:
     """Behaviour cloning of the policy on episodes; resumes from run_dir/last when it can.
 
@@ -94,7 +95,8 @@ def fit(
     `jaxnav.train.finetune` for the encoder and policy together); `initial_params` start it from trained
     parameters of the same shapes (pretraining) instead of an init. `run_meta` (JSON: the data, token
     statistics, ...) is stored with every checkpoint and compared, with the configs, against the stored
-    run on resume: a mismatch is refused, naming the fields."""
+    run on resume: a mismatch is refused, naming the fields (a field the stored run predates is
+    accepted at its default: the configs' defaults, and `run_meta_defaults` for run_meta)."""
     from jaxnav.eval.teacher_forced import evaluate  # eval builds on train's steps: import it late
 
     if not train:
@@ -137,7 +139,7 @@ def fit(
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
     meta = run_record(policy_config, config, run_meta)
-    check_run_folder(run_dir, meta, resume)
+    check_run_folder(run_dir, meta, resume, run_record(PolicyConfig(), TrainConfig(), run_meta_defaults))
     ckpt = Checkpointer(run_dir, config.checkpoint_every, config.keep_checkpoints)
     epoch_sums: dict[str, float] = {}  # metric sums of the current epoch's steps before the restored step
     if ckpt.latest_step() is not None:
@@ -242,24 +244,36 @@ def run_record(policy_config: PolicyConfig, config: TrainConfig, run_meta: dict[
     return {"policy_config": policy_config.to_dict(), "train_config": _jsonable(config), "run": run_meta or {}}
 
 
-def check_run_folder(run_dir: str, meta: dict[str, Any], resume: bool) -> None:
+def check_run_folder(
+    run_dir: str, meta: dict[str, Any], resume: bool, defaults: dict[str, Any] | None = None
+) -> None:
     """Refuse a folder that holds a run, unless resuming it with the same configs and data (`meta`);
-    cheap, so callers check before they compile or train anything."""
+    cheap, so callers check before they compile or train anything. See check_resumable for defaults."""
     if not os.path.isdir(os.path.join(run_dir, "last")) or Checkpointer(run_dir).latest_step() is None:
         return
     if not resume:
         raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
-    check_resumable(os.path.join(run_dir, "config.json"), meta)
+    check_resumable(os.path.join(run_dir, "config.json"), meta, defaults)
 
 
-def check_resumable(config_path: str, meta: dict[str, Any]) -> None:
-    """Refuse to resume a run whose stored configs or data differ from this command's."""
+def check_resumable(config_path: str, meta: dict[str, Any], defaults: dict[str, Any] | None = None) -> None:
+    """Refuse to resume a run whose stored configs or data differ from this command's.
+
+    defaults: meta as the default configs would make it. A field the stored run lacks (one added to
+    jaxnav after the run was stored) is accepted at its default value, so older runs stay resumable."""
     if not os.path.isfile(config_path):
         return
     with open(config_path) as f:
         stored = _flatten(json.load(f))
     new = _flatten(json.loads(json.dumps(meta)))
-    differ = sorted(k for k in set(stored) | set(new) if stored.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
+    default = _flatten(json.loads(json.dumps(defaults or {})))
+
+    def same(k: str) -> bool:
+        if k not in stored and k in default:
+            return new.get(k) == default[k]
+        return stored.get(k) == new.get(k)
+
+    differ = sorted(k for k in set(stored) | set(new) if not same(k) and k not in RESUMABLE_CHANGES)
     if differ:
         shown = ", ".join(f"{k}: {_short(stored.get(k))} -> {_short(new.get(k))}" for k in differ[:8])
         raise ValueError(

@@ -163,6 +163,19 @@ def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
     with pytest.raises(FileExistsError, match="already holds a run"):
         fit(POLICY, TRAIN, train, val, run, resume=False, run_meta={"data": "a"})
     assert int(fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"}).state.step) == TRAIN.epochs * 2
+    stored = json.load(open(os.path.join(run, "config.json")))  # a run stored before two fields existed:
+    del stored["policy_config"]["dropout"], stored["train_config"]["batch_size"]
+    json.dump(stored, open(os.path.join(run, "config.json"), "w"))
+    with pytest.raises(ValueError, match=r"train_config.batch_size: None -> 8") as refused:
+        fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"})  # batch_size 8 is not the default 32
+    assert "dropout" not in str(refused.value)  # dropout 0.0 is its default: what the old run trained with
+    stored["train_config"]["batch_size"] = TRAIN.batch_size
+    json.dump(stored, open(os.path.join(run, "config.json"), "w"))
+    newer = {"data": "a", "added": 1}  # run_meta gained a field since; accepted only at its default
+    with pytest.raises(ValueError, match=r"run.added: None -> 1"):
+        fit(POLICY, TRAIN, train, val, run, run_meta=newer, run_meta_defaults={"added": 2})
+    resumed = fit(POLICY, TRAIN, train, val, run, run_meta=newer, run_meta_defaults={"added": 1})
+    assert int(resumed.state.step) == TRAIN.epochs * 2
     crashed = tmp_path / "crashed"  # killed before its first checkpoint: an empty last/, no run to refuse
     os.makedirs(crashed / "last")
     one_step = dataclasses.replace(TRAIN, max_train_steps=1)
