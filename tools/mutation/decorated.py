@@ -88,7 +88,9 @@ def run_group(
     cosmic_ray = os.path.join(args.cosmic_ray, "bin", "cosmic-ray")
     subprocess.run([cosmic_ray, "init", config, session], cwd=scratch, check=True)
     db = sqlite3.connect(session)
+    wanted = args.functions
     ranges = {m: decorated_line_ranges(os.path.join(scratch, m)) for m in modules}
+    ranges = {m: [r for r in found if not wanted or r[2] in wanted] for m, found in ranges.items()}
     # Job ids are random per session: sample in the order of the mutations themselves, so a seed repeats.
     rows = db.execute(
         "select job_id, module_path, operator_name, start_pos_row from mutation_specs "
@@ -137,6 +139,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cosmic-ray", default="/tmp/crvenv", help="the virtual environment holding cosmic-ray")
     parser.add_argument("--groups", nargs="*", default=[g[0] for g in GROUPS])
+    parser.add_argument("--functions", nargs="*", default=None, help="only these decorated functions (changed code)")
     # No default: tools/mutation/results/decorated.json holds the reviewed run (re-tests, equivalents).
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
@@ -152,7 +155,9 @@ def main() -> None:
         score = g["killed"] / max(g["sampled"], 1)
         print(f"{g['group']:16s} {g['in_scope']:8d} {g['sampled']:7d} {g['killed']:6d} {score:6.0%}")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    write_json(args.out, {"seed": args.seed, "per_group": args.per_group, "groups": groups})
+    write_json(
+        args.out, {"seed": args.seed, "per_group": args.per_group, "functions": args.functions, "groups": groups}
+    )
 
 
 if __name__ == "__main__":
