@@ -6,7 +6,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from jaxnav.nav import SearchGrid, astar, astar_search
-from jaxnav.nav.search import FOUND, descend, grid_search, path_cost
+from jaxnav.nav.search import FOUND, LIMIT, descend, grid_search, path_cost
 
 
 def dijkstra_reference(blocked, start, goal, cost):
@@ -146,7 +146,13 @@ def test_a_search_without_a_goal_is_dijkstra_to_every_cell():
         start = free[rng.integers(len(free))]
         g, _, _, outcome = grid_search(~blocked, cost, start, np.array([-1, -1]), False, 1.0, blocked.size)
         assert outcome == FOUND  # every reachable cell settled
-        np.testing.assert_allclose(g.ravel(), dijkstra_costs(blocked, tuple(start), cost), rtol=1e-9)
+        exact = dijkstra_costs(blocked, tuple(start), cost)
+        np.testing.assert_allclose(g.ravel(), exact, rtol=1e-9)
+        # Stopped after n expansions it has settled the n cheapest cells, as Dijkstra does (no heuristic).
+        n = int(np.isfinite(exact).sum()) // 3
+        g, _, _, outcome = grid_search(~blocked, cost, start, np.array([-1, -1]), False, 1.0, n)
+        cheapest = np.argsort(exact)[:n]
+        assert outcome == LIMIT and np.allclose(g[cheapest], exact[cheapest], rtol=1e-9)
 
 
 def test_descending_from_a_cell_the_goal_cannot_reach_gives_no_path():
