@@ -34,7 +34,7 @@ def _can_step(passable, r, c, k):
 @numba.njit(cache=True)
 def legal_moves(passable):
     """Bit k of cell i (row-major) set when move k from it is allowed: [H*W] uint8. Built once per grid,
-    it replaces the bounds, passability and corner tests of every relaxation (experiments/bench_open_list.py)."""
+    it replaces the bounds, passability and corner tests of every relaxation (experiments/bench_astar_kernel.py)."""
     h, w = passable.shape
     moves = np.zeros(h * w, np.uint8)
     for r in range(h):
