@@ -248,8 +248,12 @@ def check_run_folder(
     run_dir: str, meta: dict[str, Any], resume: bool, defaults: dict[str, Any] | None = None
 ) -> None:
     """Refuse a folder that holds a run, unless resuming it with the same configs and data (`meta`);
-    cheap, so callers check before they compile or train anything. See check_resumable for defaults."""
-    if not os.path.isdir(os.path.join(run_dir, "last")) or Checkpointer(run_dir).latest_step() is None:
+    cheap, so callers check before they compile or train anything. See check_resumable for defaults.
+
+    Reads the folder only: an orbax manager made here would join a cross-host barrier that the other
+    hosts, which may not see the folder yet, never reach."""
+    last = os.path.join(run_dir, "last")
+    if not os.path.isdir(last) or not any(name.isdigit() for name in os.listdir(last)):  # orbax: last/<step>
         return
     if not resume:
         raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
