@@ -35,10 +35,9 @@ class SearchGrid:
             if not np.all(np.isfinite(cost[free])) or np.any(cost[free] < 0):
                 raise ValueError("cost must be finite and >= 0 on every unblocked cell")
         self.blocked, self.passable = blocked, free
-        self.has_cost = cost is not None
         self.cost = np.zeros(blocked.shape) if cost is None else cost
         # (1 + min cost) x Euclidean distance never overestimates and stays consistent.
-        self.heuristic_weight = 1.0 + (float(self.cost[free].min()) if self.has_cost and free.any() else 0.0)
+        self.heuristic_weight = 1.0 + (float(self.cost[free].min()) if free.any() else 0.0)
         self.moves = legal_moves(free)
         self.scratch = new_scratch(blocked.size)
 
@@ -72,7 +71,7 @@ class SearchGrid:
             return SearchResult(None, np.inf, int(expansions), {EXHAUSTED: "unreachable", LIMIT: "limit"}[outcome])
         w = self.blocked.shape[1]
         path = backtrack(parent, target[0] * w + target[1], w)
-        return SearchResult(path, path_cost(path, self.cost if self.has_cost else None), int(expansions), "found")
+        return SearchResult(path, path_cost(path, self.cost), int(expansions), "found")
 
 
 def astar_search(

@@ -80,7 +80,7 @@ def grid_search(
         moves = legal_moves(passable)
     h, w = passable.shape
     own = scratch is None
-    if scratch is None:
+    if scratch is None:  # not `if own`: numba types the Optional argument only under an `is None` test
         scratch = new_scratch(h * w)
     g, parent, stamp, searches = scratch
     searches[0] += 1

@@ -24,7 +24,7 @@ from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
 from jaxnav.policy import PolicyConfig
 from jaxnav.train.finetune import finetune_model
-from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit, run_record
+from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
 from jaxnav.train.memory import format_memory, step_memory
 from jaxnav.train.optim import OptimizerConfig
 from jaxnav.train.schedule import ScheduleConfig
@@ -213,8 +213,7 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
 
         initial = load_policy(cfg.init_from, "last")[1]["params"]
     meta_defaults = {"command": _command(DemoTrainConfig(data=cfg.data))}
-    defaults = run_record(PolicyConfig(), TrainConfig(), meta_defaults)
-    check_run_folder(cfg.out, run_record(cfg.policy_config(), cfg.train_config(), run_meta), cfg.resume, defaults)
+    check_run_folder(cfg.out, cfg.policy_config(), cfg.train_config(), run_meta, cfg.resume, meta_defaults)
     memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
     primary = jax.process_index() == 0  # with several hosts, one writes the run's files
     if primary:

@@ -138,8 +138,8 @@ def fit(
     )
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
+    check_run_folder(run_dir, policy_config, config, run_meta, resume, run_meta_defaults)
     meta = run_record(policy_config, config, run_meta)
-    check_run_folder(run_dir, meta, resume, run_record(PolicyConfig(), TrainConfig(), run_meta_defaults))
     ckpt = Checkpointer(run_dir, config.checkpoint_every, config.keep_checkpoints)
     epoch_sums: dict[str, float] = {}  # metric sums of the current epoch's steps before the restored step
     if ckpt.latest_step() is not None:
@@ -245,10 +245,15 @@ def run_record(policy_config: PolicyConfig, config: TrainConfig, run_meta: dict[
 
 
 def check_run_folder(
-    run_dir: str, meta: dict[str, Any], resume: bool, defaults: dict[str, Any] | None = None
+    run_dir: str,
+    policy_config: PolicyConfig,
+    config: TrainConfig,
+    run_meta: dict[str, Any] | None,
+    resume: bool,
+    run_meta_defaults: dict[str, Any] | None = None,
 ) -> None:
-    """Refuse a folder that holds a run, unless resuming it with the same configs and data (`meta`);
-    cheap, so callers check before they compile or train anything. See check_resumable for defaults.
+    """Refuse a folder that holds a run, unless resuming it with the same configs and data (see fit);
+    cheap, so callers check before they compile or train anything.
 
     Reads the folder only: an orbax manager made here would join a cross-host barrier that the other
     hosts, which may not see the folder yet, never reach."""
@@ -257,7 +262,8 @@ def check_run_folder(
         return
     if not resume:
         raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
-    check_resumable(os.path.join(run_dir, "config.json"), meta, defaults)
+    defaults = run_record(PolicyConfig(), TrainConfig(), run_meta_defaults)
+    check_resumable(os.path.join(run_dir, "config.json"), run_record(policy_config, config, run_meta), defaults)
 
 
 def check_resumable(config_path: str, meta: dict[str, Any], defaults: dict[str, Any] | None = None) -> None:
