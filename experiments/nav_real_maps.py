@@ -14,10 +14,9 @@ import sys
 import time
 
 import numpy as np
-from common import RESULTS, save_json
+from common import save_json, save_table
 from scipy import ndimage
 
-from jaxnav.atomic import write_text
 from jaxnav.nav import INSCRIBED, GlobalPlanner, KinematicRobot, Navigator, OccupancyGrid, inflate
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -146,12 +145,9 @@ def main(n: int = 20, folder: str = SHARED_MAPS) -> None:
             f"{ms.min():.0f} / {np.median(ms):.0f} / {ms.max():.0f} ms (min / median / max)"
         )
         results.append({"plan_timing": timing})
-    print(text)
     save_json("nav_real_maps", results)
-    write_text(
-        os.path.join(RESULTS, "nav_real_maps.md"),
-        f"# Navigation on real maps ({n} random far-apart goals a map, default settings)\n\n{text}\n",
-    )
+    title = f"# Navigation on real maps ({n} random far-apart goals a map, default settings)"
+    save_table("nav_real_maps", [title, "", text])
 
 
 if __name__ == "__main__":

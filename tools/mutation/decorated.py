@@ -23,6 +23,8 @@ import sqlite3
 import subprocess
 import tempfile
 
+from sample import KILLED  # one rule for both tools: a mutant that hangs the tests is caught too
+
 from jaxnav.atomic import write_json
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -49,7 +51,6 @@ GROUPS = [
 # a decorator here removes a compiler (numba, jax.jit), which leaves the results unchanged.
 UNREALISTIC = ("LShift", "RShift", "BitOr", "BitAnd", "BitXor", "RemoveDecorator")
 SKIPPED_DECORATORS = {"staticmethod", "classmethod"}  # mutmut 3 mutates these itself
-KILLED = ("killed", "timeout")  # a mutant that hangs the tests is caught too
 
 
 def decorated_line_ranges(path: str) -> list[tuple[int, int, str]]:
