@@ -6,7 +6,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from jaxnav.nav import SearchGrid, astar, astar_search
-from jaxnav.nav.search import FOUND, LIMIT, descend, grid_search, path_cost
+from jaxnav.nav.search import DC, DR, FOUND, LIMIT, descend, grid_search, legal_moves, path_cost
 
 
 def dijkstra_reference(blocked, start, goal, cost):
@@ -171,8 +171,6 @@ def test_descending_from_a_cell_the_goal_cannot_reach_gives_no_path():
 def test_legal_moves_are_the_graphs_edges():
     """Bit k of a cell: move k (search.DR, DC) stays on the grid, lands on a free cell and, if diagonal,
     passes two free cells; checked cell by cell on random grids."""
-    from jaxnav.nav.search import DC, DR, legal_moves
-
     rng = np.random.default_rng(3)
     for _ in range(20):
         blocked, start, goal = random_case(rng)
