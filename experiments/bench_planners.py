@@ -106,8 +106,9 @@ def python_dwa(dwa: DWAPlanner, pose, velocity, path):
                 y = pose[1] - v / w * (math.cos(th_k) - math.cos(pose[2]))
             else:
                 x, y = pose[0] + v * t * math.cos(pose[2]), pose[1] + v * t * math.sin(pose[2])
-            r, c = int(math.floor(y / grid.resolution)), int(math.floor(x / grid.resolution))
-            cost = costs[r, c]
+            pad = cfg.footprint_padding  # the cells at the corners of the padding box, as DWAPlanner checks
+            cost = max(costs[int(math.floor((y + dy) / grid.resolution)), int(math.floor((x + dx) / grid.resolution))]
+                       for dy in (-pad, pad) for dx in (-pad, pad))  # fmt: skip
             if cost >= INSCRIBED:
                 worst = math.inf
                 break
@@ -180,8 +181,8 @@ def bench_dwa(lines):
     pose, vel = (1.5, 1.0, 0.2), (0.15, 0.1)
     lines += [
         "",
-        f"| DWA step on the office map {grid.shape[1]}x{grid.shape[0]} | samples x steps | ours (NumPy) | pure Python "
-        "| speed-up |",
+        f"| DWA step on the office map {grid.shape[1]}x{grid.shape[0]} | samples x steps | ours (NumPy + numba) "
+        "| pure Python | speed-up |",
         "|---|---|---|---|---|",
     ]
     for label, cfg in (

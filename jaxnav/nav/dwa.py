@@ -1,10 +1,12 @@
-"""A Dynamic Window Approach local planner, vectorized over every (v, w) sample and time step at once.
+"""A Dynamic Window Approach local planner: arcs rolled out in NumPy for every (v, w) sample and time
+step at once, their cells checked by a compiled loop that stops each arc at its first blocked cell.
 
-Scoring follows ROS dwa_local_planner: trajectories that touch lethal/inscribed/unknown cells are
-rejected; the rest pay occdist_scale x their worst cell cost, 0.5 x path_distance_bias x the distance of
-their end (and of a point forward_point_distance ahead of it: the alignment critic) to the global path,
-and 0.5 x goal_distance_bias x the distance of those points to the local goal; oscillation flags forbid
-flipping the sign of the rotation until the robot has moved.
+Scoring follows ROS dwa_local_planner: trajectories that touch lethal/inscribed/unknown cells (within
+footprint_padding of any sampled point) are rejected; the rest pay occdist_scale x their worst cell
+cost, 0.5 x path_distance_bias x the distance of their end (and of a point forward_point_distance
+ahead of it: the alignment critic) to the global path, and 0.5 x goal_distance_bias x the distance of
+those points to the local goal; oscillation flags forbid flipping the sign of the rotation until the
+robot has moved.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -41,6 +44,11 @@ class DWAConfig:
     oscillation_reset_dist: float = 0.05
     oscillation_reset_angle: float = 0.2
     lookahead: float = 1.0  # metres along the global path to the local goal
+    # Metres: each arc point is checked against every cell within this distance of it (costmap_2d pads
+    # footprints by the same 0.01 m). Between two sampled points, and through one control period of
+    # wheel lag, the robot strays from the arc by far less: without it, an arc that skims an inscribed
+    # cell between its samples is taken, and the robot touches that cell.
+    footprint_padding: float = 0.01
 
     def __post_init__(self) -> None:
         check_fields(
@@ -48,7 +56,8 @@ class DWAConfig:
             positive=("max_vel_x", "max_vel_theta", "acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity",
                       "angular_sim_granularity", "controller_frequency"),
             nonnegative=("min_vel_x", "path_distance_bias", "goal_distance_bias", "occdist_scale",
-                         "forward_point_distance", "oscillation_reset_dist", "oscillation_reset_angle", "lookahead"),
+                         "forward_point_distance", "oscillation_reset_dist", "oscillation_reset_angle", "lookahead",
+                         "footprint_padding"),
             counts=("vx_samples", "vth_samples"),
         )  # fmt: skip
         if self.min_vel_x > self.max_vel_x:
@@ -188,28 +197,16 @@ class DWAPlanner:
     def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
         """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map.
 
-        A robot that starts inside the inscribed zone (placed there, pushed by wheel lag, or near
-        inflated unknown space) may move through it, but only along arcs that never come nearer an
-        obstacle than where they start and end farther from it: those are the ways out."""
+        Each point is checked against every cell within footprint_padding of it. A robot that starts
+        inside the inscribed zone (placed there, pushed by wheel lag, or near inflated unknown space)
+        may move through it, but only along arcs that never come nearer an obstacle than where they
+        start and end farther from it: those are the ways out."""
         grid = self.costmap.grid
-        cells = grid.world_to_cell(trajectories[..., :2])
-        inside = grid.contains(cells).all(axis=1)
-        h, w = self.costmap.shape
-        rows, cols = np.clip(cells[..., 0], 0, h - 1), np.clip(cells[..., 1], 0, w - 1)
-        costs = self.costmap.costs[rows, cols]
-        blocked = costs == LETHAL
-        if not self.allow_unknown:
-            blocked |= costs == NO_INFORMATION
-        known = np.where(costs == NO_INFORMATION, INSCRIBED - 1, costs).astype(np.float64)
-        if costs[0, 0] == INSCRIBED:
-            distance = self.costmap.distance[rows, cols]
-            blocked |= distance < distance[:, :1]  # never nearer an obstacle than where it starts
-            blocked[:, -1] |= distance[:, -1] <= distance[:, 0]
-            worst = known[:, -1]
-        else:
-            blocked |= costs == INSCRIBED
-            worst = known.max(axis=1)
-        return np.where(inside & ~blocked.any(axis=1), worst, np.inf)
+        pad = self.config.footprint_padding / grid.resolution  # in cells
+        offsets = np.linspace(-pad, pad, math.ceil(2 * pad) + 1) if pad > 0 else np.zeros(1)
+        box = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)  # [C, 2]: corners
+        frac = grid.world_to_cell_float(trajectories[..., :2])  # [N, S, 2] (row, col) in cells
+        return _arc_costs(self.costmap.costs, self.costmap.distance, frac, box, self.allow_unknown)
 
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
         """Best (v, w) for pose (x, y, yaw) with measured velocity (v, w), following path [P, 2] (world).
@@ -280,3 +277,46 @@ class DWAPlanner:
         if moved or turned:
             self._forbid_sign = 0
             self._flag_pose = None
+
+
+@numba.njit(cache=True)
+def _arc_costs(costs, distance, frac, box, allow_unknown):
+    """trajectory_costs' kernel: costs, distance [H, W]; frac [N, S, 2] fractional cells; box [C, 2]
+    offsets in cells -> [N] worst known cost (inf: rejected). A trajectory stops at its first blocked cell."""
+    h, w = costs.shape
+    n, steps = frac.shape[0], frac.shape[1]
+    out = np.full(n, np.inf)
+    escape = False  # the first point starts inside the inscribed zone: only ways out are allowed
+    for k in range(box.shape[0]):
+        r, c = math.floor(frac[0, 0, 0] + box[k, 0]), math.floor(frac[0, 0, 1] + box[k, 1])
+        escape |= 0 <= r < h and 0 <= c < w and costs[r, c] == INSCRIBED
+    for i in range(n):
+        worst, start, here, ok = 0.0, 0.0, 0.0, True
+        for s in range(steps):
+            known, nearest = 0.0, np.inf
+            for k in range(box.shape[0]):
+                r, c = math.floor(frac[i, s, 0] + box[k, 0]), math.floor(frac[i, s, 1] + box[k, 1])
+                if r < 0 or r >= h or c < 0 or c >= w:
+                    ok = False
+                    break
+                cost = costs[r, c]
+                unknown = cost == NO_INFORMATION and not allow_unknown
+                if cost == LETHAL or unknown or (cost == INSCRIBED and not escape):
+                    ok = False
+                    break
+                known = max(known, INSCRIBED - 1 if cost == NO_INFORMATION else cost)
+                nearest = min(nearest, distance[r, c])
+            if not ok:
+                break
+            if escape:
+                if s == 0:
+                    start = nearest
+                elif nearest < start:  # never nearer an obstacle than where it starts
+                    ok = False
+                    break
+                here, worst = nearest, known
+            else:
+                worst = max(worst, known)
+        if ok and (not escape or here > start):
+            out[i] = worst
+    return out

@@ -1,9 +1,11 @@
 import math
 
 import numpy as np
+import pytest
 
 from jaxnav.nav import DWAConfig, DWAPlanner, OccupancyGrid, inflate
 from jaxnav.nav.control import integrate_pose
+from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION
 from jaxnav.nav.dwa import rollout, velocity_samples
 
 
@@ -56,3 +58,72 @@ def test_trajectories_into_a_wall_are_rejected():
     boxed.data[38:42, 38:42] = 0
     inside = DWAPlanner(inflate(boxed)).compute((2.0, 2.0, 0.0), (0.0, 0.0), np.array([[2.0, 2.0], [3.0, 2.0]]))
     assert not inside.valid and inside.v == 0.0 and inside.w == 0.0
+
+
+def brute_force_costs(costmap, trajectories, padding, allow_unknown=False):
+    """trajectory_costs' rule, cell by cell: every cell meeting the box of half-side `padding` round a point."""
+    grid, h, w = costmap.grid, *costmap.shape
+    pad = padding / grid.resolution
+
+    def cells(xy):
+        fr, fc = grid.world_to_cell_float(xy)
+        return [(r, c) for r in range(math.floor(fr - pad), math.floor(fr + pad) + 1)
+                for c in range(math.floor(fc - pad), math.floor(fc + pad) + 1)]  # fmt: skip
+
+    first = cells(trajectories[0, 0, :2])
+    escape = any(0 <= r < h and 0 <= c < w and costmap.costs[r, c] == INSCRIBED for r, c in first)
+    out = []
+    for traj in trajectories:
+        known, nearest, ok = [], [], True
+        for point in traj:
+            near = cells(point[:2])
+            if any(not (0 <= r < h and 0 <= c < w) for r, c in near):
+                ok = False
+                break
+            cost = [int(costmap.costs[r, c]) for r, c in near]
+            if LETHAL in cost or (NO_INFORMATION in cost and not allow_unknown) or (INSCRIBED in cost and not escape):
+                ok = False
+                break
+            known.append(max(INSCRIBED - 1 if x == NO_INFORMATION else x for x in cost))
+            nearest.append(min(costmap.distance[r, c] for r, c in near))
+        if ok and escape:
+            ok = min(nearest) >= nearest[0] and nearest[-1] > nearest[0]
+        out.append((known[-1] if escape else max(known)) if ok else math.inf)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("padding", [0.0, 0.01, 0.07])
+def test_trajectory_costs_match_a_cell_by_cell_check(padding):
+    rng = np.random.default_rng(int(padding * 100))
+    finite = rejected = 0
+    for trial in range(8):
+        data = np.where(rng.random((60, 60)) < 0.01, 100, 0).astype(np.int8)
+        data[rng.random((60, 60)) < 0.01] = -1
+        costmap = inflate(OccupancyGrid(data, 0.05, origin=(-0.3, 0.2, 0.0)))
+        # Starts alternate between the inscribed zone (the escape rule) and free cells, inside the map.
+        wanted = costmap.costs[10:50, 10:50] == INSCRIBED if trial % 2 else costmap.costs[10:50, 10:50] < INSCRIBED
+        cells = np.argwhere(wanted) + 10
+        x, y = costmap.grid.cell_to_world(cells[rng.integers(len(cells))])
+        vs, ws = velocity_samples(rng.uniform(0, 0.22), rng.uniform(-1, 1), DWAConfig())
+        traj = rollout((x, y, rng.uniform(-np.pi, np.pi)), vs, ws, 1.7, 47)
+        allow_unknown = trial % 4 >= 2
+        dwa = DWAPlanner(costmap, DWAConfig(footprint_padding=padding), allow_unknown=allow_unknown)
+        expected = brute_force_costs(costmap, traj, padding, allow_unknown)
+        np.testing.assert_array_equal(dwa.trajectory_costs(traj), expected)
+        finite, rejected = finite + np.isfinite(expected).sum(), rejected + np.isinf(expected).sum()
+    assert finite > 50 and rejected > 50  # both outcomes were checked
+
+
+def test_an_arc_that_skims_the_inscribed_zone_is_rejected():
+    # A wall above row 60; the inscribed zone's lower edge at y = 2.95. Points 1e-5 m below the edge are
+    # free cells, but the robot's path between them, or its lag behind the arc, reaches the zone.
+    grid = open_room()
+    grid.data[61, :] = 100
+    costmap = inflate(grid)
+    edge = 59 * 0.05
+    assert costmap.costs[59, 40] == INSCRIBED and costmap.costs[58, 40] < INSCRIBED
+    skim = np.stack([np.linspace(1.0, 1.5, 20), np.full(20, edge - 1e-5), np.zeros(20)], -1)[None]
+    clear = skim + np.array([0.0, -0.02, 0.0])
+    assert np.isfinite(DWAPlanner(costmap, DWAConfig(footprint_padding=0.0)).trajectory_costs(skim)).all()
+    padded = DWAPlanner(costmap)
+    assert np.isinf(padded.trajectory_costs(skim)).all() and np.isfinite(padded.trajectory_costs(clear)).all()

@@ -32,3 +32,17 @@ def test_far_goals_are_reached_without_contact(name):
         assert result.reached, (name, start, goal, result.reason)
         assert result.collisions == 0
         assert result.path_length < 1.5 * plan.length + 1.0  # no wandering: close to the planned length
+
+
+def test_the_benchmarks_one_contact_is_gone():
+    """Goal 17 of experiments/nav_real_maps.py on the SLAM map touched a wall: DWA chose an arc whose
+    samples stayed 1e-5 m clear of an inscribed cell while the robot's path between them entered it.
+    DWAConfig.footprint_padding checks the cells round each sample (test_dwa.py shows the skim)."""
+    found = glob.glob(os.path.join(SHARED_MAPS, "ucsd_atkinson_1f", "*.yaml"))
+    if not found:
+        pytest.skip("../shared/maps is not beside this checkout")
+    grid = OccupancyGrid.from_yaml(found[0])
+    costmap = inflate(grid)
+    start, goal = sample_pairs(grid, costmap, 40, seed=0)[17]
+    result = Navigator().navigate(KinematicRobot(costmap, start), goal)
+    assert result.reached and result.collisions == 0
