@@ -94,7 +94,7 @@ def python_dwa(dwa: DWAPlanner, pose, velocity, path):
     goal, nearest = local_goal(dense, np.asarray(pose[:2]), cfg.lookahead)
     window = dense[nearest : nearest + int(2 * cfg.lookahead / (0.5 * grid.resolution)) + 2].tolist()
     best, best_cost = (0.0, 0.0), math.inf
-    n = cfg.num_steps
+    n, pad = cfg.num_steps, cfg.footprint_padding
     for v, w in zip(*velocity_samples(*velocity, cfg), strict=True):
         x, y, th = pose
         worst = 0.0
@@ -106,9 +106,10 @@ def python_dwa(dwa: DWAPlanner, pose, velocity, path):
                 y = pose[1] - v / w * (math.cos(th_k) - math.cos(pose[2]))
             else:
                 x, y = pose[0] + v * t * math.cos(pose[2]), pose[1] + v * t * math.sin(pose[2])
-            pad = cfg.footprint_padding  # the cells at the corners of the padding box, as DWAPlanner checks
-            cost = max(costs[int(math.floor((y + dy) / grid.resolution)), int(math.floor((x + dx) / grid.resolution))]
-                       for dy in (-pad, pad) for dx in (-pad, pad))  # fmt: skip
+            # The cells at the corners of the footprint_padding box round the point, as DWAPlanner checks.
+            r0, r1 = math.floor((y - pad) / grid.resolution), math.floor((y + pad) / grid.resolution)
+            c0, c1 = math.floor((x - pad) / grid.resolution), math.floor((x + pad) / grid.resolution)
+            cost = max(costs[r0, c0], costs[r0, c1], costs[r1, c0], costs[r1, c1])
             if cost >= INSCRIBED:
                 worst = math.inf
                 break
