@@ -3,6 +3,7 @@
 python experiments/data_scaling.py            # office-real, 75/150/300/600 episodes: ~15 min on 2 cores
 python experiments/data_scaling.py --full     # 10/30/100/300/1000 episodes (the range the paper asks for): ~1 h
 python experiments/data_scaling.py --quick    # a smoke-test size (a minute)
+python experiments/data_scaling.py --tiny     # 2 and 4 episodes, one closed-loop episode: the test suite's size
 
 Writes experiments/results/data_scaling.{md,json}. Every size trains on the first N episodes of one
 collection (seeds 0..N-1; 80/20 split), with the demo's policy settings, and is evaluated on the same
@@ -26,6 +27,7 @@ from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 def main() -> None:
     parser = argparse.ArgumentParser()
+    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--scene", default="office-real")
@@ -34,16 +36,21 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     sizes, epochs, episodes = ((10, 20), 10, 4) if args.quick else ((75, 150, 300, 600), 120, 40)
+    if args.tiny:
+        sizes, epochs, episodes = (2, 4), 6, 1
     if args.full:
         sizes = (10, 30, 100, 300, 1000)
-    encoder = "random:vilt-tiny" if args.quick else args.encoder
+    encoder = "random:vilt-tiny" if args.quick or args.tiny else args.encoder
     data = os.path.join(args.out, "data", args.scene)
-    collect(args.scene, max(sizes), data, seed=0, workers=args.workers)
+    collect(args.scene, max(sizes), data, seed=0, workers=args.workers, progress=not args.tiny)
     rows = []
     for n in sizes:
         run = os.path.join(args.out, f"run-{n}")
         shutil.rmtree(run, ignore_errors=True)
-        cfg = DemoTrainConfig(data=(data,), encoder=encoder, out=run, epochs=epochs, max_episodes=n, progress=False)
+        small = {"d_model": 32, "layers": 1, "heads": 2} if args.tiny else {}
+        cfg = DemoTrainConfig(
+            data=(data,), encoder=encoder, out=run, epochs=epochs, max_episodes=n, progress=False, **small
+        )
         trained = train_on_demonstrations(cfg)
         ev = EvalConfig(run=run, scene=args.scene, episodes=episodes, seed=10_000, workers=args.workers, progress=False)
         report = evaluate_closed_loop(ev)
@@ -56,14 +63,18 @@ def main() -> None:
                 "train_episodes": trained.train_episodes,
                 "val_step_accuracy": trained.fit.history[-1].get("val", {}).get("step_accuracy"),
                 "success_rate": report["policy"]["success_rate"],
-                "unconditional_success": sum(by[t]["success_rate"] * by[t]["episodes"] for t in unconditional) / n_unc,
+                "unconditional_success": (
+                    sum(by[t]["success_rate"] * by[t]["episodes"] for t in unconditional) / n_unc if n_unc else None
+                ),
                 "by_template": by,
             }
         )
         print(rows[-1], flush=True)
     setting = {
+        "size": "tiny" if args.tiny else "quick" if args.quick else "full" if args.full else "default",
         "scene": args.scene,
         "encoder": encoder,
+        "policy": "d 32, 1 layer, 2 heads" if args.tiny else "demo defaults (d 128, 3 layers, 4 heads)",
         "epochs": epochs,
         "eval_episodes": episodes,
         "eval_seed": 10_000,
@@ -79,12 +90,17 @@ def main() -> None:
     for r in rows:
         cells = [f"{r['by_template'][t]['success_rate']:.2f}" if t in r["by_template"] else "-" for t in templates]
         lines.append(
-            f"| {r['episodes']} | {r['val_step_accuracy']:.3f} | {r['success_rate']:.2f} | "
-            f"{r['unconditional_success']:.2f} | " + " | ".join(cells) + " |"
+            f"| {r['episodes']} | {_fmt(r['val_step_accuracy'], 3)} | {r['success_rate']:.2f} | "
+            f"{_fmt(r['unconditional_success'], 2)} | " + " | ".join(cells) + " |"
         )
-    name = "data_scaling_quick" if args.quick else "data_scaling_full" if args.full else "data_scaling"
+    name = "data_scaling" + ("_tiny" if args.tiny else "_quick" if args.quick else "_full" if args.full else "")
     save_table(name, lines)
     write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows})
+
+
+def _fmt(x: float | None, digits: int) -> str:
+    """x to `digits` decimals, or "-" where there was nothing to measure (no validation episode, say)."""
+    return "-" if x is None else f"{x:.{digits}f}"
 
 
 if __name__ == "__main__":

@@ -98,9 +98,8 @@ def order_invariance(run: str, data: str, encoder: str) -> float:
 
     policy, variables, _ = load_policy(run, "last")
     stats = TokenStats.from_dict(load_run_meta(run)["token_stats"])
-    episodes = encode_dataset(read_dataset(data), load_encoder(encoder), progress=False).token_episodes(
-        range(32), stats
-    )
+    tokens = encode_dataset(read_dataset(data), load_encoder(encoder), progress=False)
+    episodes = tokens.token_episodes(range(min(32, len(tokens.episodes))), stats)
     batch = pad_batch(episodes, (8,), (8,))
     k = episodes[0].num_options
     perm = np.r_[np.random.default_rng(1).permutation(k), np.arange(k, 8)]
@@ -135,7 +134,7 @@ def main() -> None:
     args = parser.parse_args()
     epochs, d, layers = 120, 128, 3
     if args.tiny:
-        args.encoder, args.episodes, args.eval_episodes, epochs, d, layers = "random:vilt-tiny", 8, 2, 6, 32, 1
+        args.encoder, args.episodes, args.eval_episodes, epochs, d, layers = "random:vilt-tiny", 6, 1, 6, 32, 1
     data = args.data or os.path.join(args.out, "data", "office-real")
     if not args.data:
         collect("office-real", args.episodes, data, seed=0, workers=args.workers, progress=False)
@@ -144,7 +143,7 @@ def main() -> None:
         name: write_variant(scene, name, wps, tasks, os.path.join(args.out, "scenes", name.replace(" ", "_")))
         for name, (wps, tasks) in variants(scene).items()
     }
-    rows = []
+    rows, expert = [], {}  # the expert's success on a variant's seeds, driven once (no head changes it)
     for head, fields in HEADS.items():
         run = os.path.join(args.out, "runs", fields["head"])
         train_fresh(
@@ -159,7 +158,10 @@ def main() -> None:
         )
         invariance = order_invariance(run, data, args.encoder)
         for name, folder in folders.items():
-            report = drive(run, folder, args.eval_episodes, args.workers, agents=("policy", "expert"))
+            agents = ("policy",) if name in expert else ("policy", "expert")
+            report = drive(run, folder, args.eval_episodes, args.workers, agents=agents)
+            if "expert" in report:
+                expert[name] = report["expert"]["success_rate"]
             rows.append(
                 {
                     "head": head,
@@ -168,7 +170,7 @@ def main() -> None:
                     "success_rate": report["policy"]["success_rate"],
                     "by_template": report["policy"]["by_template"],
                     "order_invariance_max_abs": invariance,
-                    "expert_success_rate": report["expert"]["success_rate"],  # the variant is drivable
+                    "expert_success_rate": expert[name],  # the variant is drivable
                 }
             )
             print(rows[-1], flush=True)

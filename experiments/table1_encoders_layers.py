@@ -1,9 +1,10 @@
 """The paper's Table 1: ViLT and FLAVA x 6/7/8 GPT layers on office-real, plus closed-loop success.
 
     python experiments/table1_encoders_layers.py --quick   # tiny random encoders, 150 episodes: ~10 min
+    python experiments/table1_encoders_layers.py --tiny    # ViLT, 1 and 2 layers, 4 episodes: the test suite's size
     python experiments/table1_encoders_layers.py --full --vilt dandelin/vilt-b32-mlm --flava facebook/flava-full
 
-Writes experiments/results/table1_encoders_layers[_quick].{md,json}. Each (encoder, depth) trains the
+Writes experiments/results/table1_encoders_layers[_quick|_tiny].{md,json}. Each (encoder, depth) trains the
 policy on the same frozen-encoder tokens of one collection (80/20 split by episode) and reports what the
 paper reports, train and validation accuracy per step and per whole episode, and what it did not:
 closed-loop success on held-out seeds. --quick uses random-init tiny encoders (no hub here), so it
@@ -19,14 +20,16 @@ from common import drive, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
 
-SIZES = {  # encoders, episodes, epochs, policy width, heads, closed-loop episodes
-    "quick": ({"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}, 150, 120, 128, 4, 20),
-    "full": ({"ViLT": "dandelin/vilt-b32-mlm", "FLAVA": "facebook/flava-full"}, 77, 120, 768, 12, 40),
+SIZES = {  # encoders, GPT layers, episodes, epochs, policy width, heads, closed-loop episodes
+    "tiny": ({"ViLT": "random:vilt-tiny"}, (1, 2), 4, 6, 32, 2, 1),
+    "quick": ({"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}, (6, 7, 8), 150, 120, 128, 4, 20),
+    "full": ({"ViLT": "dandelin/vilt-b32-mlm", "FLAVA": "facebook/flava-full"}, (6, 7, 8), 77, 120, 768, 12, 40),
 }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
+    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--vilt")
@@ -35,15 +38,16 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table1"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "full" if args.full else "quick"
-    encoders, episodes, epochs, width, heads, eval_episodes = SIZES[size]
-    encoders = {"ViLT": args.vilt or encoders["ViLT"], "FLAVA": args.flava or encoders["FLAVA"]}
+    size = "full" if args.full else "tiny" if args.tiny else "quick"
+    encoders, depths, episodes, epochs, width, heads, eval_episodes = SIZES[size]
+    overrides = {"ViLT": args.vilt, "FLAVA": args.flava}
+    encoders = {name: overrides[name] or weights for name, weights in encoders.items()}
     data = args.data or os.path.join(args.out, "data", "office-real")
     if not args.data:
         collect("office-real", episodes, data, seed=0, workers=args.workers, progress=False)
     rows = []
     for name, encoder in encoders.items():
-        for layers in (6, 7, 8):
+        for layers in depths:
             run = os.path.join(args.out, f"{name}-{layers}")
             trained = train_fresh(
                 run,
@@ -72,15 +76,18 @@ def main() -> None:
     setting = {
         "size": size,
         "encoders": encoders,
+        "layers": list(depths),
         "episodes": episodes,
         "epochs": epochs,
         "policy": f"d {width}, {heads} heads, batch 8, lr 2e-3, standardized frozen tokens",
         "closed_loop_episodes": eval_episodes,
         "eval_seed": 10_000,
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
-        "differs from the paper": "random-init encoders (quick), frozen encoder tokens, batch 8, our 80/20 split",
+        "differs from the paper": "frozen encoder tokens, batch 8, our 80/20 split",
     }
-    name = "table1_encoders_layers" + ("_quick" if size == "quick" else "")
+    if size != "full":
+        setting["differs from the paper"] = f"random-init encoders ({size}), " + setting["differs from the paper"]
+    name = "table1_encoders_layers" + ("" if size == "full" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows})
     lines = [
         "| encoder | GPT layers | train step acc | train episode acc | val step acc | val episode acc "

@@ -1,9 +1,10 @@
 """The paper's Table 2: pretrain on office-virtual, then train on office-real, against office-real alone.
 
     python experiments/table2_sim_to_real.py --quick   # vilt-small tokens, 150 real + 100 virtual episodes: ~8 min
+    python experiments/table2_sim_to_real.py --tiny    # vilt-tiny, 4 + 4 episodes, a small policy (the test suite)
     python experiments/table2_sim_to_real.py --full --encoder dandelin/vilt-b32-mlm
 
-Writes experiments/results/table2_sim_to_real[_quick].{md,json,png}. Both arms get the same budget on
+Writes experiments/results/table2_sim_to_real[_quick|_tiny].{md,json,png}. Both arms get the same budget on
 office-real (the same epochs over the same 80/20 split); the pretrained arm first trains that many epochs
 on office-virtual and starts its office-real training from those parameters (`init_from`: the policy
 has no weight per option, so two virtual options carry over to five real ones). Reported: teacher-forced
@@ -20,14 +21,16 @@ from common import RESULTS, drive, line_plot, save_json, save_table, train_fresh
 
 from jaxnav.data.episodes import collect
 
-SIZES = {  # encoder, real episodes, virtual episodes, epochs, closed-loop episodes
-    "quick": ("random:vilt-small", 150, 100, 60, 40),
-    "full": ("dandelin/vilt-b32-mlm", 77, 100, 120, 40),
+SIZES = {  # encoder, real episodes, virtual episodes, epochs, closed-loop episodes, policy (d, layers, heads)
+    "tiny": ("random:vilt-tiny", 4, 4, 6, 1, (32, 1, 2)),
+    "quick": ("random:vilt-small", 150, 100, 60, 40, (128, 3, 4)),
+    "full": ("dandelin/vilt-b32-mlm", 77, 100, 120, 40, (128, 3, 4)),
 }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
+    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--encoder")
@@ -35,8 +38,8 @@ def main() -> None:
     parser.add_argument("--data", help="a folder with office-real/ and office-virtual/ collections (e.g. the demo's)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "full" if args.full else "quick"
-    encoder, n_real, n_virtual, epochs, eval_episodes = SIZES[size]
+    size = "full" if args.full else "tiny" if args.tiny else "quick"
+    encoder, n_real, n_virtual, epochs, eval_episodes, (width, layers, heads) = SIZES[size]
     encoder = args.encoder or encoder
     data, episodes = {}, {"office-real": n_real, "office-virtual": n_virtual}
     for scene, n in episodes.items():
@@ -46,7 +49,15 @@ def main() -> None:
     def train(name: str, scene: str, init_from: str | None = None):
         run = os.path.join(args.out, name)
         return run, train_fresh(
-            run, data=(data[scene],), encoder=encoder, epochs=epochs, max_episodes=episodes[scene], init_from=init_from
+            run,
+            data=(data[scene],),
+            encoder=encoder,
+            epochs=epochs,
+            max_episodes=episodes[scene],
+            init_from=init_from,
+            d_model=width,
+            layers=layers,
+            heads=heads,
         )
 
     virtual_run, _ = train("virtual", "office-virtual")
@@ -75,13 +86,15 @@ def main() -> None:
         "real_episodes": n_real,
         "virtual_episodes": n_virtual,
         "epochs": f"{epochs} a scene",
-        "policy": "demo defaults (d 128, 3 layers, batch 8, lr 2e-3, standardized frozen tokens)",
+        "policy": f"d {width}, {layers} layers, {heads} heads, batch 8, lr 2e-3, standardized frozen tokens",
         "closed_loop_episodes": eval_episodes,
         "eval_seed": 10_000,
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
-        "differs from the paper": "random-init encoder (quick), frozen tokens, batch 8",
+        "differs from the paper": "frozen tokens, batch 8",
     }
-    name = "table2_sim_to_real" + ("_quick" if size == "quick" else "")
+    if size != "full":
+        setting["differs from the paper"] = f"random-init encoder ({size}), " + setting["differs from the paper"]
+    name = "table2_sim_to_real" + ("" if size == "full" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows, "val_step_accuracy": curves})
     line_plot(curves, "epoch on office-real", "validation step accuracy", os.path.join(RESULTS, f"{name}.png"))
     lines = ["| arm | val step acc | val episode acc | closed-loop success |", "|---|---|---|---|"]

@@ -1,9 +1,10 @@
 """The paper's Table 4: the attention-score head against the cosine head, on both scenes, several seeds.
 
     python experiments/table4_heads.py --quick   # vilt-tiny, 40/20 episodes, 3 seeds: ~10 min on 2 cores
+    python experiments/table4_heads.py --tiny    # office-virtual, 4 episodes, 1 seed: the test suite's size
     python experiments/table4_heads.py --full --encoder dandelin/vilt-b32-mlm   # the paper's sizes (GPU, hub)
 
-Writes experiments/results/table4_heads[_quick].{md,json}. Heads: "attention" (ours: q K^T / sqrt(d_k)
+Writes experiments/results/table4_heads[_quick|_tiny].{md,json}. Heads: "attention" (ours: q K^T / sqrt(d_k)
 with trainable projections), "cosine (raw)" (raw cosines as logits, as the paper's code), "cosine
 (learned temperature)" (the fair baseline). Each (scene, head, seed) trains on the same frozen-encoder
 tokens (the token cache) with the seed deciding the split, the init and the order, and is scored
@@ -27,6 +28,7 @@ HEADS = {
     "cosine (learned temperature)": {"head": "cosine"},
 }
 SIZES = {  # name: (encoder, episodes per scene, epochs, seeds, closed-loop episodes, d, layers)
+    "tiny": ("random:vilt-tiny", {"office-virtual": 4}, 3, 1, 1, 32, 1),
     "quick": ("random:vilt-tiny", {"office-real": 40, "office-virtual": 20}, 40, 3, 10, 64, 2),
     "full": ("random:vilt-small", {"office-real": 77, "office-virtual": 100}, 120, 5, 40, 768, 7),
 }
@@ -41,10 +43,8 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table4"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "full" if args.full else "quick"
+    size = "full" if args.full else "tiny" if args.tiny else "quick"
     encoder, episodes, epochs, seeds, eval_episodes, d, layers = SIZES[size]
-    if args.tiny:
-        episodes, epochs, seeds, eval_episodes, d, layers = {"office-virtual": 6}, 6, 2, 2, 32, 1
     encoder = args.encoder or encoder
     rows = []
     for scene, n in episodes.items():
@@ -79,7 +79,7 @@ def main() -> None:
                 )
                 print(rows[-1], flush=True)
     setting = {
-        "size": "tiny" if args.tiny else size,
+        "size": size,
         "encoder": encoder,
         "episodes": episodes,
         "epochs": epochs,
@@ -90,7 +90,7 @@ def main() -> None:
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
         "paper": "ViLT + attention vs + cosine; the paper reports validation accuracy only",
     }
-    name = "table4_heads" + ("_tiny" if args.tiny else "_quick" if size == "quick" else "")
+    name = "table4_heads" + ("" if size == "full" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows})
     lines = [
         "| scene | head | val step accuracy | val episode accuracy | closed-loop success |",

@@ -9,6 +9,10 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 # checked builds are cached apart from the ones users run.
 os.environ.setdefault("NUMBA_BOUNDSCHECK", "1")
 os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(tempfile.gettempdir(), "jaxnav-numba-boundscheck"))
+# Many tests (and the scripts and CLIs they run in subprocesses, which inherit the variables) compile
+# the same small models: XLA's persistent cache, fresh for each session, compiles each of them once.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="jaxnav-xla-cache-"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import sys  # noqa: E402
 

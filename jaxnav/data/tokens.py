@@ -55,7 +55,10 @@ class TokenDataset:
         self, indices: Sequence[int] | None = None, stats: TokenStats | None = None
     ) -> list[TokenEpisode]:
         """TokenEpisodes of the chosen episodes (all by default), standardized by `stats` if given."""
-        chosen = range(len(self.states)) if indices is None else indices
+        chosen = range(len(self.states)) if indices is None else list(indices)
+        outside = [i for i in chosen if not -len(self.states) <= i < len(self.states)]
+        if outside:
+            raise IndexError(f"episode indices {outside[:5]} are outside the {len(self.states)} encoded episodes")
         norm = stats.apply if stats is not None else (lambda x: x)
         options = norm(self.options)
         return [

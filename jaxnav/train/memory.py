@@ -56,7 +56,8 @@ def step_memory(
 
     replicated = NamedSharding(mesh, PartitionSpec())
     abstract = jax.tree.map(
-        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=replicated), jax.eval_shape(make_state)
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=replicated, weak_type=s.weak_type),
+        jax.eval_shape(make_state),
     )
     compiled = train_step.lower(abstract, batch, jax.random.key(0)).compile()
     analysis = compiled.memory_analysis()

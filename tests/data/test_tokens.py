@@ -52,6 +52,10 @@ def test_a_second_run_makes_no_encoder_call_and_gives_the_same_tokens(virtual_da
     np.testing.assert_allclose(tokens.states[1], direct, atol=1e-5)
     episodes = tokens.token_episodes()
     assert [list(t.labels) for t in episodes] == [list(e.actions) for e in dataset.episodes]
+    assert [list(t.labels) for t in tokens.token_episodes([-1, 0])] == [list(dataset.episodes[-1].actions),
+                                                                         list(dataset.episodes[0].actions)]  # fmt: skip
+    with pytest.raises(IndexError, match=r"\[6, 7, 8, 9\] are outside the 6 encoded episodes"):
+        tokens.token_episodes(range(10))
 
 
 def test_encoding_a_built_in_dataset_compiles_once_per_shape_bucket(

@@ -46,3 +46,70 @@ def test_table3_memory_grows_with_fine_tuning(tmp_path, virtual_dataset_folder):
         assert r["total"] == r["arguments"] + r["outputs"] + r["temporaries"] - r["aliased"] > 0
     frozen, tuned = rows
     assert tuned["parameters"] > 10 * frozen["parameters"] and tuned["total"] > frozen["total"]
+
+
+def run_tiny(name: str, tmp_path, *args: str) -> dict:
+    """A script at its --tiny size, one worker, into tmp_path: the results it wrote."""
+    return run_script(name, tmp_path, "--workers", "1", "--out", str(tmp_path / "out"), *args, size="tiny")
+
+
+def accuracy(x) -> bool:
+    return x is None or 0.0 <= x <= 1.0
+
+
+def test_table1_trains_and_drives_each_depth(tmp_path):
+    result = run_tiny("table1_encoders_layers", tmp_path)
+    assert [(r["encoder"], r["layers"]) for r in result["rows"]] == [("ViLT", 1), ("ViLT", 2)]
+    for r in result["rows"]:
+        assert all(accuracy(r[k]) for k in ("train_step_accuracy", "val_step_accuracy", "success_rate"))
+        assert sum(t["episodes"] for t in r["by_template"].values()) == result["setting"]["closed_loop_episodes"]
+    assert "random-init encoders (tiny)" in result["setting"]["differs from the paper"]
+    for layers in (1, 2):  # each row's policy really has its depth
+        config = json.load(open(tmp_path / "out" / f"ViLT-{layers}" / "config.json"))
+        assert config["policy_config"]["n_layers"] == layers
+
+
+def test_table2_starts_the_pretrained_arm_from_the_virtual_run(tmp_path):
+    result = run_tiny("table2_sim_to_real", tmp_path)
+    assert [r["arm"] for r in result["rows"]] == ["office-real alone", "virtual, then real"]
+    assert all(accuracy(r["success_rate"]) and accuracy(r["val_step_accuracy"]) for r in result["rows"])
+    assert (tmp_path / "results" / "table2_sim_to_real_tiny.png").stat().st_size > 0
+    config = json.load(open(tmp_path / "out" / "virtual-real" / "config.json"))
+    assert config["run"]["command"]["init_from"].endswith("virtual")
+    assert set(result["val_step_accuracy"]) == {"office-real alone", "virtual, then real"}
+
+
+def test_table4_scores_every_head(tmp_path):
+    result = run_tiny("table4_heads", tmp_path)
+    assert sorted(r["head"] for r in result["rows"]) == sorted(
+        ["attention", "cosine (raw)", "cosine (learned temperature)"]
+    )
+    assert all(accuracy(r["success_rate"]) and accuracy(r["val_step_accuracy"]) for r in result["rows"])
+
+
+def test_data_scaling_trains_on_the_first_n_episodes(tmp_path):
+    result = run_tiny("data_scaling", tmp_path)
+    assert [r["episodes"] for r in result["rows"]] == [2, 4]
+    assert [r["train_episodes"] for r in result["rows"]] == [2, 3]  # an 80/20 split of 2 and of 4 episodes
+    assert all(accuracy(r["success_rate"]) and accuracy(r["unconditional_success"]) for r in result["rows"])
+
+
+def test_latency_times_both_variants_at_every_history(tmp_path):
+    result = run_script("latency", tmp_path, "--out", str(tmp_path / "out"))
+    rows = result["rows"]
+    for layers in (1, 2):
+        compressed = {r["history"] for r in rows if r["layers"] == layers and r["variant"] == "compressed"}
+        full = {r["history"] for r in rows if r["layers"] == layers and r["variant"] == "full multimodal"}
+        assert compressed == {1, 4} and full == {1, 2}
+    assert all(r["ms"] > 0 for r in rows) and set(result["full_ms_per_pair"]) == {"1", "2"}
+
+
+def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
+    result = run_tiny("dynamic_vocabulary", tmp_path)
+    heads = {r["head"] for r in result["rows"]}
+    variants = {r["variant"] for r in result["rows"]}
+    assert len(result["rows"]) == len(heads) * len(variants) and len(heads) == 3
+    assert {"base", "new waypoint", "removed waypoint", "shuffled", "paraphrased"} <= variants
+    assert all(r["expert_success_rate"] == 1.0 for r in result["rows"])  # every variant is drivable
+    by_head = {r["head"]: r["order_invariance_max_abs"] for r in result["rows"]}
+    assert by_head["attention"] < 1e-4 and by_head["fixed classes (MLP)"] > 1e-3  # only the fixed head sees order
