@@ -3,6 +3,9 @@
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# Test processes (pytest-xdist): two keep both cores of a 2-core machine busy through the suite's many
+# single-threaded stretches (simulation, planning, compiling); `make test TEST_WORKERS=0` runs it in one.
+TEST_WORKERS ?= 2
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -26,7 +29,7 @@ demo: install-hf
 
 test: install-dev
 	$(BIN)/ruff check jaxnav tests experiments tools
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS)
 
 lint: install-dev
 	$(BIN)/ruff check jaxnav tests experiments tools
