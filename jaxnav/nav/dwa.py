@@ -204,7 +204,7 @@ class DWAPlanner:
         grid = self.costmap.grid
         pad = self.config.footprint_padding / grid.resolution  # in cells
         offsets = np.linspace(-pad, pad, math.ceil(2 * pad) + 1) if pad > 0 else np.zeros(1)
-        box = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)  # [C, 2]: corners
+        box = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)  # [C, 2]: corners, or a lattice
         frac = grid.world_to_cell_float(trajectories[..., :2])  # [N, S, 2] (row, col) in cells
         return _arc_costs(self.costmap.costs, self.costmap.distance, frac, box, self.allow_unknown)
 
