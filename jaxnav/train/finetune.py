@@ -28,7 +28,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from jaxnav.policy import Policy, PolicyConfig
-from jaxnav.train.steps import policy_init
 
 ENCODER, POLICY = "encoder", "policy"
 
@@ -116,9 +115,9 @@ class FinetuneModel:
         b, t = batch["step_mask"].shape
         k = batch["option_mask"].shape[1]
         zeros = np.zeros((b, t, d), np.float32)
-        policy_params = policy_init(
-            policy, key, zeros, zeros, np.zeros((b, k, d), np.float32), batch["option_mask"], batch["step_mask"]
-        )
+        policy_params = policy.init(
+            key, zeros, zeros, np.zeros((b, k, d), np.float32), batch["option_mask"], batch["step_mask"]
+        )["params"]
         encoder = jax.tree.map(lambda x: jnp.array(x, copy=True), self.encoder_params)  # the step donates its state
         return {ENCODER: encoder, POLICY: policy_params}
 

@@ -49,7 +49,7 @@ class TokenPolicy:
     policy: Any  # jaxnav.policy.Policy
 
     def init(self, batch: Batch, key: jax.Array):
-        return policy_init(self.policy, key, *model_inputs(batch))
+        return self.policy.init(key, *model_inputs(batch))["params"]
 
     def pad(self, episodes, rows: int, steps: int, options: int) -> dict:
         """TokenEpisodes -> a host batch [rows, ...] padded to `steps` x `options` (see pad_batch)."""
@@ -63,13 +63,6 @@ class TokenPolicy:
 
     def __call__(self, variables, batch: Batch, model_state=None, train: bool = False, rngs=None) -> jax.Array:
         return self.policy.apply(variables, *model_inputs(batch), train=train, rngs=rngs)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def policy_init(policy, key: jax.Array, *inputs: jax.Array):
-    """policy.init(key, *inputs)["params"] compiled once: run eagerly, each of its ops compiles on its own
-    (hundreds of small compiles, seconds at the start of every run)."""
-    return policy.init(key, *inputs)["params"]
 
 
 def init_params(policy, batch: Batch, key: jax.Array):
