@@ -17,9 +17,8 @@ import os
 import platform
 import shutil
 
-from common import RESULTS, save_table
+from common import save_json, save_table
 
-from jaxnav.atomic import write_json
 from jaxnav.data.episodes import collect
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
 from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
@@ -35,6 +34,7 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "data_scaling"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    size = "tiny" if args.tiny else "quick" if args.quick else "full" if args.full else "default"
     sizes, epochs, episodes = ((10, 20), 10, 4) if args.quick else ((75, 150, 300, 600), 120, 40)
     if args.tiny:
         sizes, epochs, episodes = (2, 4), 6, 1
@@ -43,11 +43,11 @@ def main() -> None:
     encoder = "random:vilt-tiny" if args.quick or args.tiny else args.encoder
     data = os.path.join(args.out, "data", args.scene)
     collect(args.scene, max(sizes), data, seed=0, workers=args.workers, progress=not args.tiny)
+    small = {"d_model": 32, "layers": 1, "heads": 2} if args.tiny else {}
     rows = []
     for n in sizes:
         run = os.path.join(args.out, f"run-{n}")
         shutil.rmtree(run, ignore_errors=True)
-        small = {"d_model": 32, "layers": 1, "heads": 2} if args.tiny else {}
         cfg = DemoTrainConfig(
             data=(data,), encoder=encoder, out=run, epochs=epochs, max_episodes=n, progress=False, **small
         )
@@ -71,7 +71,7 @@ def main() -> None:
         )
         print(rows[-1], flush=True)
     setting = {
-        "size": "tiny" if args.tiny else "quick" if args.quick else "full" if args.full else "default",
+        "size": size,
         "scene": args.scene,
         "encoder": encoder,
         "policy": "d 32, 1 layer, 2 heads" if args.tiny else "demo defaults (d 128, 3 layers, 4 heads)",
@@ -93,9 +93,9 @@ def main() -> None:
             f"| {r['episodes']} | {_fmt(r['val_step_accuracy'], 3)} | {r['success_rate']:.2f} | "
             f"{_fmt(r['unconditional_success'], 2)} | " + " | ".join(cells) + " |"
         )
-    name = "data_scaling" + ("_tiny" if args.tiny else "_quick" if args.quick else "_full" if args.full else "")
+    name = "data_scaling" + ("" if size == "default" else f"_{size}")
     save_table(name, lines)
-    write_json(os.path.join(RESULTS, f"{name}.json"), {"setting": setting, "rows": rows})
+    save_json(name, {"setting": setting, "rows": rows})
 
 
 def _fmt(x: float | None, digits: int) -> str:

@@ -153,6 +153,11 @@ class DWAPlanner:
         self._nearest = 0  # where the robot was last found along it
         self._window_key: tuple | None = None
         self._window_tree: cKDTree | None = None
+        # Offsets in cells [C, 2] from an arc point to the points whose cells it is checked against: the
+        # corners of the footprint_padding box, or a lattice once the box spans more than a cell.
+        pad = config.footprint_padding / costmap.resolution
+        offsets = np.linspace(-pad, pad, math.ceil(2 * pad) + 1) if pad > 0 else np.zeros(1)
+        self._padding_box = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -201,12 +206,8 @@ class DWAPlanner:
         inside the inscribed zone (placed there, pushed by wheel lag, or near inflated unknown space)
         may move through it, but only along arcs that never come nearer an obstacle than where they
         start and end farther from it: those are the ways out."""
-        grid = self.costmap.grid
-        pad = self.config.footprint_padding / grid.resolution  # in cells
-        offsets = np.linspace(-pad, pad, math.ceil(2 * pad) + 1) if pad > 0 else np.zeros(1)
-        box = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)  # [C, 2]: corners, or a lattice
-        frac = grid.world_to_cell_float(trajectories[..., :2])  # [N, S, 2] (row, col) in cells
-        return _arc_costs(self.costmap.costs, self.costmap.distance, frac, box, self.allow_unknown)
+        frac = self.costmap.grid.world_to_cell_float(trajectories[..., :2])  # [N, S, 2] (row, col) in cells
+        return _arc_costs(self.costmap.costs, self.costmap.distance, frac, self._padding_box, self.allow_unknown)
 
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
         """Best (v, w) for pose (x, y, yaw) with measured velocity (v, w), following path [P, 2] (world).
