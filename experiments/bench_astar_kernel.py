@@ -1,11 +1,10 @@
-"""A*'s inner loop, three ways, in one process: ours (jaxnav.nav.search.grid_search: each cell's legal
-moves precomputed once per grid as a bit mask, buffers reused from search to search with a stamp per
-cell instead of three arrays allocated and filled per search, the open list a heapq of (f, -g, cell)
-tuples); the kernel before it (the bounds, passability and corner tests redone at every relaxation,
-fresh buffers); and a kernel
-that was tried and not kept (the same per-relaxation tests with an indexed binary heap with
-decrease-key for the open list). All three settle the same cells in the same order (checked here:
-the same g, parents and expansion count).
+"""A*'s inner loop, three ways, in one process: ours (jaxnav.nav.search.grid_search: the open list a
+binary heap in three flat arrays (f, -g, cell) with stale entries skipped; each cell's legal moves a
+bit mask built once per grid; buffers reused from search to search with a stamp per cell); the kernel
+before it (the same, with the open list a heapq list of (f, -g, cell) tuples); and a kernel tried
+earlier and not kept (an indexed binary heap with decrease-key, bounds and corner tests at every
+relaxation, fresh buffers). All three settle the same cells in the same order (checked here: the
+same g, parents and expansion count).
 
     python experiments/bench_astar_kernel.py   # writes experiments/results/bench_astar_kernel.md
 
@@ -29,7 +28,19 @@ from common import save_table
 from nav_real_maps import SHARED_MAPS, large_window, sample_pairs
 
 from jaxnav.nav import GlobalPlanner, inflate
-from jaxnav.nav.search import DC, DR, EXHAUSTED, FOUND, LIMIT, STEP, _can_step, _distance, grid_search, new_scratch
+from jaxnav.nav.search import (
+    DC,
+    DR,
+    EXHAUSTED,
+    FOUND,
+    LIMIT,
+    STEP,
+    _can_step,
+    _distance,
+    grid_search,
+    legal_moves,
+    new_scratch,
+)
 
 ROUNDS = 5
 # The module, not jaxnav.nav.astar: the package exports a function of that name, which shadows it.
@@ -37,47 +48,60 @@ ASTAR_MODULE = importlib.import_module("jaxnav.nav.astar")
 
 
 @numba.njit(cache=True)
-def per_step_search(
+def heapq_search(
     passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False, moves=None, scratch=None
 ):
-    """grid_search before the move masks: every relaxation tests bounds, passability and corners."""
+    """grid_search before the flat-array heap: the open list a heapq list of (f, -g, cell) tuples."""
+    if moves is None:
+        moves = legal_moves(passable)
     h, w = passable.shape
-    g = np.full(h * w, np.inf)
-    parent = np.full(h * w, -1, np.int64)
-    closed = np.zeros(h * w, np.bool_)
+    own = scratch is None
+    if scratch is None:  # not `if own`: numba types the Optional argument only under an `is None` test
+        scratch = new_scratch(h * w)
+    g, parent, stamp, searches = scratch
+    searches[0] += 1
+    seen, closed = 2 * searches[0], 2 * searches[0] + 1  # this search's stamps: g and parent set; settled
+    flat_cost = cost.ravel()
+    offset = DR * w + DC
     s = source[0] * w + source[1]
     t = target[0] * w + target[1] if target[0] >= 0 else -1
-    g[s] = 0.0
+    g[s], parent[s], stamp[s] = 0.0, -1, seen
     heap = [(0.0, 0.0, s)]
     expansions = 0
+    outcome = EXHAUSTED if t >= 0 else FOUND
     while len(heap) > 0:
         _, _, u = heapq.heappop(heap)
-        if closed[u]:
+        if stamp[u] == closed:
             continue
-        closed[u] = True
+        stamp[u] = closed
         expansions += 1
         if u == t:
-            return g, parent, expansions, FOUND
+            outcome = FOUND
+            break
         if expansions >= max_expansions:
-            return g, parent, expansions, LIMIT
+            outcome = LIMIT
+            break
         ur, uc = u // w, u % w
+        allowed = moves[u]
         for k in range(8):
-            if not _can_step(passable, ur, uc, k):
+            if not (allowed >> k) & 1:
                 continue
-            vr, vc = ur + DR[k], uc + DC[k]
-            v = vr * w + vc
-            if closed[v]:
+            v = u + offset[k]
+            if stamp[v] == closed:
                 continue
-            paid = cost[ur, uc] if reverse else cost[vr, vc]
+            paid = flat_cost[u] if reverse else flat_cost[v]
             ng = g[u] + STEP[k] * (1.0 + paid)
-            if ng < g[v]:
-                g[v] = ng
-                parent[v] = u
+            if stamp[v] != seen or ng < g[v]:
+                g[v], parent[v], stamp[v] = ng, u, seen
                 f = ng
                 if t >= 0:
-                    f += heuristic_weight * _distance(vr - target[0], vc - target[1], octile)
-                heapq.heappush(heap, (f, -ng, v))
-    return g, parent, expansions, EXHAUSTED if t >= 0 else FOUND
+                    f += heuristic_weight * _distance(ur + DR[k] - target[0], uc + DC[k] - target[1], octile)
+                heapq.heappush(heap, (f, -ng, v))  # ties go to the deeper node
+    if own:
+        for i in range(h * w):
+            if stamp[i] < seen:
+                g[i], parent[i] = np.inf, -1
+    return g, parent, expansions, outcome
 
 
 @numba.njit(cache=True)
@@ -129,7 +153,7 @@ def _sift_down(heap, pos, f, tie, n, i):
 def indexed_heap_search(
     passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False, moves=None, scratch=None
 ):
-    """per_step_search with an indexed binary heap (decrease-key) for the open list: tried, no faster."""
+    """An indexed binary heap (decrease-key) for the open list, the moves tested at every relaxation: tried."""
     h, w = passable.shape
     g = np.full(h * w, np.inf)
     parent = np.full(h * w, -1, np.int64)
@@ -190,8 +214,8 @@ def indexed_heap_search(
 
 
 VARIANTS = {
-    "move masks + reused buffers (ours)": grid_search,
-    "per-step tests (before)": per_step_search,
+    "flat-array heap (ours)": grid_search,
+    "heapq list of tuples (before)": heapq_search,
     "indexed heap (tried)": indexed_heap_search,
 }
 

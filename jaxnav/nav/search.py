@@ -8,7 +8,6 @@ globally).
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numba
@@ -18,7 +17,8 @@ DR = np.array([-1, 1, 0, 0, -1, -1, 1, 1], np.int64)
 DC = np.array([0, 0, -1, 1, -1, 1, -1, 1], np.int64)
 STEP = np.array([1.0, 1.0, 1.0, 1.0, math.sqrt(2.0), math.sqrt(2.0), math.sqrt(2.0), math.sqrt(2.0)])
 
-FOUND, EXHAUSTED, LIMIT = 0, 1, 2  # search outcomes
+FOUND, EXHAUSTED, LIMIT, ROOM = 0, 1, 2, 3  # search outcomes (ROOM: the open list must grow first)
+HEAP_START = 1024  # the open list's first capacity; it doubles when full
 
 
 @numba.njit(cache=True)
@@ -63,49 +63,80 @@ def new_scratch(n):
     return np.empty(n), np.empty(n, np.int64), np.zeros(n, np.int64), np.zeros(1, np.int64)
 
 
-@numba.njit(cache=True)
-def grid_search(
-    passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False, moves=None, scratch=None
-):
-    """Dijkstra / A* from `source`; stops at `target` when target[0] >= 0, else settles every cell.
+@numba.njit(cache=True, inline="always")
+def _precedes(fa, ta, va, fb, tb, vb):
+    """Whether open-list entry a leaves before entry b: lower f, then lower tie, then lower cell (the
+    order of heapq's (f, tie, cell) tuples)."""
+    if fa != fb:
+        return fa < fb
+    if ta != tb:
+        return ta < tb
+    return va < vb
 
-    passable [H, W] bool, cost [H, W] float64 >= 0. With reverse=True the cost paid is that of the cell
-    left, so g becomes the cost-to-go *to* source (a distance field towards a goal).
-    Returns (g [H*W], parent [H*W], expansions, outcome): inf and -1 where the search did not reach.
-    For callers that search one grid many times: moves, the grid's `legal_moves`; scratch, its
-    `new_scratch`, whose buffers are returned unreset (g and parent hold only on the cells the search
-    reached, enough to backtrack a path) instead of two fresh arrays filled cell by cell.
-    """
-    if moves is None:
-        moves = legal_moves(passable)
-    h, w = passable.shape
-    own = scratch is None
-    if scratch is None:  # not `if own`: numba types the Optional argument only under an `is None` test
-        scratch = new_scratch(h * w)
-    g, parent, stamp, searches = scratch
-    searches[0] += 1
-    seen, closed = 2 * searches[0], 2 * searches[0] + 1  # this search's stamps: g and parent set; settled
-    flat_cost = cost.ravel()
-    offset = DR * w + DC
-    s = source[0] * w + source[1]
-    t = target[0] * w + target[1] if target[0] >= 0 else -1
-    g[s], parent[s], stamp[s] = 0.0, -1, seen
-    heap = [(0.0, 0.0, s)]
-    expansions = 0
-    outcome = EXHAUSTED if t >= 0 else FOUND
-    while len(heap) > 0:
-        _, _, u = heapq.heappop(heap)
+
+@numba.njit(cache=True)
+def _heap_push(hf, ht, hv, n, f, tie, v):
+    """Put (f, tie, v) into the binary heap of n entries kept in hf, ht, hv, which have room for it."""
+    i = n
+    while i > 0:
+        p = (i - 1) // 2
+        if not _precedes(f, tie, v, hf[p], ht[p], hv[p]):
+            break
+        hf[i], ht[i], hv[i] = hf[p], ht[p], hv[p]
+        i = p
+    hf[i], ht[i], hv[i] = f, tie, v
+
+
+@numba.njit(cache=True)
+def _heap_pop(hf, ht, hv, n):
+    """The cell of the first of the heap's n entries, removed (the last entry sinks from the root)."""
+    top = hv[0]
+    n -= 1
+    f, tie, v = hf[n], ht[n], hv[n]
+    i = 0
+    while 2 * i + 1 < n:
+        c = 2 * i + 1
+        if c + 1 < n and _precedes(hf[c + 1], ht[c + 1], hv[c + 1], hf[c], ht[c], hv[c]):
+            c += 1
+        if not _precedes(hf[c], ht[c], hv[c], f, tie, v):
+            break
+        hf[i], ht[i], hv[i] = hf[c], ht[c], hv[c]
+        i = c
+    hf[i], ht[i], hv[i] = f, tie, v
+    return top
+
+
+@numba.njit(cache=True)
+def _doubled(a):
+    """a copied into an array twice its length."""
+    out = np.empty(2 * len(a), a.dtype)
+    out[: len(a)] = a
+    return out
+
+
+@numba.njit(cache=True)
+def _expand(moves, flat_cost, width, g, parent, stamp, seen, closed, target, reverse, heuristic_weight, octile,
+            max_expansions, hf, ht, hv, n, expansions):  # fmt: skip
+    """grid_search's loop over the open list (the heap's n entries in hf, ht, hv), from where a previous
+    call left it. Returns (n, expansions, outcome), the outcome ROOM when the heap may not hold the next
+    expansion's pushes: the arrays are then grown outside this loop, which runs several times slower
+    when its arrays may be rebound."""
+    offset = DR * width + DC
+    t = target[0] * width + target[1] if target[0] >= 0 else -1
+    while n > 0:
+        if n + 8 > len(hv):
+            return n, expansions, ROOM
+        u = _heap_pop(hf, ht, hv, n)
+        n -= 1
         if stamp[u] == closed:
             continue
         stamp[u] = closed
         expansions += 1
         if u == t:
-            outcome = FOUND
-            break
+            return n, expansions, FOUND
         if expansions >= max_expansions:
-            outcome = LIMIT
-            break
-        ur, uc = u // w, u % w
+            return n, expansions, LIMIT
+        ur, uc = u // width, u % width
         allowed = moves[u]
         for k in range(8):
             if not (allowed >> k) & 1:
@@ -120,7 +151,47 @@ def grid_search(
                 f = ng
                 if t >= 0:
                     f += heuristic_weight * _distance(ur + DR[k] - target[0], uc + DC[k] - target[1], octile)
-                heapq.heappush(heap, (f, -ng, v))  # ties go to the deeper node
+                _heap_push(hf, ht, hv, n, f, -ng, v)  # ties go to the deeper node
+                n += 1
+    return n, expansions, EXHAUSTED if t >= 0 else FOUND
+
+
+@numba.njit(cache=True)
+def grid_search(
+    passable, cost, source, target, reverse, heuristic_weight, max_expansions, octile=False, moves=None, scratch=None
+):
+    """Dijkstra / A* from `source`; stops at `target` when target[0] >= 0, else settles every cell.
+
+    passable [H, W] bool, cost [H, W] float64 >= 0. With reverse=True the cost paid is that of the cell
+    left, so g becomes the cost-to-go *to* source (a distance field towards a goal).
+    Returns (g [H*W], parent [H*W], expansions, outcome): inf and -1 where the search did not reach.
+    For callers that search one grid many times: moves, the grid's `legal_moves`; scratch, its
+    `new_scratch`, whose buffers are returned unreset (g and parent hold only on the cells the search
+    reached, enough to backtrack a path) instead of two fresh arrays filled cell by cell.
+    The open list is a binary heap in three flat arrays (f, -g, cell), stale entries skipped when
+    popped: faster than heapq's list of tuples, in the same order (experiments/bench_astar_kernel.py).
+    """
+    if moves is None:
+        moves = legal_moves(passable)
+    h, w = passable.shape
+    own = scratch is None
+    if scratch is None:  # not `if own`: numba types the Optional argument only under an `is None` test
+        scratch = new_scratch(h * w)
+    g, parent, stamp, searches = scratch
+    searches[0] += 1
+    seen, closed = 2 * searches[0], 2 * searches[0] + 1  # this search's stamps: g and parent set; settled
+    s = source[0] * w + source[1]
+    g[s], parent[s], stamp[s] = 0.0, -1, seen
+    hf, ht, hv = np.empty(HEAP_START), np.empty(HEAP_START), np.empty(HEAP_START, np.int64)
+    hf[0], ht[0], hv[0] = 0.0, 0.0, s
+    n, expansions, outcome = 1, 0, ROOM
+    while outcome == ROOM:
+        if n + 8 > len(hv):
+            hf, ht, hv = _doubled(hf), _doubled(ht), _doubled(hv)
+        n, expansions, outcome = _expand(
+            moves, cost.ravel(), w, g, parent, stamp, seen, closed, target, reverse, heuristic_weight, octile,
+            max_expansions, hf, ht, hv, n, expansions,
+        )  # fmt: skip
     if own:
         for i in range(h * w):
             if stamp[i] < seen:

@@ -1,3 +1,4 @@
+import heapq
 import math
 
 import numpy as np
@@ -5,7 +6,7 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from jaxnav.nav import SearchGrid, astar, astar_search
+from jaxnav.nav import SearchGrid, astar, astar_search, search
 from jaxnav.nav.search import DC, DR, FOUND, LIMIT, descend, grid_search, legal_moves, path_cost
 
 
@@ -89,6 +90,58 @@ def test_uncompiled_kernel_agrees_with_the_compiled_one():
         fast, slow = grid_search(*args), grid_search.py_func(*args)
         np.testing.assert_array_equal(fast[1], slow[1])
         np.testing.assert_allclose(fast[0], slow[0])
+
+
+def heapq_astar(blocked, cost, start, goal):
+    """A* in plain Python with heapq's (f, -g, cell) tuples: g [H * W] and the number of expansions."""
+    h, w = blocked.shape
+    g = np.full(h * w, np.inf)
+    closed = np.zeros(h * w, bool)
+    s, t = start[0] * w + start[1], goal[0] * w + goal[1]
+    g[s] = 0.0
+    heap, expansions = [(0.0, 0.0, s)], 0
+    while heap:
+        _, _, u = heapq.heappop(heap)
+        if closed[u]:
+            continue
+        closed[u] = True
+        expansions += 1
+        if u == t:
+            break
+        r, c = divmod(u, w)
+        for dr, dc in zip(DR, DC):
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < h and 0 <= nc < w) or blocked[nr, nc] or closed[nr * w + nc]:
+                continue
+            if dr and dc and (blocked[nr, c] or blocked[r, nc]):
+                continue
+            v, ng = nr * w + nc, g[u] + math.hypot(dr, dc) * (1.0 + cost[nr, nc])
+            if ng < g[v]:
+                g[v] = ng
+                heapq.heappush(heap, (ng + math.hypot(nr - goal[0], nc - goal[1]), -ng, v))
+    return g, expansions
+
+
+def test_the_open_list_pops_in_heapqs_order_and_grows_past_its_first_capacity(monkeypatch):
+    """The flat-array heap expands exactly what a heapq A* expands (same count, same g), compiled and,
+    with a first capacity of 2 so that it doubles many times, uncompiled. Zero costs give f many ties,
+    which the deeper entry must win."""
+    rng = np.random.default_rng(11)
+    for i in range(8):
+        blocked = rng.random((40, 60)) < 0.2
+        cost = rng.uniform(0, 2, blocked.shape) if i % 2 else np.zeros(blocked.shape)
+        free = np.argwhere(~blocked)
+        start, goal = (free[i] for i in rng.choice(len(free), 2, replace=False))
+        ref_g, ref_expansions = heapq_astar(blocked, cost, start, goal)
+        args = (~blocked, cost, start, goal, False, 1.0, blocked.size)
+        g, _, expansions, _ = grid_search(*args)
+        assert expansions == ref_expansions
+        np.testing.assert_array_equal(g, ref_g)
+        monkeypatch.setattr(search, "HEAP_START", 2)
+        g, _, expansions, _ = grid_search.py_func(*args)
+        monkeypatch.undo()
+        assert expansions == ref_expansions
+        np.testing.assert_array_equal(g, ref_g)
 
 
 def test_no_diagonal_through_a_corner():
