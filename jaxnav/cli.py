@@ -346,6 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     ev.set_defaults(func=_eval)
 
     args = parser.parse_args(argv)
+    from jaxnav.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache()  # compiled programs outlive the command ($JAXNAV_COMPILATION_CACHE=off: not)
     return args.func(args)
 
 

@@ -109,7 +109,7 @@ def heapq_astar(blocked, cost, start, goal):
         if u == t:
             break
         r, c = divmod(u, w)
-        for dr, dc in zip(DR, DC):
+        for dr, dc in zip(DR, DC, strict=True):
             nr, nc = r + dr, c + dc
             if not (0 <= nr < h and 0 <= nc < w) or blocked[nr, nc] or closed[nr * w + nc]:
                 continue
