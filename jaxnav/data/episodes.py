@@ -135,7 +135,8 @@ def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray
 
 def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool = True, workers: int = 1) -> Dataset:
     """Run the expert in closed loop for `episodes` episodes (episode i has seed seed + i), in `workers`
-    processes; resumes an interrupted collection. The dataset is the same for any number of workers."""
+    processes; resumes an interrupted collection (after driving its first stored episode again to check
+    that this version collects the same data). The dataset is the same for any number of workers."""
     from jaxnav.sim.env import make_env
 
     env = make_env(scene)
@@ -153,6 +154,8 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
         if name.endswith(".partial"):  # left by a killed run
             shutil.rmtree(os.path.join(out, "episodes", name))
     done = {int(n) for n in os.listdir(os.path.join(out, "episodes")) if n.isdigit()}
+    if done:
+        check_resumable(env, out, min(done), seed)
     todo = [i for i in range(episodes) if i not in done]
     bar = tqdm(total=episodes, initial=episodes - len(todo), disable=not progress, desc=f"collect {env.scene.name}")
     if workers <= 1:
@@ -183,8 +186,8 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
     return read_dataset(out)
 
 
-def write_expert_episode(env, out: str, i: int, seed: int) -> None:
-    """Drive episode i (seed + i) with the expert and write its folder."""
+def expert_episode(env, i: int, seed: int) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """Drive episode i (seed + i) with the expert: its record and its state images [224, 224, 3] uint8."""
     obs, info = env.reset(seed=seed + i)
     images, actions, poses = [obs["image"]], [], [info["pose"].tolist()]
     while True:
@@ -205,7 +208,32 @@ def write_expert_episode(env, out: str, i: int, seed: int) -> None:
         "hidden": info["hidden"],
         "success": bool(info["success"]),
     }
-    write_episode(out, record, images)
+    return record, images
+
+
+def write_expert_episode(env, out: str, i: int, seed: int) -> None:
+    """Drive episode i (seed + i) with the expert and write its folder."""
+    write_episode(out, *expert_episode(env, i, seed))
+
+
+def check_resumable(env, out: str, i: int, seed: int) -> None:
+    """Drive stored episode i again and raise DatasetError unless it comes out as stored: a folder
+    collected by another version of the expert, simulator or scene must not be extended with this one."""
+    folder = os.path.join(out, "episodes", f"{i:06d}")
+    stored = _read_json(os.path.join(folder, "episode.json"))
+    record, images = expert_episode(env, i, seed)
+    differ = [key for key, value in record.items() if stored.get(key) != value]
+    names = stored.get("states", [])
+    if len(names) != len(images) or any(
+        not np.array_equal(np.asarray(Image.open(os.path.join(folder, n)).convert("RGB")), image)
+        for n, image in zip(names, images, strict=True)
+    ):
+        differ.append("state images")
+    if differ:
+        raise DatasetError(
+            f"{out}: episode {i} as stored differs from what the expert drives now ({', '.join(differ)}): the "
+            "folder was collected by another version of jaxnav or of the scene; collect into a new folder"
+        )
 
 
 _COLLECTOR: dict[str, Any] = {}

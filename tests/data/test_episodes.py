@@ -4,6 +4,7 @@ import shutil
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from jaxnav.data.episodes import DatasetError, collect, read_dataset
 
@@ -84,3 +85,26 @@ def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tm
         np.testing.assert_array_equal(a.poses, b.poses)
         for pa, pb in zip(a.state_paths, b.state_paths, strict=True):
             assert open(pa, "rb").read() == open(pb, "rb").read()
+
+
+@pytest.mark.parametrize("tamper", ["poses", "state image"])
+def test_resuming_a_folder_that_another_version_collected_is_an_error(dataset, tmp_path, tamper):
+    """A folder whose stored episodes this version would not drive the same (new navigation code, a
+    changed scene) is not extended: its first episode is driven again and compared."""
+    root = str(tmp_path / "old")
+    shutil.copytree(dataset.root, root)
+    folder = os.path.join(root, "episodes", "000000")
+    if tamper == "poses":
+        with open(os.path.join(folder, "episode.json")) as f:
+            record = json.load(f)
+        record["poses"][-1][1] += 2e-4  # the size of the drift a DWA change left in a demo's data
+        with open(os.path.join(folder, "episode.json"), "w") as f:
+            json.dump(record, f)
+    else:
+        path = os.path.join(folder, "state_00.png")
+        image = np.asarray(Image.open(path)).copy()
+        image[0, 0] ^= 1
+        Image.fromarray(image).save(path)
+    with pytest.raises(DatasetError, match=r"episode 0 as stored differs .*" + tamper.split()[-1]):
+        collect("office-virtual", 4, root, seed=10, progress=False)
+    assert sorted(os.listdir(os.path.join(root, "episodes"))) == ["000000", "000001", "000002"]
