@@ -1,7 +1,7 @@
 """Encoder speed: the jitted Flax forward beside HF PyTorch eager, interleaved in one process.
 
-    python experiments/bench_encoders.py            # ViLT and FLAVA, default configs -> results/bench_encoders.md
-    python experiments/bench_encoders.py --xla      # also XLA CPU flag variants against torch (ViLT)
+    python experiments/bench_encoders.py        # ViLT and FLAVA, default configs -> results/bench_encoders.md
+    python experiments/bench_encoders.py --xla  # XLA CPU flags against torch (ViLT) -> results/bench_encoder_flags.md
 
 Per model, one process loads the same random weights (save_pretrained once) into torch fp32, torch bf16
 (the model cast to bfloat16: AMX on CPUs that have it), Flax fp32 and Flax bf16 (bf16 compute, fp32
@@ -28,8 +28,14 @@ SIDE = {"vilt": 384, "flava": 224}
 XLA_VARIANTS = {
     "default": "",
     "oneDNN": "--xla_cpu_use_onednn=true",
+    "oneDNN dot fusions": "--xla_cpu_use_onednn=true --xla_cpu_experimental_onednn_fusion_type=LIBRARY_FUSION_TYPE_DOT",
     "no XNNPACK": "--xla_cpu_use_xnnpack=false",
     "XNNPACK": "--xla_cpu_use_xnnpack=true",
+    "XNNPACK dot fusions": "--xla_cpu_experimental_xnn_fusion_type=LIBRARY_FUSION_TYPE_DOT",
+    "XNNPACK greedy graph fusion": "--xla_cpu_experimental_xnn_graph_fusion_mode=XNN_GRAPH_FUSION_MODE_GREEDY",
+    "YNNPACK dot fusions": "--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_DOT",
+    "fast-runtime preset": "--xla_cpu_opt_preset=CPU_OPT_PRESET_FAST_RUNTIME",
+    "512-bit vectors": "--xla_cpu_prefer_vector_width=512",
 }
 
 
@@ -149,7 +155,7 @@ def cell(r: dict) -> str:
     return f"{r['min_ms']:.0f} / {r['median_ms']:.0f}"
 
 
-def main(xla: bool) -> None:
+def main() -> None:
     names = ("torch fp32", "torch bf16", "flax fp32", "flax bf16")
     lines = [
         f"CPU: {platform.machine()}, {os.cpu_count()} cores; default configs (ViLT 384x384, FLAVA 224x224), 40 text "
@@ -160,10 +166,8 @@ def main(xla: bool) -> None:
         "| Flax compile | diff Flax fp32 / torch bf16 / Flax bf16 | load avg before, after |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    folders = {}
     for model in ("vilt", "flava"):
-        folders[model] = save_default(model)
-        res = run_child(model, folders[model], names)
+        res = run_child(model, save_default(model), names)
         for batch, r in res["rows"].items():
             t, tb, f, fb = (r[n] for n in names)
             lines.append(
@@ -172,28 +176,38 @@ def main(xla: bool) -> None:
                 f"| {f['max_abs_diff']:.1e} / {tb['max_abs_diff']:.1e} / {fb['max_abs_diff']:.1e} "
                 f"| {res['load'][0]:.2f}, {res['load'][1]:.2f} |"
             )
-    if xla:
-        lines += [
-            "",
-            "XLA CPU flags tried against torch fp32 (ViLT, each a process of its own, interleaved inside):",
-            "",
-            "| XLA_FLAGS | batch | torch fp32 | Flax fp32 | Flax / torch (min, median) | diff | load avg |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for label, flags in XLA_VARIANTS.items():
-            res = run_child("vilt", folders["vilt"], ("torch fp32", "flax fp32"), flags)
-            for batch, r in res["rows"].items():
-                t, f = r["torch fp32"], r["flax fp32"]
-                lines.append(
-                    f"| {label} `{flags}` | {batch} | {cell(t)} | {cell(f)} "
-                    f"| {f['min_ms'] / t['min_ms']:.2f}, {f['median_ms'] / t['median_ms']:.2f} "
-                    f"| {f['max_abs_diff']:.1e} | {res['load'][0]:.2f}, {res['load'][1]:.2f} |"
-                )
     save_table("bench_encoders", lines)
+
+
+def main_flags() -> None:
+    """XLA CPU flag variants, a process each, against torch fp32 on the default ViLT."""
+    folder = save_default("vilt")
+    lines = [
+        f"CPU: {platform.machine()}, {os.cpu_count()} cores; the default ViLT, 384x384, 40 text tokens; ms as min / "
+        f"median of {ROUNDS} rounds, torch fp32 and Flax fp32 interleaved in each variant's own process",
+        "",
+        "| XLA_FLAGS | batch | torch fp32 | Flax fp32 | Flax / torch (min, median) | diff | load avg |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, flags in XLA_VARIANTS.items():
+        try:
+            res = run_child("vilt", folder, ("torch fp32", "flax fp32"), flags)
+        except subprocess.CalledProcessError as e:
+            reason = (e.stderr.strip().splitlines() or ["no message"])[-1][:100]
+            lines.append(f"| {label} `{flags}` | | | | fails: {reason} | | |")
+            continue
+        for batch, r in res["rows"].items():
+            t, f = r["torch fp32"], r["flax fp32"]
+            lines.append(
+                f"| {label} `{flags}` | {batch} | {cell(t)} | {cell(f)} "
+                f"| {f['min_ms'] / t['min_ms']:.2f}, {f['median_ms'] / t['median_ms']:.2f} "
+                f"| {f['max_abs_diff']:.1e} | {res['load'][0]:.2f}, {res['load'][1]:.2f} |"
+            )
+    save_table("bench_encoder_flags", lines)
 
 
 if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "--child":
         child(*sys.argv[2:])
     else:
-        main(xla="--xla" in sys.argv)
+        main_flags() if "--xla" in sys.argv else main()
