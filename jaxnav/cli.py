@@ -348,7 +348,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from jaxnav.compile_cache import enable_compilation_cache
 
-    enable_compilation_cache()  # compiled programs outlive the command ($JAXNAV_COMPILATION_CACHE=off: not)
+    try:  # compiled programs outlive the command ($JAXNAV_COMPILATION_CACHE=off: not)
+        enable_compilation_cache()
+    except OSError as e:  # an unwritable cache folder must not stop the command
+        warnings.warn(f"XLA compilation cache off: {e}", stacklevel=1)
     return args.func(args)
 
 

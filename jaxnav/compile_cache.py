@@ -28,9 +28,9 @@ def enable_compilation_cache(folder: str | None = None, min_compile_time_s: floa
 
     A folder already chosen through JAX's own setting (JAX_COMPILATION_CACHE_DIR) is kept, with its
     thresholds. Programs that compile faster than `min_compile_time_s` are not written: by default every
-one is, for each first compile also costs memory (the compiler's start). It may be called
-    after programs have compiled (they are not written). The cache runs code from its folder: keep it
-    where only you can write.
+    one is, for each first compile also costs memory (the compiler's start). It may be called after
+    programs have compiled (those are not written). The cache runs code from its folder: keep it where
+    only you can write. An OSError when the folder cannot be made.
     """
     if min_compile_time_s < 0:
         raise ValueError(f"min_compile_time_s must be >= 0, got {min_compile_time_s}")

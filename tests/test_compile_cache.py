@@ -54,3 +54,19 @@ def test_the_default_folder_is_under_the_users_cache(tmp_path):
 def test_a_negative_threshold_is_an_error():
     with pytest.raises(ValueError, match="min_compile_time_s"):
         enable_compilation_cache(min_compile_time_s=-1)
+
+
+def test_the_command_runs_on_with_a_warning_when_the_cache_folder_cannot_be_made(tmp_path):
+    pytest.importorskip("transformers")  # `encoder init` writes an HF model
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION", "JAX_PERSISTENT", "JAXNAV_"))}
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxnav.cli", "encoder", "init", "--preset", "vilt-tiny", "--out", "enc"],
+        env={**base, "JAXNAV_COMPILATION_CACHE": str(blocker / "xla")},
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "XLA compilation cache off" in proc.stderr and os.path.isdir(tmp_path / "enc")
