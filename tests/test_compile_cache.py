@@ -24,10 +24,15 @@ print(json.dumps({"folder": folder, "hits": len(hits)}))
 """
 
 
-def run(env: dict[str, str], mode: str = "plain") -> dict:
+def clean_env(**extra: str) -> dict[str, str]:
+    """This environment without any cache setting (the session's own included), plus `extra`."""
     base = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION", "JAX_PERSISTENT", "JAXNAV_"))}
+    return {**base, **extra}
+
+
+def run(env: dict[str, str], mode: str = "plain") -> dict:
     out = subprocess.run(
-        [sys.executable, "-c", PROGRAM, mode], env={**base, **env}, capture_output=True, text=True, check=True
+        [sys.executable, "-c", PROGRAM, mode], env=clean_env(**env), capture_output=True, text=True, check=True
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -60,10 +65,9 @@ def test_the_command_runs_on_with_a_warning_when_the_cache_folder_cannot_be_made
     pytest.importorskip("transformers")  # `encoder init` writes an HF model
     blocker = tmp_path / "a-file"
     blocker.write_text("")
-    base = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION", "JAX_PERSISTENT", "JAXNAV_"))}
     proc = subprocess.run(
         [sys.executable, "-m", "jaxnav.cli", "encoder", "init", "--preset", "vilt-tiny", "--out", "enc"],
-        env={**base, "JAXNAV_COMPILATION_CACHE": str(blocker / "xla")},
+        env=clean_env(JAXNAV_COMPILATION_CACHE=str(blocker / "xla")),
         cwd=tmp_path,
         capture_output=True,
         text=True,
