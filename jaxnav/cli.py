@@ -29,6 +29,22 @@ def _encoder_init(args: argparse.Namespace) -> int:
     return 0
 
 
+def _encoder_probe(args: argparse.Namespace) -> int:
+    from jaxnav.atomic import write_json
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.probe import probe_inputs
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.probe import format_probe, probe_encoder
+
+    images, prompts = probe_inputs(read_dataset(args.data), args.images)
+    report = probe_encoder(load_encoder(args.encoder, require_processor=True), images, prompts)
+    print(f"token probe of {args.encoder} on {args.data}:\n{format_probe(report)}")
+    if args.out:
+        write_json(args.out, {"encoder": args.encoder, "data": args.data, **report.to_dict()})
+        print(f"report in {args.out}")
+    return 0
+
+
 def _encode(args: argparse.Namespace) -> int:
     from jaxnav.data.episodes import read_dataset
     from jaxnav.data.tokens import encode_dataset
@@ -307,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
     init.add_argument("--out", required=True)
     init.add_argument("--seed", type=int, default=0)
     init.set_defaults(func=_encoder_init)
+    probe = encoder_sub.add_parser("probe", help="how much of the prompt the encoder's token holds (no training)")
+    probe.add_argument("--data", required=True, help="a dataset folder: its state images and prompts")
+    probe.add_argument("--encoder", required=True, help="random:<preset>[:<seed>], a folder or a hub id")
+    probe.add_argument("--images", type=int, default=16, help="state images, spread over the episodes")
+    probe.add_argument("--out", help="write the report (JSON) here")
+    probe.set_defaults(func=_encoder_probe)
 
     encode = sub.add_parser("encode", help="encode a dataset's states and options once (cached)")
     encode.add_argument("--data", required=True, help="dataset folder(s), comma-separated")

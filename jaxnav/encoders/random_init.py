@@ -16,9 +16,13 @@ tokens that differ by a sizeable fraction of their norm (tests/encoders/test_ran
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
 import os
 import string
+from collections.abc import Sequence
 from typing import Any
 
 import jax
@@ -61,27 +65,90 @@ PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    """How a random encoder is built: its tokenizer and the init of each kind of weight. The default
+    was chosen with the token probe (`experiments/token_probe.py`, results in
+    `experiments/results/token_probe.md`): the one that keeps one-word and word-order prompt pairs
+    furthest apart relative to how far the view moves the token."""
+
+    tokenizer: str = "chars"  # "chars": one WordPiece piece per character; "words": WordPiece trained on texts
+    embedding_std: str = "fan_out"  # token/position/type tables and free arrays: "unit" N(0, 1), "fan_out" N(0, 1/d)
+    kernel_std: str = "fan_in"  # dense kernels: "fan_in" N(0, 1/fan_in), "hf" N(0, 0.02^2)
+    patch_std: str = "fan_in"  # the patch projection (torch layout [d, C, p, p]): "fan_in", or "table" as tables
+    image_gain: float = 1.0  # the patch projection's std as a multiple of 1/sqrt(fan_in) (with "fan_in")
+    max_positions: int = 256  # text positions; characters need more than words (the longest prompt ~150)
+
+    def __post_init__(self):
+        choices = {
+            "tokenizer": TOKENIZERS,
+            "embedding_std": ("unit", "fan_out"),
+            "kernel_std": ("fan_in", "hf"),
+            "patch_std": ("fan_in", "table"),
+        }
+        for field, allowed in choices.items():
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"Recipe.{field} must be one of {list(allowed)}, got {getattr(self, field)!r}")
+        if not (math.isfinite(self.image_gain) and self.image_gain > 0):
+            raise ValueError(f"Recipe.image_gain must be a positive number, got {self.image_gain}")
+        if self.max_positions < 8:
+            raise ValueError(f"Recipe.max_positions must be at least 8, got {self.max_positions}")
+
+    def key(self, texts: Sequence[str] | None) -> str:
+        """A short hash of what decides the folder's contents: the recipe, its version and the corpus."""
+        corpus = sorted(texts) if self.tokenizer == "words" and texts is not None else []
+        blob = json.dumps([RECIPE_VERSION, dataclasses.asdict(self), corpus]).encode()
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+
+TOKENIZERS = ("chars", "words")
+RECIPE_VERSION = 2  # bump when the same recipe would build different weights or files
+
+
+def _alphabet() -> list[str]:
+    return sorted(set(string.printable.lower()) - set(string.whitespace))
+
+
+def char_wordpiece():
+    """A lower-casing BERT WordPiece `tokenizers.Tokenizer` whose pieces are single characters (a word's
+    first character, then ##-continuations), so every word is spelled out and none is [UNK]."""
+    from tokenizers import Tokenizer, models
+
+    alphabet = _alphabet()
+    pieces = [*SPECIAL_TOKENS, *alphabet, *(f"##{c}" for c in alphabet)]
+    tok = Tokenizer(models.WordPiece({p: i for i, p in enumerate(pieces)}, unk_token="[UNK]"))
+    return _bert_pipeline(tok)
+
+
 def train_wordpiece(texts: list[str], vocab_size: int = 2000):
     """A lower-casing BERT WordPiece `tokenizers.Tokenizer` trained on texts + BASE_WORDS."""
-    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors, trainers
+    from tokenizers import Tokenizer, models, trainers
 
     tok = Tokenizer(models.WordPiece(unk_token="[UNK]"))
-    tok.normalizer = normalizers.BertNormalizer(lowercase=True)
-    tok.pre_tokenizer = pre_tokenizers.BertPreTokenizer()
-    alphabet = sorted(set(string.printable.lower()) - set(string.whitespace))
     trainer = trainers.WordPieceTrainer(
-        vocab_size=vocab_size, min_frequency=1, special_tokens=SPECIAL_TOKENS, initial_alphabet=alphabet
+        vocab_size=vocab_size, min_frequency=1, special_tokens=SPECIAL_TOKENS, initial_alphabet=_alphabet()
     )
+    tok = _bert_pipeline(tok, post=False)
     # Repeating each text makes every one of its words frequent enough to become a whole token.
     tok.train_from_iterator([*texts * 3, " ".join(BASE_WORDS)] * 2, trainer)
-    cls, sep = tok.token_to_id("[CLS]"), tok.token_to_id("[SEP]")
-    tok.post_processor = processors.TemplateProcessing(
-        single="[CLS] $A [SEP]", pair="[CLS] $A [SEP] $B:1 [SEP]:1", special_tokens=[("[CLS]", cls), ("[SEP]", sep)]
-    )
+    return _bert_pipeline(tok)
+
+
+def _bert_pipeline(tok, post: bool = True):
+    """BERT's normalizer and pre-tokenizer, and (with `post`) its [CLS] ... [SEP] template."""
+    from tokenizers import normalizers, pre_tokenizers, processors
+
+    tok.normalizer = normalizers.BertNormalizer(lowercase=True)
+    tok.pre_tokenizer = pre_tokenizers.BertPreTokenizer()
+    if post:
+        cls, sep = tok.token_to_id("[CLS]"), tok.token_to_id("[SEP]")
+        tok.post_processor = processors.TemplateProcessing(
+            single="[CLS] $A [SEP]", pair="[CLS] $A [SEP] $B:1 [SEP]:1", special_tokens=[("[CLS]", cls), ("[SEP]", sep)]
+        )
     return tok
 
 
-def _hf_config(preset: str, vocab_size: int):
+def _hf_config(preset: str, vocab_size: int, max_positions: int = 40):
     """A transformers config object for a preset."""
     import transformers
 
@@ -89,70 +156,84 @@ def _hf_config(preset: str, vocab_size: int):
     if kind == "vilt":
         if not fields:
             return transformers.ViltConfig()
-        return transformers.ViltConfig(vocab_size=vocab_size, max_position_embeddings=40, **fields)
+        return transformers.ViltConfig(vocab_size=vocab_size, max_position_embeddings=max_positions, **fields)
     if not fields:
         return transformers.FlavaConfig()
     tower = fields["tower"]
     return transformers.FlavaConfig(
         image_config=dict(tower, **fields["image"]),
-        text_config=dict(tower, vocab_size=vocab_size, max_position_embeddings=40),
+        text_config=dict(tower, vocab_size=vocab_size, max_position_embeddings=max_positions),
         multimodal_config=dict(tower, num_hidden_layers=fields["mm_layers"]),
         hidden_size=tower["hidden_size"],
         projection_dim=tower["hidden_size"],
     )
 
 
-def informative_params(params: Any, key: jax.Array) -> Any:
-    """Redraw a parameter tree with the module docstring's init; each leaf gets its own key."""
+def informative_params(params: Any, key: jax.Array, recipe: Recipe = Recipe()) -> Any:
+    """Redraw a parameter tree with the recipe's init; each leaf gets its own key. Biases and mask
+    tokens 0, LayerNorms (1, 0), FLAVA's contrastive temperature log(1 / 0.07) as HF (and CLIP) set it."""
     flat = traverse_util.flatten_dict(params)
     out = {}
     for i, (path, value) in enumerate(sorted(flat.items())):
         leaf, shape = path[-1], np.shape(value)
         k = jax.random.fold_in(key, i)
         if leaf == "kernel":
-            fan_in = math.prod(shape[:-1])
-            out[path] = jax.random.normal(k, shape) / math.sqrt(fan_in)
+            std = 0.02 if recipe.kernel_std == "hf" else 1 / math.sqrt(math.prod(shape[:-1]))
+            out[path] = jax.random.normal(k, shape) * std
         elif leaf == "bias" or leaf == "mask_token":
             out[path] = jnp.zeros(shape)
         elif leaf == "scale":
             out[path] = jnp.ones(shape)
-        elif leaf == "logit_scale":  # FLAVA's contrastive temperature: HF's (and CLIP's) log(1 / 0.07)
+        elif leaf == "logit_scale":
             out[path] = jnp.full(shape, math.log(1 / 0.07))
-        else:
-            out[path] = jax.random.normal(k, shape)
+        elif leaf == "weight" and recipe.patch_std == "fan_in":  # a conv kept in torch's [d, C, p, p] layout
+            out[path] = jax.random.normal(k, shape) * recipe.image_gain / math.sqrt(math.prod(shape[1:]))
+        else:  # embedding tables and free token / position arrays: [..., d]
+            std = 1 / math.sqrt(shape[-1]) if recipe.embedding_std == "fan_out" else 1.0
+            out[path] = jax.random.normal(k, shape) * std
     return traverse_util.unflatten_dict(out)
 
 
-def write_random_encoder(preset: str, folder: str, seed: int = 0, texts: list[str] | None = None) -> str:
-    """Write a random-init encoder of a preset as a save_pretrained folder (config, safetensors weights,
-    tokenizer and image-processor files); returns the folder. Written beside it and renamed into place.
-    The tokenizer is trained on `texts` (default: every text of the built-in scenes) + BASE_WORDS."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown encoder preset {preset!r}; choose from {sorted(PRESETS)}")
-    import shutil
-
+def make_tokenizer(recipe: Recipe, texts: Sequence[str] | None = None):
+    """HF's fast BERT tokenizer for a recipe; "words" trains on `texts` (required) + BASE_WORDS."""
     from transformers import BertTokenizerFast
 
-    from jaxnav.encoders.checkpoint import write_checkpoint
-    from jaxnav.encoders.encoder import KINDS, init_params
-    from jaxnav.sim.tasks import builtin_scene_texts  # the default corpus only; the model knows no scene
-
-    kind = PRESETS[preset][0]
-    tokenizer = BertTokenizerFast(
-        tokenizer_object=train_wordpiece(builtin_scene_texts() if texts is None else texts),
+    if recipe.tokenizer == "words" and not texts:
+        raise ValueError("Recipe(tokenizer='words') needs the texts to train its WordPiece vocabulary on")
+    backend = char_wordpiece() if recipe.tokenizer == "chars" else train_wordpiece(list(texts))
+    return BertTokenizerFast(
+        tokenizer_object=backend,
         unk_token="[UNK]",
         pad_token="[PAD]",
         cls_token="[CLS]",
         sep_token="[SEP]",
         mask_token="[MASK]",
         do_lower_case=True,
+        model_max_length=recipe.max_positions,
     )
-    hf_config = _hf_config(preset, len(tokenizer))
+
+
+def write_random_encoder(
+    preset: str, folder: str, seed: int = 0, texts: Sequence[str] | None = None, recipe: Recipe = Recipe()
+) -> str:
+    """Write a random-init encoder of a preset as a save_pretrained folder (config, safetensors weights,
+    tokenizer and image-processor files); returns the folder. Written beside it and renamed into place.
+    `texts` is the corpus of a "words" tokenizer (the default "chars" one needs none)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown encoder preset {preset!r}; choose from {sorted(PRESETS)}")
+    import shutil
+
+    from jaxnav.encoders.checkpoint import write_checkpoint
+    from jaxnav.encoders.encoder import KINDS, init_params
+
+    kind = PRESETS[preset][0]
+    tokenizer = make_tokenizer(recipe, texts)
+    hf_config = _hf_config(preset, len(tokenizer), recipe.max_positions)
     if len(tokenizer) > (hf_config.vocab_size if kind == "vilt" else hf_config.text_config.vocab_size):
         raise ValueError(f"the tokenizer has {len(tokenizer)} tokens, more than the preset's vocabulary")
     config = KINDS[kind].config_from_hf(hf_config.to_dict())
     abstract = jax.eval_shape(lambda: init_params(kind, config))
-    params = informative_params(abstract, jax.random.key(seed))
+    params = informative_params(abstract, jax.random.key(seed), recipe)
 
     tmp = f"{folder.rstrip('/')}.partial{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -198,11 +279,12 @@ def parse_random_spec(spec: str) -> tuple[str, int]:
     return parts[1], seed
 
 
-def random_encoder_folder(spec: str) -> str:
-    """The folder of a 'random:<preset>[:<seed>]' encoder, written into the cache the first time."""
+def random_encoder_folder(spec: str, recipe: Recipe = Recipe(), texts: Sequence[str] | None = None) -> str:
+    """The folder of a 'random:<preset>[:<seed>]' encoder, written into the cache the first time. The
+    folder's name holds the recipe's key, so a changed recipe (or corpus) never reuses a stale folder."""
     preset, seed = parse_random_spec(spec)
-    folder = os.path.join(cache_root(), "encoders", f"{preset}-seed{seed}")
+    folder = os.path.join(cache_root(), "encoders", f"{preset}-seed{seed}-{recipe.key(texts)}")
     if not os.path.isfile(os.path.join(folder, "model.safetensors")):
         os.makedirs(os.path.dirname(folder), exist_ok=True)
-        write_random_encoder(preset, folder, seed)
+        write_random_encoder(preset, folder, seed, texts, recipe)
     return folder
