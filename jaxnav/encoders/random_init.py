@@ -73,10 +73,10 @@ class Recipe:
     furthest apart relative to how far the view moves the token."""
 
     tokenizer: str = "chars"  # "chars": one WordPiece piece per character; "words": WordPiece trained on texts
-    embedding_std: str = "fan_out"  # token/position/type tables and free arrays: "unit" N(0, 1), "fan_out" N(0, 1/d)
+    embedding_std: str = "unit"  # token/position/type tables and free arrays: "unit" N(0, 1), "fan_out" N(0, 1/d)
     kernel_std: str = "fan_in"  # dense kernels: "fan_in" N(0, 1/fan_in), "hf" N(0, 0.02^2)
     patch_std: str = "fan_in"  # the patch projection (torch layout [d, C, p, p]): "fan_in", or "table" as tables
-    image_gain: float = 1.0  # the patch projection's std as a multiple of 1/sqrt(fan_in) (with "fan_in")
+    image_gain: float = 0.5  # the patch projection's std as a multiple of 1/sqrt(fan_in) (with "fan_in")
     max_positions: int = 256  # text positions; characters need more than words (the longest prompt ~150)
 
     def __post_init__(self):
