@@ -119,13 +119,15 @@ def main(argv=None) -> dict:
     parser.add_argument("--closed-loop", action="store_true", help="also train and drive policies on CLOSED_LOOP")
     parser.add_argument("--train-data", default="checkpoints/token_probe/real150", help="their 150 episodes")
     args = parser.parse_args(argv)
-    presets, seeds, episodes = (["vilt-tiny"], [0], 8) if args.tiny else (["vilt-small", "flava-small"], [0, 1, 2], 40)
+    presets, seeds, episodes = (["vilt-tiny"], [0], 4) if args.tiny else (["vilt-small", "flava-small"], [0, 1, 2], 40)
+    variants, loop_variants = (CLOSED_LOOP[::2], CLOSED_LOOP[2:]) if args.tiny else (list(VARIANTS), CLOSED_LOOP)
     dataset = collect("office-real", episodes, args.data, seed=0, workers=2, progress=False)
-    images, prompts = probe_inputs(dataset, 16)
+    images, prompts = probe_inputs(dataset, 8 if args.tiny else 16)
     rows, results = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for preset in presets:
-            for name, recipe in VARIANTS.items():
+            for name in variants:
+                recipe = VARIANTS[name]
                 runs = [probe_variant(preset, recipe, s, images, prompts, tmp) for s in seeds]
                 summary = {
                     k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs]))) for k in runs[0]
@@ -155,10 +157,14 @@ def main(argv=None) -> dict:
     ]
     loops = []
     if args.closed_loop:
-        n_train, n_eval, loop_seeds = (6, 2, [0]) if args.tiny else (150, 30, [0, 1])
-        train_data = collect("office-real", n_train, args.train_data, seed=0, workers=2, progress=False)
+        n_train, n_eval, loop_seeds = (4, 1, [0]) if args.tiny else (150, 30, [0, 1])
+        train_data = (
+            dataset
+            if args.tiny
+            else collect("office-real", n_train, args.train_data, seed=0, workers=2, progress=False)
+        )
         with tempfile.TemporaryDirectory() as tmp:
-            for name in CLOSED_LOOP:
+            for name in loop_variants:
                 loops.append(closed_loop(presets[0], name, loop_seeds, train_data.root, tmp, n_eval, args.tiny))
                 print(loops[-1]["mean_std"], flush=True)
         lines += [

@@ -45,6 +45,37 @@ def _encoder_probe(args: argparse.Namespace) -> int:
     return 0
 
 
+def _encoder_pretrain(args: argparse.Namespace) -> int:
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.pretrain_corpus import pretrain_pairs
+    from jaxnav.encoders.pretrain import PretrainConfig
+    from jaxnav.encoders.pretrain_run import pretrain_encoder
+
+    given = {k: getattr(args, k) for k in PRETRAIN_FLAGS if getattr(args, k) is not None}
+    if args.objectives:
+        given["objectives"] = tuple(args.objectives.split(","))
+    cfg = PretrainConfig(encoder=args.encoder, out=args.out, resume=args.resume, **given)
+    pairs = pretrain_pairs([read_dataset(path) for path in args.data.split(",")])
+    folder = pretrain_encoder(pairs, cfg)
+    print(
+        f"pretrained {args.encoder} on {len(pairs)} image-text pairs: {folder} (load_encoder and transformers load it)"
+    )
+    return 0
+
+
+# `jaxnav encoder pretrain` flags: the PretrainConfig fields they set (defaults from the dataclass).
+PRETRAIN_FLAGS = {
+    "steps": int,
+    "batch_size": int,
+    "lr": float,
+    "warmup": int,
+    "mask_prob": float,
+    "val_fraction": float,
+    "eval_every": int,
+    "seed": int,
+}
+
+
 def _encode(args: argparse.Namespace) -> int:
     from jaxnav.data.episodes import read_dataset
     from jaxnav.data.tokens import encode_dataset
@@ -329,6 +360,16 @@ def main(argv: list[str] | None = None) -> int:
     probe.add_argument("--images", type=int, default=16, help="state images, spread over the episodes")
     probe.add_argument("--out", help="write the report (JSON) here")
     probe.set_defaults(func=_encoder_probe)
+    from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig
+
+    pretrain = encoder_sub.add_parser("pretrain", help="self-supervised in-domain pretraining on datasets' pairs")
+    pretrain.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
+    pretrain.add_argument("--encoder", default=PretrainConfig.encoder, help="random:<preset>, a folder or a hub id")
+    pretrain.add_argument("--out", required=True, help="the folder to write (transformers' layout)")
+    pretrain.add_argument("--objectives", help=f"comma-separated, of {','.join(OBJECTIVES)} (default all)")
+    pretrain.add_argument("--resume", action="store_true", help="continue the run in --out")
+    _add(pretrain, PRETRAIN_FLAGS, PretrainConfig())
+    pretrain.set_defaults(func=_encoder_pretrain)
 
     encode = sub.add_parser("encode", help="encode a dataset's states and options once (cached)")
     encode.add_argument("--data", required=True, help="dataset folder(s), comma-separated")

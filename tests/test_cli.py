@@ -191,3 +191,49 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
         return params
 
     assert float(abs(pick(agent.encoder.params) - pick(initial.params)).max()) > 1e-5  # the fine-tuned weights
+
+
+def test_encoder_probe_reports_pairs_and_the_linear_probe(tmp_path, virtual_dataset_folder):
+    proc = jaxnav(
+        "encoder", "probe", "--data", virtual_dataset_folder, "--encoder", "random:vilt-tiny", "--images", "6",
+        "--out", "probe.json", cwd=tmp_path,
+    )  # fmt: skip
+    assert "linear probe" in proc.stdout
+    report = json.loads((tmp_path / "probe.json").read_text())
+    assert report["images"] == 6 and report["prompts"] >= 4 and report["encoder"] == "random:vilt-tiny"
+    assert report["pairs"]["order"], report["pairs"]  # "A, then B" against "B, then A"
+    for kind, pairs in report["pairs"].items():
+        assert all(p["ratio"] > 0 for p in pairs)
+        if pairs:
+            assert abs(report["pair_ratio"][kind] - sum(p["ratio"] for p in pairs) / len(pairs)) < 1e-9
+    assert 0 <= report["linear_accuracy"] <= 1 and report["chance"] == 1 / report["prompts"]
+    bad = jaxnav(
+        "encoder", "probe", "--data", virtual_dataset_folder, "--encoder", "random:vilt-tiny", "--images", "1",
+        cwd=tmp_path, check=False,
+    )  # fmt: skip
+    assert bad.returncode != 0 and "at least 2 images" in bad.stderr
+
+
+def test_collect_pretrain_encode_train_eval(tmp_path):
+    """The in-domain path as a user runs it: the pretrained folder is the encoder of everything after."""
+    jaxnav("collect", "--scene", "office-virtual", "--episodes", "4", "--out", "data", cwd=tmp_path)
+    out = jaxnav(
+        "encoder", "pretrain", "--data", "data", "--encoder", "random:vilt-tiny", "--out", "enc", "--steps", "4",
+        "--warmup", "1", "--batch-size", "4", "--eval-every", "2", cwd=tmp_path,
+    ).stdout  # fmt: skip
+    assert "pretrained random:vilt-tiny" in out
+    assert {"config.json", "model.safetensors", "tokenizer.json", "preprocessor_config.json"} <= set(
+        os.listdir(tmp_path / "enc")
+    )
+    again = jaxnav("encoder", "pretrain", "--data", "data", "--out", "enc", cwd=tmp_path, check=False)
+    assert again.returncode != 0 and "--resume" in again.stderr
+    jaxnav("encode", "--data", "data", "--encoder", "enc", cwd=tmp_path)
+    train = [a if a != "random:vilt-tiny" else "enc" for a in TRAIN]
+    train[train.index("30")] = "6"
+    jaxnav(*train, "--out", "run", cwd=tmp_path)
+    ev = jaxnav(
+        "eval", "--run", "run", "--scene", "office-virtual", "--episodes", "1", "--seed", "100", "--out", "eval.json",
+        "--no-pictures", cwd=tmp_path,
+    )  # fmt: skip
+    report = json.load(open(tmp_path / "eval.json"))
+    assert report["policy"]["by_template"] and "policy" in ev.stdout

@@ -86,3 +86,42 @@ def test_load_encoder_builds_a_random_spec_once_into_the_cache(tmp_path, monkeyp
     b = load_encoder("random:vilt-tiny:2")
     assert a.folder == b.folder and a.folder.startswith(str(tmp_path))
     assert a.fingerprint() == b.fingerprint() != load_encoder("random:vilt-tiny:3").fingerprint()
+
+
+def test_the_character_vocabulary_spells_every_word_and_fits_the_longest_prompt():
+    from jaxnav.encoders.random_init import Recipe, make_tokenizer
+
+    tok = make_tokenizer(Recipe())
+    texts = builtin_scene_texts() + ["Go to the zebra-striped xylophone, then turn LEFT!"]
+    for text in texts:
+        ids = tok(text)["input_ids"]
+        pieces = tok.convert_ids_to_tokens(ids)
+        assert "[UNK]" not in pieces, text
+        assert len(ids) <= Recipe().max_positions, text
+        # Every non-space character is one piece, in order.
+        spelled = "".join(p.removeprefix("##") for p in pieces[1:-1])
+        assert spelled == "".join(text.lower().split()), text
+    left, right = (tok(f"Go to the {w} hall.")["input_ids"] for w in ("left", "right"))
+    assert left != right
+
+
+def test_recipes_are_validated_and_each_gets_its_own_cache_folder(tmp_path, monkeypatch):
+    from jaxnav.encoders.random_init import Recipe, random_encoder_folder
+
+    with pytest.raises(ValueError, match="Recipe.tokenizer"):
+        Recipe(tokenizer="bytes")
+    with pytest.raises(ValueError, match="Recipe.image_gain"):
+        Recipe(image_gain=float("nan"))
+    with pytest.raises(ValueError, match="Recipe.patch_std"):
+        Recipe(patch_std="zero")
+    with pytest.raises(ValueError, match="needs the texts"):
+        write_random_encoder("vilt-tiny", str(tmp_path / "x"), recipe=Recipe(tokenizer="words"))
+    words = Recipe(tokenizer="words")
+    assert words.key(["Go to A."]) != words.key(["Go to B."])  # a new corpus never reuses a stale tokenizer
+    assert Recipe().key(["Go to A."]) == Recipe().key(None)  # characters need no corpus
+    assert Recipe().key(None) != Recipe(image_gain=1.0).key(None)
+    monkeypatch.setenv("JAXNAV_CACHE", str(tmp_path / "cache"))
+    a = random_encoder_folder("random:vilt-tiny")
+    b = random_encoder_folder("random:vilt-tiny", Recipe(image_gain=1.0))
+    assert a != b and a.startswith(str(tmp_path / "cache"))
+    assert random_encoder_folder("random:vilt-tiny") == a  # written once, found again

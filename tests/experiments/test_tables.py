@@ -113,3 +113,18 @@ def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
     assert all(r["expert_success_rate"] == 1.0 for r in result["rows"])  # every variant is drivable
     by_head = {r["head"]: r["order_invariance_max_abs"] for r in result["rows"]}
     assert by_head["attention"] < 1e-4 and by_head["fixed classes (MLP)"] > 1e-3  # only the fixed head sees order
+
+
+def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
+    out = tmp_path / "out"
+    args = ("--closed-loop", "--data", str(out / "probe"), "--train-data", str(out / "train"))
+    result = run_script("token_probe", tmp_path, *args, size="tiny")
+    assert [r["variant"] for r in result["results"]] == ["words, unit tables, patch as a table (the old default)",
+                                                         "chars, unit tables, fan_in patch x0.5"]  # fmt: skip
+    for r in result["results"]:
+        assert set(r["mean_std"]) == {"one_word", "order", "reference", "linear"}
+        assert all(v[0] > 0 for v in r["mean_std"].values())
+    old, new = (r["mean_std"]["reference"][0] for r in result["results"])
+    assert new > old  # the default keeps the reference pairs further apart
+    (loop,) = result["closed_loop"]
+    assert all(0 <= m <= 1 for m, _ in loop["mean_std"].values())

@@ -1,0 +1,232 @@
+"""In-domain pretraining of a ViLT encoder on a robot's own image-text pairs, self-supervised only.
+
+    pairs = [PretrainPair(image, "Go to the left hall.", "state", group="ep3"), ...]   # jaxnav.data builds them
+    folder = pretrain_encoder(pairs, PretrainConfig(encoder="random:vilt-small", out="encoders/office"))
+    load_encoder(folder)          # or transformers.ViltForMaskedLM.from_pretrained(folder)
+
+No demonstration labels are used: the objectives see only which image came with which text.
+- `mlm`: ViLT's masked language modelling, whole words masked (text_objectives), predicted by HF's
+  `ViltForMaskedLM` head from the text rows of the last hidden state.
+- `itm`: image-text matching on the pairs whose text describes the image (waypoint sentences,
+  captions): half the rows get a hard negative (one word or the clause order changed, or another
+  waypoint's sentence), scored by `ViltForImageAndTextRetrieval`'s `rank_output` on the pooled token.
+  A prompt does not describe the state image it came with, so prompt pairs take no part in it.
+- `pooled_text`: every text piece rebuilt from the pooled token alone (pretrain_heads.PooledTextHead),
+  since the policy sees nothing else of the encoder.
+
+Each step runs one forward over 2B rows: B masked texts for `mlm`, then the same B images with their
+texts unmasked (or a negative) for `pooled_text` and `itm`. Step s draws its batch from
+numpy's Generator seeded with (seed, s), so a resumed run takes the batches an uninterrupted one would.
+Layout of `out`: the transformers folder (config.json, model.safetensors with the heads, tokenizer and
+image-processor files) and `pretrain/` (config.json, metrics.jsonl, curves.png, orbax checkpoints).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxnav.encoders.encoder import KINDS, Encoder
+from jaxnav.encoders.pretrain_heads import ViltPretrainModel
+from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
+
+OBJECTIVES = ("mlm", "itm", "pooled_text")
+MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
+
+
+class PretrainError(ValueError):
+    """A corpus, encoder or setting pretraining cannot use; the message names it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PretrainPair:
+    image: Any  # a PIL image
+    text: str
+    kind: str  # "state" (a prompt), "option" (a waypoint sentence) or "caption"
+    group: str = ""  # pairs of one group (an episode) fall on the same side of the held-out split
+
+
+@dataclasses.dataclass(frozen=True)
+class PretrainConfig:
+    encoder: str = "random:vilt-small"  # random:<preset>, a save_pretrained folder or a hub id (ViLT)
+    out: str = "encoders/pretrained"  # the folder to write (transformers' layout, plus pretrain/)
+    objectives: tuple[str, ...] = OBJECTIVES  # any of mlm, itm, pooled_text
+    steps: int = 300  # optimizer steps
+    batch_size: int = 16  # pairs a step (each is run masked and unmasked)
+    lr: float = 3e-4  # peak learning rate: linear warmup, then cosine to lr / 10
+    warmup: int = 20  # warmup steps
+    weight_decay: float = 0.01  # AdamW's
+    mask_prob: float = 0.15  # whole-word masking probability
+    val_fraction: float = 0.1  # groups held out for the metrics
+    eval_every: int = 50  # steps between held-out metrics (and checkpoints)
+    seed: int = 0  # batches, masks, negatives, head init and split
+    resume: bool = False  # continue the run in `out` from its newest checkpoint
+    progress: bool = True  # a progress bar
+
+    def __post_init__(self):
+        unknown = sorted(set(self.objectives) - set(OBJECTIVES))
+        if unknown or not self.objectives:
+            raise PretrainError(f"--objectives: {unknown or 'none given'}; choose from {list(OBJECTIVES)}")
+        ints = {"steps": 1, "batch_size": 2, "warmup": 0, "eval_every": 1}
+        for name, low in ints.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < low:
+                raise PretrainError(f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}")
+        for name, (low, high) in {"lr": (0, 1), "mask_prob": (0, 1), "val_fraction": (0, 0.9)}.items():
+            value = getattr(self, name)
+            if not (math.isfinite(value) and low <= value <= high) or (name == "lr" and value == 0):
+                raise PretrainError(f"--{name.replace('_', '-')} must be in ({low}, {high}], got {value!r}")
+        if self.warmup >= self.steps:
+            raise PretrainError(f"--warmup ({self.warmup}) must be below --steps ({self.steps})")
+
+
+# ---- batches -------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Corpus:
+    """The pairs split by group, with each matching pair's negative texts."""
+
+    train: list[PretrainPair]
+    val: list[PretrainPair]
+    negatives: dict[str, list[str]]  # text of a matching pair -> its negative texts
+
+    @classmethod
+    def split(cls, pairs: Sequence[PretrainPair], val_fraction: float, seed: int) -> Corpus:
+        groups = sorted({p.group for p in pairs})
+        rng = np.random.default_rng([seed, 1])
+        groups = [g for g in groups if g]  # group "" (the waypoints) is always trained on
+        held = set(rng.permutation(groups)[: int(round(val_fraction * len(groups)))]) if len(groups) > 1 else set()
+        matching = sorted({p.text for p in pairs if p.kind in MATCHING_KINDS})
+        negatives = {t: sorted(set(hard_negatives(t, matching)) | (set(matching) - {t})) for t in matching}
+        train = [p for p in pairs if p.group not in held]
+        return cls(train, [p for p in pairs if p.group in held], negatives)
+
+
+def check_corpus(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> None:
+    texts = [p for p in pairs if p.text.strip()]
+    if len(texts) < cfg.batch_size:
+        raise PretrainError(
+            f"the corpus has {len(texts)} image-text pairs with text, fewer than --batch-size {cfg.batch_size}"
+        )
+    if "itm" in cfg.objectives and len({p.text for p in pairs if p.kind in MATCHING_KINDS}) < 2:
+        raise PretrainError(
+            "objective itm needs at least 2 distinct waypoint sentences or captions in the corpus; "
+            "drop it with --objectives mlm,pooled_text"
+        )
+
+
+def draw_rows(corpus: Corpus, batch: int, rng: np.random.Generator) -> list[tuple[PretrainPair, str, float, float]]:
+    """`batch` rows (pair, text fed unmasked, itm label, itm weight): a quarter matching pairs (when the
+    corpus has any), half of those with a negative text."""
+    matching = [p for p in corpus.train if p.kind in MATCHING_KINDS]
+    n_match = batch // 4 if matching else 0
+    rows = []
+    for p in (corpus.train[i] for i in rng.integers(0, len(corpus.train), batch - n_match)):
+        rows.append((p, p.text, 0.0, 0.0))
+    for p in (matching[i] for i in rng.integers(0, len(matching), n_match)):
+        negative = rng.random() < 0.5 and corpus.negatives.get(p.text)
+        text = corpus.negatives[p.text][rng.integers(len(corpus.negatives[p.text]))] if negative else p.text
+        rows.append((p, text, 0.0 if negative else 1.0, 1.0))
+    return rows
+
+
+@functools.lru_cache(maxsize=8)
+def piece_tables(tokenizer: Any, vocab_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """[V] bool tables: which piece ids continue a word ("##..."), and which are special tokens."""
+    vocab = tokenizer.convert_ids_to_tokens(list(range(vocab_size)))
+    is_continuation = np.array([bool(v) and v.startswith("##") for v in vocab])
+    special = np.zeros(vocab_size, bool)
+    special[[i for i in tokenizer.all_special_ids if i < vocab_size]] = True
+    return is_continuation, special
+
+
+def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The 2B-row model inputs (masked texts, then unmasked) and the targets of each objective."""
+    b = len(rows)
+    images = [r[0].image for r in rows] * 2
+    arrays = encoder.preprocess(images, [r[0].text for r in rows] + [r[1] for r in rows])
+    tok = encoder.processor.tokenizer
+    is_continuation, special = piece_tables(tok, encoder.config.vocab_size)
+    ids = np.asarray(arrays["input_ids"])
+    masked, labels = whole_word_mask(
+        ids[:b], arrays["attention_mask"][:b], is_continuation, special, tok.mask_token_id, rng, cfg.mask_prob
+    )
+    arrays["input_ids"] = np.concatenate([masked, ids[b:]])
+    rebuild = np.where((arrays["attention_mask"][b:] > 0) & (np.arange(ids.shape[1]) > 0), ids[b:], IGNORE)
+    return {
+        **arrays,
+        "mlm_labels": labels,
+        "pooled_text_labels": rebuild,
+        "itm_labels": np.array([r[2] for r in rows], np.float32),
+        "itm_weights": np.array([r[3] for r in rows], np.float32),
+    }
+
+
+# ---- the objectives and the step -----------------------------------------------------------------
+
+
+def token_loss(logits: jax.Array, labels: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Mean cross-entropy and accuracy over the pieces whose label is not IGNORE ([B, T, V], [B, T])."""
+    valid = labels != IGNORE
+    safe = jnp.where(valid, labels, 0)
+    nll = optax.softmax_cross_entropy_with_integer_labels(logits, safe)
+    n = jnp.maximum(valid.sum(), 1)
+    correct = (jnp.argmax(logits, -1) == safe) & valid
+    return jnp.sum(nll * valid) / n, correct.sum() / n
+
+
+def matching_loss(logits: jax.Array, labels: jax.Array, weights: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Weighted mean binary cross-entropy and accuracy of ITM logits [B]."""
+    n = jnp.maximum(weights.sum(), 1)
+    bce = optax.sigmoid_binary_cross_entropy(logits, labels)
+    correct = ((logits > 0) == (labels > 0.5)) * weights
+    return jnp.sum(bce * weights) / n, correct.sum() / n
+
+
+def objective_losses(out: dict[str, Any], batch: dict[str, Any], b: int) -> dict[str, tuple[jax.Array, jax.Array]]:
+    """name -> (loss, accuracy) of every objective, from the model's outputs on a 2B-row batch."""
+    return {
+        "mlm": token_loss(out["mlm_logits"][:b], batch["mlm_labels"]),
+        "pooled_text": token_loss(out["pooled_text_logits"][b:], batch["pooled_text_labels"]),
+        "itm": matching_loss(out["itm_logits"][b:], batch["itm_labels"], batch["itm_weights"]),
+    }
+
+
+MODEL_KEYS = ("input_ids", "attention_mask", "token_type_ids", "pixel_values", "pixel_mask")
+
+
+def make_step(model: ViltPretrainModel, config: Any, tx: optax.GradientTransformation, objectives: Sequence[str]):
+    """The jitted pure step (params, opt_state, batch) -> (params, opt_state, metrics), and the
+    jitted metrics of a batch without an update."""
+
+    def loss_fn(params, batch):
+        inputs = KINDS["vilt"].prepare(config, {k: batch[k] for k in MODEL_KEYS if k in batch}, None)
+        out = model.apply({"params": params}, **inputs)
+        losses = objective_losses(out, batch, batch["itm_labels"].shape[0])
+        metrics = {f"{k}_loss": v[0] for k, v in losses.items()} | {f"{k}_accuracy": v[1] for k, v in losses.items()}
+        return sum(losses[k][0] for k in objectives), metrics
+
+    def step(params, opt_state, batch):
+        (loss, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, {**metrics, "loss": loss}
+
+    def evaluate(params, batch):
+        loss, metrics = loss_fn(params, batch)
+        return {**metrics, "loss": loss}
+
+    return jax.jit(step, donate_argnums=(0, 1)), jax.jit(evaluate)
+
+
+def make_optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
+    schedule = optax.warmup_cosine_decay_schedule(0.0, cfg.lr, cfg.warmup, cfg.steps, cfg.lr / 10)
+    return optax.chain(optax.clip_by_global_norm(1.0), optax.adamw(schedule, weight_decay=cfg.weight_decay))

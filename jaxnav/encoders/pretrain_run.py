@@ -1,0 +1,252 @@
+"""`pretrain_encoder`: the loop around pretrain.py's step: init, held-out metrics, checkpoints, resume, save.
+
+folder = pretrain_encoder(pairs, PretrainConfig(encoder="random:vilt-small", out="encoders/office"))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+from tqdm.auto import tqdm
+
+from jaxnav.atomic import write_json, write_text
+from jaxnav.encoders.checkpoint import params_from_state_dict, read_state_dict, write_checkpoint
+from jaxnav.encoders.encoder import KINDS, Encoder, load_encoder
+from jaxnav.encoders.pretrain import (
+    MATCHING_KINDS,
+    Corpus,
+    PretrainConfig,
+    PretrainError,
+    PretrainPair,
+    check_corpus,
+    draw_rows,
+    make_batch,
+    make_optimizer,
+    make_step,
+)
+from jaxnav.encoders.pretrain_heads import HEADS, ViltPretrainModel
+
+# What a resume may change: everything else must equal the stored run's settings.
+RESUMABLE = ("resume", "progress", "eval_every")
+
+
+def init_params(encoder: Encoder, model: ViltPretrainModel, sample: dict[str, np.ndarray], seed: int) -> dict:
+    """The encoder's weights under `vilt`, and heads from the encoder's folder when it holds them
+    (a folder this wrote, or HF's ViltForMaskedLM), else freshly drawn with `seed`."""
+    inputs = KINDS["vilt"].prepare(encoder.config, sample, None)
+    fresh = jax.eval_shape(lambda: model.init(jax.random.key(seed), **inputs)["params"])
+    params = jax.jit(lambda: model.init(jax.random.key(seed), **inputs)["params"])()
+    params = {**params, "vilt": encoder.params}
+    if encoder.folder:
+        state = read_state_dict(encoder.folder)
+        for head in HEADS:
+            tied = head + ".decoder.weight"  # the word-embedding table again, when HF wrote it
+            keys = {k: k for k in state if k.startswith(head + ".") and k != tied}
+            if keys:
+                params[head] = params_from_state_dict(state, {head: fresh[head]}, (), keys)[head]
+    return params
+
+
+def validation_batches(encoder: Encoder, corpus: Corpus, cfg: PretrainConfig) -> list[dict[str, np.ndarray]]:
+    """Fixed held-out batches: the held-out pairs (masks drawn once), and every matching pair beside
+    each of its hard negatives (the ITM accuracy that matters: one word or the order changed)."""
+    rng = np.random.default_rng([cfg.seed, 2])
+    rows = [(p, p.text, 0.0, 0.0) for p in corpus.val]
+    first_pair = {}
+    for p in corpus.train + corpus.val:
+        if p.kind in MATCHING_KINDS:
+            first_pair.setdefault(p.text, p)
+    for text, p in sorted(first_pair.items()):
+        rows.append((p, text, 1.0, 1.0))
+        rows += [(p, n, 0.0, 1.0) for n in corpus.negatives.get(text, [])[:3]]
+    b = cfg.batch_size
+    batches = []
+    for start in range(0, len(rows), b):
+        chunk = rows[start : start + b]
+        chunk += [(chunk[0][0], chunk[0][1], 0.0, 0.0)] * (b - len(chunk))  # padding rows weigh nothing for itm
+        batches.append(make_batch(encoder, chunk, cfg, rng))
+    return batches
+
+
+def evaluate_held_out(evaluate, params, batches: list[dict]) -> dict[str, float]:
+    totals: dict[str, float] = {}
+    for batch in batches:
+        for k, v in evaluate(params, batch).items():
+            totals[k] = totals.get(k, 0.0) + float(v) / len(batches)
+    return totals
+
+
+class PretrainCheckpoints:
+    """orbax checkpoints of params, optimizer state and the step under <out>/pretrain/checkpoints."""
+
+    def __init__(self, folder: str):
+        self.manager = ocp.CheckpointManager(
+            os.path.abspath(folder),
+            options=ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False),
+        )
+
+    def save(self, step: int, params, opt_state) -> None:
+        args = ocp.args.Composite(
+            params=ocp.args.StandardSave(params),
+            opt_state=ocp.args.StandardSave(opt_state),
+            meta=ocp.args.JsonSave({"step": step}),
+        )
+        self.manager.save(step, args=args, force=True)
+
+    def restore(self, params, opt_state) -> tuple[Any, Any, int]:
+        step = self.manager.latest_step()
+        if step is None:
+            raise PretrainError("--resume: the run holds no checkpoint yet; start it without --resume")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, (params, opt_state))
+        out = self.manager.restore(
+            step,
+            args=ocp.args.Composite(
+                params=ocp.args.StandardRestore(abstract[0]),
+                opt_state=ocp.args.StandardRestore(abstract[1]),
+                meta=ocp.args.JsonRestore(),
+            ),
+        )
+        return out.params, out.opt_state, int(out.meta["step"])
+
+    def close(self) -> None:
+        self.manager.close()
+
+
+def _check_resume(run: str, cfg: PretrainConfig, corpus_key: str) -> None:
+    path = os.path.join(run, "config.json")
+    if not os.path.isfile(path):
+        raise PretrainError(f"--resume: {path} is missing; {os.path.dirname(run)} holds no pretraining run")
+    with open(path) as f:
+        stored = json.load(f)
+    now = {**dataclasses.asdict(cfg), "objectives": list(cfg.objectives), "corpus": corpus_key}
+    changed = [k for k in now if k not in RESUMABLE and stored.get(k) != now[k]]
+    if changed:
+        detail = ", ".join(f"{k}: {stored.get(k)!r} -> {now[k]!r}" for k in changed)
+        raise PretrainError(f"--resume: the run in {os.path.dirname(run)} was started with other settings ({detail})")
+
+
+def corpus_key(pairs: Sequence[PretrainPair]) -> str:
+    """A hash of the corpus's texts, kinds, groups and image bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in pairs:
+        h.update(json.dumps([p.text, p.kind, p.group]).encode())
+        h.update(np.asarray(p.image).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _metrics_rows(path: str, upto: int) -> list[dict]:
+    """metrics.jsonl's rows up to a step (a cut last line, from a kill, is dropped)."""
+    rows = []
+    if os.path.isfile(path):
+        with open(path) as f:
+            for line in f:
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if row["step"] <= upto:
+                    rows.append(row)
+    return rows
+
+
+def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
+    """Pretrain cfg.encoder on the pairs and write cfg.out (see pretrain.py); returns the folder."""
+    encoder = load_encoder(cfg.encoder, require_processor=True)
+    if encoder.kind != "vilt":
+        raise PretrainError(
+            f"--encoder {cfg.encoder}: pretraining has ViLT's heads (ViltForMaskedLM, ViltForImageAndTextRetrieval); "
+            f"a {encoder.kind} encoder has none here yet"
+        )
+    check_corpus(pairs, cfg)
+    run = os.path.join(cfg.out, "pretrain")
+    key = corpus_key(pairs)
+    if cfg.resume:
+        _check_resume(run, cfg, key)
+    elif os.path.exists(os.path.join(run, "config.json")):
+        raise PretrainError(f"--out {cfg.out} holds a pretraining run; continue it with --resume or pick another --out")
+    os.makedirs(run, exist_ok=True)
+    write_json(
+        os.path.join(run, "config.json"), {**dataclasses.asdict(cfg), "objectives": list(cfg.objectives), "corpus": key}
+    )
+
+    corpus = Corpus.split(pairs, cfg.val_fraction, cfg.seed)
+    model = ViltPretrainModel(encoder.config)
+    first = make_batch(
+        encoder,
+        draw_rows(corpus, cfg.batch_size, np.random.default_rng([cfg.seed, 0])),
+        cfg,
+        np.random.default_rng([cfg.seed, 0]),
+    )
+    params = init_params(encoder, model, {k: first[k] for k in first if k in KINDS["vilt"].input_keys}, cfg.seed)
+    tx = make_optimizer(cfg)
+    opt_state = tx.init(params)
+    step_fn, evaluate = make_step(model, encoder.config, tx, cfg.objectives)
+    checkpoints = PretrainCheckpoints(os.path.join(run, "checkpoints"))
+    start = 0
+    if cfg.resume:
+        params, opt_state, start = checkpoints.restore(params, opt_state)
+    metrics_path = os.path.join(run, "metrics.jsonl")
+    rows = _metrics_rows(metrics_path, start)
+    val = validation_batches(encoder, corpus, cfg)
+    bar = tqdm(total=cfg.steps, initial=start, disable=not cfg.progress, desc="pretrain")
+    try:
+        for step in range(start + 1, cfg.steps + 1):
+            rng = np.random.default_rng([cfg.seed, 0, step])
+            batch = make_batch(encoder, draw_rows(corpus, cfg.batch_size, rng), cfg, rng)
+            params, opt_state, metrics = step_fn(params, opt_state, batch)
+            bar.update(1)
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                row = {
+                    "step": step,
+                    "train": {k: float(v) for k, v in metrics.items()},
+                    "val": evaluate_held_out(evaluate, params, val),
+                }
+                rows.append(row)
+                bar.set_postfix(loss=f"{row['train']['loss']:.3f}")
+                checkpoints.save(step, params, opt_state)
+                write_text(metrics_path, "".join(json.dumps(r) + "\n" for r in rows))
+    finally:
+        bar.close()
+        checkpoints.close()
+    save_pretrained(encoder, params, cfg.out)
+    plot_pretrain_curves(rows, os.path.join(run, "curves.png"))
+    return cfg.out
+
+
+def save_pretrained(encoder: Encoder, params: dict, folder: str) -> None:
+    """The encoder and its heads as transformers writes ViltForMaskedLM: `vilt.*` + the heads."""
+    hf_config = {**(encoder.hf_config or {}), "architectures": ["ViltForMaskedLM"]}
+    write_checkpoint(folder, jax.device_get(params), hf_config)
+    encoder.processor.save_pretrained(folder)
+
+
+def plot_pretrain_curves(rows: list[dict], path: str) -> None:
+    """Each objective's train and held-out loss and accuracy against the step."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    steps = [r["step"] for r in rows]
+    for name in ("mlm", "itm", "pooled_text"):
+        for split, style in (("train", "-"), ("val", "--")):
+            for ax, metric in zip(axes, ("loss", "accuracy"), strict=True):
+                ax.plot(steps, [r[split][f"{name}_{metric}"] for r in rows], style, label=f"{name} {split}")
+    for ax, metric in zip(axes, ("loss", "accuracy"), strict=True):
+        ax.set_xlabel("step")
+        ax.set_ylabel(metric)
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path + ".tmp.png", dpi=110)
+    plt.close(fig)
+    os.replace(path + ".tmp.png", path)

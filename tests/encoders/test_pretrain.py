@@ -1,0 +1,222 @@
+"""In-domain pretraining: each objective against a hand computation, the masks and negatives against
+their definitions, the heads against transformers' own classes, the saved folder, resume after a
+crash, and the clear errors."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from jaxnav.encoders.pretrain import (
+    PretrainConfig,
+    PretrainError,
+    PretrainPair,
+    matching_loss,
+    token_loss,
+)
+from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, swapped_clauses, whole_word_mask
+
+
+def _words(text):
+    return re.findall(r"[a-z0-9']+", text.lower())
+
+
+def test_token_loss_is_the_mean_cross_entropy_over_labelled_pieces():
+    rng = np.random.default_rng(0)
+    logits = rng.normal(size=(2, 3, 5)).astype(np.float32)
+    labels = np.array([[1, IGNORE, 4], [IGNORE, IGNORE, 0]])
+    loss, acc = token_loss(logits, labels)
+    picked = [(0, 0, 1), (0, 2, 4), (1, 2, 0)]
+    hand = [np.log(np.exp(logits[b, t]).sum()) - logits[b, t, k] for b, t, k in picked]
+    assert float(loss) == pytest.approx(np.mean(hand), rel=1e-5)
+    assert float(acc) == pytest.approx(np.mean([logits[b, t].argmax() == k for b, t, k in picked]))
+
+
+def test_matching_loss_is_the_weighted_binary_cross_entropy():
+    logits = np.array([2.0, -1.0, 0.5, 3.0], np.float32)
+    labels = np.array([1.0, 0.0, 0.0, 0.0], np.float32)
+    weights = np.array([1.0, 1.0, 1.0, 0.0], np.float32)  # the last row takes no part
+    loss, acc = matching_loss(logits, labels, weights)
+    p = 1 / (1 + np.exp(-logits[:3]))
+    hand = -np.mean(labels[:3] * np.log(p) + (1 - labels[:3]) * np.log(1 - p))
+    assert float(loss) == pytest.approx(hand, rel=1e-5)
+    assert float(acc) == pytest.approx(2 / 3)
+
+
+def test_whole_word_masks_cover_whole_words_and_never_special_pieces():
+    # vocabulary: 0 [PAD], 1 [CLS], 2 [SEP], 3 [MASK], then pieces; ids 10.. continue a word ("##x").
+    vocab = 20
+    is_continuation = np.arange(vocab) >= 10
+    special = np.arange(vocab) < 4
+    ids = np.array([[1, 4, 11, 12, 5, 6, 13, 2, 0, 0], [1, 7, 14, 8, 9, 2, 0, 0, 0, 0]])
+    mask = (ids != 0).astype(int)
+    words = [[-1, 0, 0, 0, 1, 2, 2, -1, -1, -1], [-1, 0, 0, 1, 2, -1, -1, -1, -1, -1]]
+    for seed in range(30):
+        masked, labels = whole_word_mask(ids, mask, is_continuation, special, 3, np.random.default_rng(seed), 0.3)
+        for b in range(2):
+            chosen = labels[b] != IGNORE
+            assert chosen.any()  # at least one word a text
+            assert not chosen[special[ids[b]]].any()
+            np.testing.assert_array_equal(labels[b][chosen], ids[b][chosen])
+            for w in set(words[b]) - {-1}:  # a word is labelled whole or not at all
+                pieces = chosen[np.array(words[b]) == w]
+                assert pieces.all() or not pieces.any()
+            np.testing.assert_array_equal(masked[b][~chosen], ids[b][~chosen])
+    a = whole_word_mask(ids, mask, is_continuation, special, 3, np.random.default_rng(5))
+    b = whole_word_mask(ids, mask, is_continuation, special, 3, np.random.default_rng(5))
+    np.testing.assert_array_equal(a[0], b[0])
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "Go to the left hall.",
+        "Go to the fridge, then go to the left hall.",
+        "Go to the hall outside the lab, then go to the right hall.",
+        "position in the right hall",
+    ],
+)
+def test_hard_negatives_differ_by_one_word_or_by_order(text):
+    known = ["Go to the fridge.", "Go to the right hall.", "Go to the left hall, then go to the fridge."]
+    negatives = hard_negatives(text, known)
+    assert negatives and text not in negatives
+    for n in negatives:
+        a, b = _words(text), _words(n)
+        one_word = len(a) == len(b) and sum(x != y for x, y in zip(a, b, strict=True)) == 1
+        assert one_word or (a != b and sorted(a) == sorted(b)), (text, n)
+    assert swapped_clauses("Go to A, then go to B.") == "Go to B, then go to A."
+    assert swapped_clauses("Go to A.") is None
+
+
+def test_settings_are_validated_naming_the_flag():
+    for fields, flag in [
+        ({"steps": 0}, "--steps"),
+        ({"lr": float("nan")}, "--lr"),
+        ({"lr": 0.0}, "--lr"),
+        ({"batch_size": 1}, "--batch-size"),
+        ({"objectives": ("mlm", "contrastive")}, "--objectives"),
+        ({"warmup": 50, "steps": 10}, "--warmup"),
+        ({"mask_prob": 1.5}, "--mask-prob"),
+    ]:
+        with pytest.raises(PretrainError, match=flag):
+            PretrainConfig(**fields)
+
+
+# ---- on a tiny real encoder ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def corpus(virtual_dataset_folder):
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.pretrain_corpus import pretrain_pairs
+
+    return pretrain_pairs([read_dataset(virtual_dataset_folder)])
+
+
+TINY = dict(encoder="random:vilt-tiny", steps=12, batch_size=4, warmup=2, eval_every=4, lr=1e-3, progress=False)
+
+
+@pytest.fixture(scope="module")
+def pretrained(corpus, tmp_path_factory):
+    pytest.importorskip("transformers")
+    from jaxnav.encoders.pretrain_run import pretrain_encoder
+
+    out = str(tmp_path_factory.mktemp("pretrain") / "enc")
+    return pretrain_encoder(corpus, PretrainConfig(out=out, **TINY))
+
+
+def test_the_corpus_holds_every_state_and_each_waypoint_sentence_once(corpus, virtual_dataset_folder):
+    from jaxnav.data.episodes import read_dataset
+
+    ds = read_dataset(virtual_dataset_folder)
+    states = [p for p in corpus if p.kind == "state"]
+    assert len(states) == sum(len(e.state_paths) for e in ds.episodes)
+    assert sorted(p.text for p in corpus if p.kind == "option") == sorted({o.description for o in ds.options})
+    assert all(p.group == "" for p in corpus if p.kind == "option")
+
+
+def test_heads_equal_transformers_own_classes(pretrained, corpus):
+    import torch
+    import transformers
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.encoder import KINDS
+    from jaxnav.encoders.pretrain_heads import ViltPretrainModel
+    from jaxnav.encoders.pretrain_run import init_params
+
+    enc = load_encoder(pretrained, require_processor=True)
+    texts = ["Go to the [MASK] hall.", corpus[0].text, "position in the right hall"]
+    inputs = enc.preprocess([p.image for p in corpus[:3]], texts)
+    model = ViltPretrainModel(enc.config)
+    params = init_params(enc, model, inputs, seed=123)  # the heads come from the folder, not the seed
+    ours = model.apply({"params": params}, **KINDS["vilt"].prepare(enc.config, inputs, None))
+    torch_inputs = {k: torch.from_numpy(np.asarray(v)) for k, v in inputs.items()}
+    with torch.no_grad():
+        mlm = transformers.ViltForMaskedLM.from_pretrained(pretrained).eval()(**torch_inputs).logits.numpy()
+        rank = transformers.ViltForImageAndTextRetrieval.from_pretrained(pretrained).eval()(**torch_inputs).logits
+    np.testing.assert_allclose(np.asarray(ours["mlm_logits"]), mlm, atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(ours["itm_logits"]), rank.numpy()[:, 0], atol=1e-5, rtol=1e-5)
+    # The encoder alone, as load_encoder gives it to the policy, is the pretrained one.
+    np.testing.assert_allclose(
+        np.asarray(enc.forward(**inputs).pooler_output), np.asarray(ours["pooler_output"]), atol=1e-6
+    )
+
+
+def test_the_folder_records_metrics_per_objective_and_trains(pretrained):
+    import os
+
+    run = os.path.join(pretrained, "pretrain")
+    rows = [json.loads(line) for line in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["step"] for r in rows] == [4, 8, 12]
+    for key in ("mlm_accuracy", "itm_accuracy", "pooled_text_accuracy", "mlm_loss", "pooled_text_loss"):
+        assert all(np.isfinite(r["val"][key]) for r in rows)
+    assert rows[-1]["train"]["loss"] < rows[0]["train"]["loss"]
+    assert os.path.getsize(os.path.join(run, "curves.png")) > 0
+
+
+def test_resume_after_a_crash_equals_an_uninterrupted_run(corpus, pretrained, tmp_path, monkeypatch):
+    from jaxnav.encoders import pretrain_run
+    from jaxnav.encoders.checkpoint import read_state_dict
+
+    calls = {"n": 0}
+    real = pretrain_run.draw_rows
+
+    def crash_after_step_9(*args):
+        calls["n"] += 1
+        if calls["n"] == 1 + 10:  # the init batch, then steps 1..9
+            raise KeyboardInterrupt
+        return real(*args)
+
+    out = str(tmp_path / "enc")
+    monkeypatch.setattr(pretrain_run, "draw_rows", crash_after_step_9)
+    with pytest.raises(KeyboardInterrupt):
+        pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, **TINY))
+    monkeypatch.setattr(pretrain_run, "draw_rows", real)
+    with pytest.raises(PretrainError, match="--resume"):
+        pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, **TINY))  # a rerun without --resume
+    with pytest.raises(PretrainError, match="lr"):
+        pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, resume=True, **{**TINY, "lr": 2e-3}))
+    pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, resume=True, **TINY))  # resumes from step 8
+    a, b = read_state_dict(out), read_state_dict(pretrained)
+    assert sorted(a) == sorted(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    rows = lambda f: [json.loads(line) for line in open(f"{f}/pretrain/metrics.jsonl")]  # noqa: E731
+    assert rows(out) == rows(pretrained)
+
+
+def test_bad_corpora_and_encoders_are_clear_errors(corpus, tmp_path):
+    pytest.importorskip("transformers")
+    from jaxnav.encoders.pretrain_run import pretrain_encoder
+
+    with pytest.raises(PretrainError, match="fewer than --batch-size 64"):
+        pretrain_encoder(corpus[:10], PretrainConfig(out=str(tmp_path / "a"), **{**TINY, "batch_size": 64}))
+    states = [p for p in corpus if p.kind == "state"]
+    with pytest.raises(PretrainError, match="objective itm"):
+        pretrain_encoder(states, PretrainConfig(out=str(tmp_path / "b"), **TINY))
+    with pytest.raises(PretrainError, match="a flava encoder has none"):
+        pretrain_encoder(corpus, PretrainConfig(out=str(tmp_path / "c"), **{**TINY, "encoder": "random:flava-tiny"}))
+    no_text = [PretrainPair(p.image, "  ", p.kind, p.group) for p in corpus]
+    with pytest.raises(PretrainError, match="pairs with text"):
+        pretrain_encoder(no_text, PretrainConfig(out=str(tmp_path / "d"), **TINY))
