@@ -258,7 +258,9 @@ def _scene_check(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from jaxnav.demo import DemoConfig, run_demo
 
-    cfg = DemoConfig(out=args.out, encoder=args.encoder, workers=args.workers, quick=args.quick)
+    cfg = DemoConfig(
+        out=args.out, encoder=args.encoder, workers=args.workers, quick=args.quick, pretrain_steps=args.pretrain_steps
+    )
     run_demo(cfg)
     return 0
 
@@ -280,6 +282,9 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--encoder", default="random:vilt-small", help="random:<preset>, a folder or a hub id")
     demo.add_argument("--workers", type=int, default=2)
     demo.add_argument("--quick", action="store_true", help="a tiny setting (a minute), for a smoke test")
+    demo.add_argument(
+        "--pretrain-steps", type=int, default=0, help="pretrain the encoder in-domain first, this many steps (0: off)"
+    )
     demo.set_defaults(func=_demo)
 
     collect = sub.add_parser("collect", help="collect expert demonstrations in closed loop (resumable)")

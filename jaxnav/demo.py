@@ -30,6 +30,7 @@ class DemoConfig:
     eval_episodes: tuple[tuple[str, int], ...] = (("office-virtual", 20), ("office-real", 40))
     eval_seed: int = 10_000  # collection uses seeds 0..N-1: these are held out
     epochs: int = 120
+    pretrain_steps: int = 0  # in-domain pretraining of a ViLT encoder on both scenes' pairs first (0: off)
 
     def sized(self) -> DemoConfig:
         """The --quick setting: a tiny encoder, few episodes and epochs (a smoke test, not a result)."""
@@ -42,60 +43,97 @@ class DemoConfig:
             train_episodes=(("office-virtual", 8), ("office-real", 12)),
             eval_episodes=(("office-virtual", 3), ("office-real", 4)),
             epochs=10,
+            pretrain_steps=min(self.pretrain_steps, 4),
         )
 
 
-def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
-    """Runs the whole loop; prints the tables and returns the per-scene reports."""
-    from jaxnav.data.episodes import collect
+def pretrained_encoder(cfg: DemoConfig, data: list[str]) -> str:
+    """cfg.encoder pretrained in-domain on the collected datasets' pairs, in <out>/encoder-pretrained;
+    a folder an earlier demo pretrained with the same settings and data is reused."""
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.pretrain_corpus import pretrain_pairs
+    from jaxnav.encoders.pretrain import PretrainConfig
+    from jaxnav.encoders.pretrain_run import corpus_key, finished_with, pretrain_encoder
+
+    folder = os.path.join(cfg.out, "encoder-pretrained")
+    pairs = pretrain_pairs([read_dataset(d) for d in data])
+    warmup = min(PretrainConfig.warmup, cfg.pretrain_steps - 1)
+    pcfg = PretrainConfig(encoder=cfg.encoder, out=folder, steps=cfg.pretrain_steps, warmup=warmup)
+    if finished_with(pcfg, corpus_key(pairs)):
+        print(f"reusing the in-domain encoder in {folder}")
+        return folder
+    shutil.rmtree(folder, ignore_errors=True)
+    return pretrain_encoder(pairs, pcfg)
+
+
+def train_and_evaluate(
+    cfg: DemoConfig, scene: str, data: str, encoder: str, suffix: str, timings: dict[str, float]
+) -> tuple[dict[str, Any], str]:
+    """One scene's policy on one encoder, trained and evaluated: (report without records, table)."""
     from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
     from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+
+    name = scene + ("-pretrained" if suffix else "")
+    start = time.perf_counter()
+    run_dir = os.path.join(cfg.out, f"run-{name}")
+    shutil.rmtree(run_dir, ignore_errors=True)  # the data and its token cache are kept and reused
+    trained = train_on_demonstrations(DemoTrainConfig(data=(data,), encoder=encoder, out=run_dir, epochs=cfg.epochs))
+    timings["encode_and_train_s"] += time.perf_counter() - start
+
+    start = time.perf_counter()
+    ev = EvalConfig(run=run_dir, scene=scene, episodes=dict(cfg.eval_episodes)[scene], seed=cfg.eval_seed,
+                    workers=cfg.workers)  # fmt: skip
+    report = evaluate_closed_loop(ev)
+    save_report(report, os.path.join(cfg.out, f"eval_{name}.json"))
+    draw_episodes(ev, report, os.path.join(cfg.out, "pictures", name))
+    timings["evaluate_s"] += time.perf_counter() - start
+    last = trained.fit.history[-1]
+    train_acc, val_acc = last["train"]["step_accuracy"], last.get("val", {}).get("step_accuracy")
+    summary = {k: v for k, v in report.items() if k != "records"}
+    summary["training"] = {
+        "encoder": encoder,
+        "episodes": trained.train_episodes,
+        "validation_episodes": trained.val_episodes,
+        "train_step_accuracy": train_acc,
+        "val_step_accuracy": val_acc,
+    }
+    table = (
+        f"{scene}{suffix}: policy trained on {trained.train_episodes} episodes ({trained.val_episodes} validation), "
+        f"{cfg.epochs} epochs, step accuracy {train_acc:.3f} train, "
+        f"{float('nan') if val_acc is None else val_acc:.3f} validation\n" + format_report(report)
+    )
+    return summary, table
+
+
+def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
+    """Runs the whole loop; prints the tables and returns the per-scene reports (with pretraining on, a
+    second report per scene, "<scene> (in-domain pretrained)")."""
+    from jaxnav.data.episodes import collect
 
     cfg = cfg.sized()
     if cfg.encoder.startswith("random:"):
         print(
-            f"The encoder is {cfg.encoder}: random-init weights (nothing can be downloaded here), with a WordPiece\n"
-            "vocabulary trained on the scenes' texts. With real weights, where the hub is reachable:\n"
+            f"The encoder is {cfg.encoder}: random-init weights (nothing can be downloaded here), with a\n"
+            "character vocabulary. With real weights, where the hub is reachable:\n"
             "  jaxnav demo --encoder dandelin/vilt-b32-mlm\n"
         )
-    timings = {"collect_s": 0.0, "encode_and_train_s": 0.0, "evaluate_s": 0.0}
-    reports, tables = {}, []
-    eval_episodes = dict(cfg.eval_episodes)
+    timings = {"collect_s": 0.0, "pretrain_s": 0.0, "encode_and_train_s": 0.0, "evaluate_s": 0.0}
+    data = {}
     for scene, n in cfg.train_episodes:
         start = time.perf_counter()
-        data = os.path.join(cfg.out, "data", scene)
-        collect(scene, n, data, seed=0, workers=cfg.workers)
+        data[scene] = os.path.join(cfg.out, "data", scene)
+        collect(scene, n, data[scene], seed=0, workers=cfg.workers)
         timings["collect_s"] += time.perf_counter() - start
-
+    arms = [("", cfg.encoder)]
+    if cfg.pretrain_steps:
         start = time.perf_counter()
-        run_dir = os.path.join(cfg.out, f"run-{scene}")
-        shutil.rmtree(run_dir, ignore_errors=True)  # the data and its token cache are kept and reused
-        train_cfg = DemoTrainConfig(data=(data,), encoder=cfg.encoder, out=run_dir, epochs=cfg.epochs)
-        trained = train_on_demonstrations(train_cfg)
-        timings["encode_and_train_s"] += time.perf_counter() - start
-
-        start = time.perf_counter()
-        ev = EvalConfig(
-            run=run_dir, scene=scene, episodes=eval_episodes[scene], seed=cfg.eval_seed, workers=cfg.workers
-        )
-        report = evaluate_closed_loop(ev)
-        save_report(report, os.path.join(cfg.out, f"eval_{scene}.json"))
-        draw_episodes(ev, report, os.path.join(cfg.out, "pictures", scene))
-        timings["evaluate_s"] += time.perf_counter() - start
-        last = trained.fit.history[-1]
-        train_acc, val_acc = last["train"]["step_accuracy"], last.get("val", {}).get("step_accuracy")
-        reports[scene] = {k: v for k, v in report.items() if k != "records"}
-        reports[scene]["training"] = {
-            "episodes": trained.train_episodes,
-            "validation_episodes": trained.val_episodes,
-            "train_step_accuracy": train_acc,
-            "val_step_accuracy": val_acc,
-        }
-        tables.append(
-            f"{scene}: policy trained on {trained.train_episodes} episodes ({trained.val_episodes} validation), "
-            f"{cfg.epochs} epochs, step accuracy {train_acc:.3f} train, "
-            f"{float('nan') if val_acc is None else val_acc:.3f} validation\n" + format_report(report)
-        )
+        arms.append((" (in-domain pretrained)", pretrained_encoder(cfg, list(data.values()))))
+        timings["pretrain_s"] += time.perf_counter() - start
+    reports, tables = {}, []
+    for scene, _ in cfg.train_episodes:
+        for suffix, encoder in arms:
+            reports[scene + suffix], table = train_and_evaluate(cfg, scene, data[scene], encoder, suffix, timings)
+            tables.append(table)
     header = f"encoder {cfg.encoder} (frozen); one policy per scene; held-out evaluation seeds from {cfg.eval_seed}"
     text = "\n\n".join([header, *tables, "seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items())])
     print("\n" + text)

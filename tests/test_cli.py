@@ -222,9 +222,11 @@ def test_collect_pretrain_encode_train_eval(tmp_path):
         "--warmup", "1", "--batch-size", "4", "--eval-every", "2", cwd=tmp_path,
     ).stdout  # fmt: skip
     assert "pretrained random:vilt-tiny" in out
-    assert {"config.json", "model.safetensors", "tokenizer.json", "preprocessor_config.json"} <= set(
-        os.listdir(tmp_path / "enc")
-    )
+    files = set(os.listdir(tmp_path / "enc"))
+    assert {"config.json", "model.safetensors", "tokenizer.json"} <= files and files & {
+        "preprocessor_config.json",
+        "processor_config.json",
+    }
     again = jaxnav("encoder", "pretrain", "--data", "data", "--out", "enc", cwd=tmp_path, check=False)
     assert again.returncode != 0 and "--resume" in again.stderr
     jaxnav("encode", "--data", "data", "--encoder", "enc", cwd=tmp_path)

@@ -119,14 +119,37 @@ class PretrainCheckpoints:
         self.manager.close()
 
 
-def _check_resume(run: str, cfg: PretrainConfig, corpus_key: str) -> None:
+def run_settings(cfg: PretrainConfig, corpus: str) -> dict[str, Any]:
+    """What <out>/pretrain/config.json records: the config and the corpus's hash."""
+    return {**dataclasses.asdict(cfg), "objectives": list(cfg.objectives), "corpus": corpus}
+
+
+def _stored(run: str) -> dict[str, Any] | None:
     path = os.path.join(run, "config.json")
     if not os.path.isfile(path):
-        raise PretrainError(f"--resume: {path} is missing; {os.path.dirname(run)} holds no pretraining run")
+        return None
     with open(path) as f:
-        stored = json.load(f)
-    now = {**dataclasses.asdict(cfg), "objectives": list(cfg.objectives), "corpus": corpus_key}
-    changed = [k for k in now if k not in RESUMABLE and stored.get(k) != now[k]]
+        return json.load(f)
+
+
+def settings_changed(stored: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """The fields a resume may not change that differ."""
+    return [k for k in now if k not in RESUMABLE and stored.get(k) != now[k]]
+
+
+def finished_with(cfg: PretrainConfig, corpus: str) -> bool:
+    """Whether cfg.out holds a finished run of these settings on this corpus (to reuse it)."""
+    stored = _stored(os.path.join(cfg.out, "pretrain"))
+    done = os.path.isfile(os.path.join(cfg.out, "model.safetensors"))
+    return done and stored is not None and not settings_changed(stored, run_settings(cfg, corpus))
+
+
+def _check_resume(run: str, cfg: PretrainConfig, corpus: str) -> None:
+    stored = _stored(run)
+    if stored is None:
+        raise PretrainError(f"--resume: {run}/config.json is missing; {os.path.dirname(run)} holds no pretraining run")
+    now = run_settings(cfg, corpus)
+    changed = settings_changed(stored, now)
     if changed:
         detail = ", ".join(f"{k}: {stored.get(k)!r} -> {now[k]!r}" for k in changed)
         raise PretrainError(f"--resume: the run in {os.path.dirname(run)} was started with other settings ({detail})")

@@ -3,15 +3,20 @@
     folder = write_random_encoder("vilt-small", "out/vilt-small", seed=0)
     enc = load_encoder("random:vilt-small")      # the same, cached under ~/.cache/jaxnav (or $JAXNAV_CACHE)
 
-Nothing can be downloaded here, so a random encoder brings its own tokenizer: a WordPiece vocabulary
-trained (the `tokenizers` library) on the built-in scenes' prompts and waypoint sentences plus a base
-word list, with every printable ASCII character as a fallback piece, so no word becomes [UNK].
-
-The init. HF's (normal, std 0.02, LayerNorms (1, 0)) makes the residual stream so small against the
-LayerNorms that the pooled output is nearly the same for every input. Here every kernel is drawn
-N(0, 1/fan_in) (variance-preserving, as a trained network roughly is), embedding tables and the free
-token/position arrays N(0, 1), biases 0 and LayerNorms (1, 0): different prompts and images then give
-tokens that differ by a sizeable fraction of their norm (tests/encoders/test_random_init.py measures it).
+Nothing can be downloaded here, so a random encoder brings its own tokenizer. What it builds is a
+`Recipe`, chosen with the token probe (`experiments/token_probe.py`; the policy reads the prompt back
+from one pooled token, so the token must move with the prompt's words at least as much as with the view):
+- a character vocabulary: every word is spelled out piece by piece, so "left" and "right" enter the
+  model as different sequences, and no corpus is needed (the "words" recipe trains a WordPiece
+  vocabulary on texts the caller passes);
+- every dense kernel N(0, 1/fan_in) and the patch projection N(0, (gain^2)/fan_in) over its
+  C x p x p inputs, so image patches enter at the scale of the text embeddings (gain 0.5); drawn as
+  an embedding table (N(0, 1)), as the first recipe did, the patches were ~55x the text and the
+  pooled token barely moved with the prompt;
+- embedding tables and the free token / position arrays N(0, 1), biases 0, LayerNorms (1, 0).
+HF's own init (normal, std 0.02) makes the residual stream so small against the LayerNorms that the
+pooled output is nearly the same for every input.
+The cache folder's name holds `Recipe.key`, so a changed recipe or corpus never reuses a stale folder.
 """
 
 from __future__ import annotations
