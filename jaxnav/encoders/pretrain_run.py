@@ -189,13 +189,13 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
             f"--encoder {cfg.encoder}: pretraining has ViLT's heads (ViltForMaskedLM, ViltForImageAndTextRetrieval); "
             f"a {encoder.kind} encoder has none here yet"
         )
-    check_corpus(pairs, cfg)
     run = os.path.join(cfg.out, "pretrain")
     key = corpus_key(pairs)
     if cfg.resume:
         _check_resume(run, cfg, key)
     elif os.path.exists(os.path.join(run, "config.json")):
         raise PretrainError(f"--out {cfg.out} holds a pretraining run; continue it with --resume or pick another --out")
+    check_corpus(pairs, cfg)
     os.makedirs(run, exist_ok=True)
     write_json(
         os.path.join(run, "config.json"), {**dataclasses.asdict(cfg), "objectives": list(cfg.objectives), "corpus": key}
