@@ -130,10 +130,11 @@ def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
     assert all(0 <= m <= 1 for m, _ in loop["mean_std"].values())
 
 
-def test_pretrain_in_domain_probes_and_drives_both_arms(tmp_path):
-    result = run_script("pretrain_in_domain", tmp_path, "--data", str(tmp_path / "out" / "data"), size="tiny")
+def test_pretrain_in_domain_probes_both_arms(tmp_path):
+    # The closed-loop arm trains and drives as token_probe's does (tested above); the probe is what is new.
+    args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop")
+    result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny")
     (run,) = result["runs"]
     for arm in ("random", "pretrained"):
         assert run[arm]["one_word"] > 0 and run[arm]["order"] > 0 and 0 <= run[arm]["linear"] <= 1
-        assert 0 <= run[arm]["overall"] <= 1
     assert set(result["gain"]) == {"one_word", "order"} and run["pretrain_s"] > 0
