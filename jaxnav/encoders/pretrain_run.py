@@ -17,7 +17,7 @@ import orbax.checkpoint as ocp
 from tqdm.auto import tqdm
 
 from jaxnav.atomic import write_json, write_text
-from jaxnav.encoders.checkpoint import params_from_state_dict, read_state_dict, write_checkpoint
+from jaxnav.encoders.checkpoint import TensorStore, params_from_state_dict, write_checkpoint
 from jaxnav.encoders.encoder import KINDS, Encoder, load_encoder
 from jaxnav.encoders.pretrain import (
     MATCHING_KINDS,
@@ -45,7 +45,7 @@ def init_params(encoder: Encoder, model: ViltPretrainModel, sample: dict[str, np
     params = jax.jit(lambda: model.init(jax.random.key(seed), **inputs)["params"])()
     params = {**params, "vilt": encoder.params}
     if encoder.folder:
-        state = read_state_dict(encoder.folder)
+        state = TensorStore(encoder.folder)  # lazily: only the heads' tensors are read
         for head in HEADS:
             tied = head + ".decoder.weight"  # the word-embedding table again, when HF wrote it
             keys = {k: k for k in state if k.startswith(head + ".") and k != tied}
