@@ -54,6 +54,8 @@ def _encoder_pretrain(args: argparse.Namespace) -> int:
     given = {k: getattr(args, k) for k in PRETRAIN_FLAGS if getattr(args, k) is not None}
     if args.objectives:
         given["objectives"] = tuple(args.objectives.split(","))
+    if args.logger:
+        given["logger"] = args.logger
     cfg = PretrainConfig(encoder=args.encoder, out=args.out, resume=args.resume, **given)
     pairs = pretrain_pairs([read_dataset(path) for path in args.data.split(",")])
     folder = pretrain_encoder(pairs, cfg)
@@ -134,6 +136,8 @@ def _train(args: argparse.Namespace) -> int:
         given["standardize"] = False
     if args.finetune:
         given["finetune"] = True
+    if args.logger:
+        given["logger"] = args.logger
     cfg = DemoTrainConfig.from_file(args.config, **given) if args.config else DemoTrainConfig(**given)
     if args.memory:
         from jaxnav.train.memory import format_memory
@@ -158,6 +162,7 @@ def _eval(args: argparse.Namespace) -> int:
         evaluate_closed_loop,
         format_report,
         save_report,
+        track_report,
         training_seed_overlap,
     )
 
@@ -170,6 +175,7 @@ def _eval(args: argparse.Namespace) -> int:
         agents=tuple(args.agents.split(",")),
         which=args.which,
         encoder=args.encoder,
+        logger=args.logger,
     )
     if args.run:
         overlap = training_seed_overlap(args.run, args.scene, range(args.seed, args.seed + args.episodes))
@@ -184,6 +190,8 @@ def _eval(args: argparse.Namespace) -> int:
     if args.out:
         save_report(report, args.out)
         print(f"report in {args.out}")
+    if args.run and track_report(report, cfg) != "none":
+        print(f"report logged to the run's {cfg.logger or 'own'} tracker")
     if not args.no_pictures and "policy" in cfg.agents:
         folder = args.pictures or os.path.join(args.run, "pictures", args.scene)
         paths = draw_episodes(cfg, report, folder)
@@ -255,6 +263,14 @@ def _scene_check(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def _view(args: argparse.Namespace) -> int:
+    from jaxnav.viz import view
+
+    n = view(args.source, args.out, args.scene, args.map, args.agent, args.episodes, args.spawn)
+    print(f"{n} episodes of {args.source} in {args.out} (open it with `rerun {args.out}`)")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from jaxnav.demo import DemoConfig, run_demo
 
@@ -271,6 +287,17 @@ def _add(parser: argparse.ArgumentParser, flags: dict[str, type], defaults: obje
         parser.add_argument(
             "--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {default}"
         )
+
+
+def add_logger(parser: argparse.ArgumentParser, default: str | None = None, help: str | None = None) -> None:
+    from jaxnav.tracking import LOGGERS
+
+    parser.add_argument(
+        "--logger",
+        choices=LOGGERS,
+        default=default,
+        help=help or "also write the metrics as TensorBoard event files or a W&B run (default none)",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -373,6 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     pretrain.add_argument("--out", required=True, help="the folder to write (transformers' layout)")
     pretrain.add_argument("--objectives", help=f"comma-separated, of {','.join(OBJECTIVES)} (default all)")
     pretrain.add_argument("--resume", action="store_true", help="continue the run in --out")
+    add_logger(pretrain)
     _add(pretrain, PRETRAIN_FLAGS, PretrainConfig())
     pretrain.set_defaults(func=_encoder_pretrain)
 
@@ -394,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--no-standardize", action="store_true", help="feed raw encoder tokens")
     train.add_argument("--finetune", action="store_true", help="train the encoder with the policy (images and text)")
     train.add_argument("--memory", action="store_true", help="print XLA's memory analysis of the step; no training")
+    add_logger(train)
     _add(train, TRAIN_FLAGS, DemoTrainConfig(data=("x",)))
     train.set_defaults(func=_train)
 
@@ -411,7 +440,18 @@ def main(argv: list[str] | None = None) -> int:
         "--pictures", help="folder for the decision and trajectory pictures (default <run>/pictures/<scene>)"
     )
     ev.add_argument("--no-pictures", action="store_true", help="skip the pictures (they replay one episode a template)")
+    add_logger(ev, help="log the report to the run's TensorBoard folder or W&B run (default: the run's --logger)")
     ev.set_defaults(func=_eval)
+
+    view = sub.add_parser("view", help="a dataset's or an evaluation's episodes as a Rerun recording (.rrd)")
+    view.add_argument("source", help="a dataset folder, or the .episodes.jsonl `jaxnav eval --out` writes")
+    view.add_argument("--out", required=True, help="the .rrd file to write")
+    view.add_argument("--scene", help="the scene (default: the dataset's, or the evaluation report's)")
+    view.add_argument("--map", help="a map_server map.yaml to draw instead of the scene's (imported bags)")
+    view.add_argument("--agent", default="policy", help="which agent's evaluation episodes (default policy)")
+    view.add_argument("--episodes", type=int, help="only the first N episodes")
+    view.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the file (needs a display)")
+    view.set_defaults(func=_view)
 
     args = parser.parse_args(argv)
     from jaxnav.compile_cache import enable_compilation_cache

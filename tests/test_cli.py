@@ -44,8 +44,9 @@ TRAIN = [
 
 
 def _rows(run):
+    """metrics.jsonl's rows without their timings (which differ between runs)."""
     with open(run / "metrics.jsonl") as f:
-        return [json.loads(line) for line in f]
+        return [{k: v for k, v in json.loads(line).items() if k != "system"} for line in f]
 
 
 def test_collect_encode_train_kill_resume_and_eval(tmp_path):
@@ -95,6 +96,8 @@ def test_collect_encode_train_kill_resume_and_eval(tmp_path):
         "eval.json",
         "--pictures",
         "pictures",
+        "--logger",
+        "tensorboard",
         cwd=tmp_path,
     )
     assert "also seeded training episodes" in ev.stderr  # seeds 3, 4 were collected
@@ -108,6 +111,13 @@ def test_collect_encode_train_kill_resume_and_eval(tmp_path):
     assert len(lines) == 6 and {"seed", "prompt", "choices", "expert_plan", "success"} <= set(json.loads(lines[0]))
     assert any(p.endswith("_decisions.png") for p in os.listdir(tmp_path / "pictures"))
     assert (tmp_path / "straight" / "curves.png").is_file()
+    # The report, in TensorBoard at the evaluated checkpoint's step (the run's last: 30 epochs x 2 steps).
+    from tracking_readers import tensorboard_scalars
+
+    logged = tensorboard_scalars(str(tmp_path / "straight" / "tensorboard" / "eval-office-virtual-last"))
+    for agent in ("policy", "random", "expert"):
+        assert logged[(f"eval/office-virtual/{agent}/success_rate", 60)] == report[agent]["success_rate"]
+        assert logged[(f"eval/office-virtual/{agent}/spl", 60)] == pytest.approx(report[agent]["spl"])
 
 
 def test_encoder_init_and_bad_input_messages(tmp_path):

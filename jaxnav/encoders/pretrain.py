@@ -37,6 +37,7 @@ import optax
 from jaxnav.encoders.encoder import KINDS, Encoder
 from jaxnav.encoders.pretrain_heads import ViltPretrainModel
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
+from jaxnav.tracking import check_logger
 
 OBJECTIVES = ("mlm", "itm", "pooled_text")
 MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
@@ -70,8 +71,10 @@ class PretrainConfig:
     seed: int = 0  # batches, masks, negatives, head init and split
     resume: bool = False  # continue the run in `out` from its newest checkpoint
     progress: bool = True  # a progress bar
+    logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
 
     def __post_init__(self):
+        check_logger(self.logger)
         unknown = sorted(set(self.objectives) - set(OBJECTIVES))
         if unknown or not self.objectives:
             raise PretrainError(f"--objectives: {unknown or 'none given'}; choose from {list(OBJECTIVES)}")
@@ -227,6 +230,10 @@ def make_step(model: ViltPretrainModel, config: Any, tx: optax.GradientTransform
     return jax.jit(step, donate_argnums=(0, 1)), jax.jit(evaluate)
 
 
+def lr_schedule(cfg: PretrainConfig) -> optax.Schedule:
+    """Linear warmup to cfg.lr, then cosine to cfg.lr / 10 at cfg.steps."""
+    return optax.warmup_cosine_decay_schedule(0.0, cfg.lr, cfg.warmup, cfg.steps, cfg.lr / 10)
+
+
 def make_optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
-    schedule = optax.warmup_cosine_decay_schedule(0.0, cfg.lr, cfg.warmup, cfg.steps, cfg.lr / 10)
-    return optax.chain(optax.clip_by_global_norm(1.0), optax.adamw(schedule, weight_decay=cfg.weight_decay))
+    return optax.chain(optax.clip_by_global_norm(1.0), optax.adamw(lr_schedule(cfg), weight_decay=cfg.weight_decay))

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -27,14 +28,16 @@ from jaxnav.encoders.pretrain import (
     PretrainPair,
     check_corpus,
     draw_rows,
+    lr_schedule,
     make_batch,
     make_optimizer,
     make_step,
 )
 from jaxnav.encoders.pretrain_heads import HEADS, ViltPretrainModel
+from jaxnav.tracking import open_tracker, system_stats
 
 # What a resume may change: everything else must equal the stored run's settings.
-RESUMABLE = ("resume", "progress", "eval_every")
+RESUMABLE = ("resume", "progress", "eval_every", "logger")
 
 
 def init_params(encoder: Encoder, model: ViltPretrainModel, sample: dict[str, np.ndarray], seed: int) -> dict:
@@ -220,8 +223,11 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
     metrics_path = os.path.join(run, "metrics.jsonl")
     rows = _metrics_rows(metrics_path, start)
     val = validation_batches(encoder, corpus, cfg)
+    tracker = open_tracker(cfg.logger, run, "pretrain", run_settings(cfg, key), rows)
+    schedule = lr_schedule(cfg)
     bar = tqdm(total=cfg.steps, initial=start, disable=not cfg.progress, desc="pretrain")
     try:
+        started, since = time.perf_counter(), start
         for step in range(start + 1, cfg.steps + 1):
             rng = np.random.default_rng([cfg.seed, 0, step])
             batch = make_batch(encoder, draw_rows(corpus, cfg.batch_size, rng), cfg, rng)
@@ -230,16 +236,21 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
             if step % cfg.eval_every == 0 or step == cfg.steps:
                 row = {
                     "step": step,
-                    "train": {k: float(v) for k, v in metrics.items()},
+                    "lr": float(schedule(step - 1)),  # the rate this step was taken with
+                    "train": {k: float(v) for k, v in metrics.items()},  # pulled to the host: steps done
+                    "system": system_stats((time.perf_counter() - started) / (step - since)),
                     "val": evaluate_held_out(evaluate, params, val),
                 }
                 rows.append(row)
                 bar.set_postfix(loss=f"{row['train']['loss']:.3f}")
                 checkpoints.save(step, params, opt_state)
                 write_text(metrics_path, "".join(json.dumps(r) + "\n" for r in rows))
+                tracker.log_row(row)
+                started, since = time.perf_counter(), step
     finally:
         bar.close()
         checkpoints.close()
+        tracker.close()
     save_pretrained(encoder, params, cfg.out)
     plot_pretrain_curves(rows, os.path.join(run, "curves.png"))
     return cfg.out

@@ -44,6 +44,7 @@ class EvalConfig:
     which: str = "last"
     encoder: str | None = None  # load the run's encoder from here instead (its fingerprint must match)
     progress: bool = True
+    logger: str | None = None  # log the report to the run's tracker: None = the run's own --logger
 
 
 class PolicyAgent:
@@ -293,6 +294,39 @@ def save_report(report: dict[str, Any], path: str) -> None:
     write_json(path, {k: v for k, v in report.items() if k != "records"})
     lines = [json.dumps({"agent": a, **r}) for a, rs in report["records"].items() for r in rs]
     write_text(os.path.splitext(path)[0] + ".episodes.jsonl", "\n".join(lines) + "\n")
+
+
+def report_scalars(report: dict[str, Any]) -> dict[str, float]:
+    """A report's numbers as eval/<scene>/<agent>/<metric> (and .../by_template/<template>/success_rate)."""
+    out = {}
+    for agent in AGENTS:
+        if agent not in report:
+            continue
+        prefix = f"eval/{report['scene']}/{agent}"
+        for key in ("success_rate", "spl", "path_length", "collisions", "decisions", "decision_ms"):
+            out[f"{prefix}/{key}"] = float(report[agent][key])
+        for template, t in report[agent]["by_template"].items():
+            out[f"{prefix}/by_template/{template}/success_rate"] = float(t["success_rate"])
+    return out
+
+
+def track_report(report: dict[str, Any], config: EvalConfig) -> str:
+    """Log the report to config.run's tracker (config.logger, else the one the run trained with), at the
+    step of the checkpoint evaluated. Returns the logger used ("none": nothing logged)."""
+    from jaxnav.tracking import check_logger, open_eval_tracker
+
+    with open(os.path.join(config.run, "config.json")) as f:
+        stored = json.load(f)
+    kind = check_logger(config.logger or stored.get("train_config", {}).get("logger", "none"))
+    if kind == "none":
+        return kind
+    folder = os.path.join(config.run, config.which)
+    step = max((int(n) for n in os.listdir(folder) if n.isdigit()), default=0)
+    name = f"eval-{os.path.basename(os.path.normpath(config.scene))}-{config.which}"
+    tracker = open_eval_tracker(kind, config.run, name, {**stored, "eval": dataclasses.asdict(config)})
+    tracker.log_summary(report_scalars(report), step)
+    tracker.close()
+    return kind
 
 
 def draw_episodes(config: EvalConfig, report: dict[str, Any], folder: str, agent: str = "policy") -> list[str]:

@@ -67,6 +67,7 @@ class DemoTrainConfig:
     devices: int | None = None  # data-parallel over the first N devices (default: all visible)
     dtype: str = "float32"  # or "bfloat16": the compute dtype of policy (and encoder when fine-tuning)
     init_from: str | None = None  # a run folder: start the policy from its last parameters (pretraining)
+    logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
 
     def __post_init__(self) -> None:
         if not self.data:
@@ -110,6 +111,7 @@ class DemoTrainConfig:
             loss_average=self.loss_average,
             checkpoint_every=self.checkpoint_every,
             progress=self.progress,
+            logger=self.logger,
         )
 
     @classmethod
@@ -133,7 +135,7 @@ class DemoTrainConfig:
 
 
 # Not compared on resume: they do not change what the finished run computes.
-_RUNTIME_FIELDS = ("out", "resume", "progress", "max_train_steps", "cache", "devices")
+_RUNTIME_FIELDS = ("out", "resume", "progress", "max_train_steps", "cache", "devices", "logger")
 
 
 @dataclasses.dataclass

@@ -11,6 +11,7 @@ import itertools
 import json
 import math
 import os
+import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -28,6 +29,7 @@ from jaxnav.data.batching import (
     num_batches,
 )
 from jaxnav.policy import Policy, PolicyConfig
+from jaxnav.tracking import Tracker, check_logger, open_tracker, system_stats
 from jaxnav.train.checkpoint import Checkpointer
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
@@ -51,6 +53,10 @@ class TrainConfig:
     step_buckets: tuple[int, ...] = DEFAULT_STEP_BUCKETS
     option_buckets: tuple[int, ...] = DEFAULT_OPTION_BUCKETS
     progress: bool = True
+    logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
+
+    def __post_init__(self) -> None:
+        check_logger(self.logger)
 
     @property
     def total_epochs(self) -> int:
@@ -62,7 +68,12 @@ class TrainConfig:
 
 # Fields a resumed run may change: they do not alter what the finished run computes.
 # A run moved to another number of devices computes the same (to float rounding), so it may resume there.
-RESUMABLE_CHANGES = ("train_config.max_train_steps", "train_config.progress", "train_config.devices")
+RESUMABLE_CHANGES = (
+    "train_config.max_train_steps",
+    "train_config.progress",
+    "train_config.devices",
+    "train_config.logger",
+)
 
 
 @dataclasses.dataclass
@@ -151,10 +162,12 @@ def fit(
         write_json(os.path.join(run_dir, "config.json"), meta)
     step = int(state.step)
     log = MetricsLog(os.path.join(run_dir, "metrics.jsonl"), step // steps_per_epoch, write=primary)
+    tracker = open_tracker(config.logger, run_dir, "train", meta, log.rows) if primary else Tracker()
 
     bar = tqdm(total=total_steps, initial=step, disable=not config.progress, desc="train")
     while step < total_steps:
         epoch, first = divmod(step, steps_per_epoch)
+        started, first_step = time.perf_counter(), step
         batches = step_batches(model, train, config, epoch, buckets, mesh)
         sums: list[dict[str, Any]] = [epoch_sums] if epoch_sums else []
         epoch_sums = {}
@@ -170,15 +183,19 @@ def fit(
             ckpt.save(state, {**meta, "epoch_sums": _host_sums(sums)}, step, force=True)
             break
         record: dict[str, Any] = {"epoch": epoch, "step": step, "lr": float(schedule(step - 1))}
-        record["train"] = summarize(sums)
+        record["train"] = summarize(sums)  # pulls the metrics to the host: the epoch's steps are done
+        # The first epoch of a process includes compiling the step.
+        record["system"] = system_stats((time.perf_counter() - started) / max(step - first_step, 1))
         if val and (epoch + 1) % config.eval_every == 0:
             record["val"] = evaluate(state, val, config.batch_size, *buckets)
             ckpt.save_best(state, meta, record["val"]["loss"], step)
         bar.set_postfix(loss=f"{record['train']['loss']:.3f}", acc=f"{record['train']['step_accuracy']:.3f}")
         log.append(record)  # before the checkpoint: a row whose checkpoint is lost is dropped on resume
+        tracker.log_row(record)
         ckpt.save(state, meta, step, force=step == total_steps)
     bar.close()
     ckpt.close()
+    tracker.close()
     return FitResult(state, log.rows, run_dir)
 
 

@@ -190,20 +190,32 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(corpus, pretrained, tm
 
     out = str(tmp_path / "enc")
     monkeypatch.setattr(pretrain_run, "draw_rows", crash_after_step_9)
-    with pytest.raises(KeyboardInterrupt):
-        pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, **TINY))
+    with pytest.raises(KeyboardInterrupt):  # with TensorBoard on, which a resume may also turn off or on
+        pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, logger="tensorboard", **TINY))
     monkeypatch.setattr(pretrain_run, "draw_rows", real)
     with pytest.raises(PretrainError, match="--resume"):
         pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, **TINY))  # a rerun without --resume
     with pytest.raises(PretrainError, match="lr"):
         pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, resume=True, **{**TINY, "lr": 2e-3}))
-    pretrain_run.pretrain_encoder(corpus, PretrainConfig(out=out, resume=True, **TINY))  # resumes from step 8
+    resumed = PretrainConfig(out=out, resume=True, logger="tensorboard", **TINY)
+    pretrain_run.pretrain_encoder(corpus, resumed)  # resumes from step 8
     a, b = read_state_dict(out), read_state_dict(pretrained)
     assert sorted(a) == sorted(b)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    rows = lambda f: [json.loads(line) for line in open(f"{f}/pretrain/metrics.jsonl")]  # noqa: E731
+    rows = lambda f: [  # noqa: E731 (timings differ between the runs)
+        {k: v for k, v in json.loads(line).items() if k != "system"} for line in open(f"{f}/pretrain/metrics.jsonl")
+    ]
     assert rows(out) == rows(pretrained)
+    # TensorBoard holds each metrics.jsonl row once: step 8 was logged before the crash and not again.
+    from tracking_readers import tensorboard_scalars
+
+    from jaxnav.tracking import row_scalars
+
+    logged = [json.loads(line) for line in open(f"{out}/pretrain/metrics.jsonl")]
+    expected = {(tag, r["step"]): v for r in logged for tag, v in row_scalars(r).items()}
+    assert tensorboard_scalars(f"{out}/pretrain/tensorboard/pretrain") == pytest.approx(expected)
+    assert {"lr", "train/mlm_loss", "val/itm_accuracy", "system/step_time_s"} <= {t for t, _ in expected}
 
 
 def test_bad_corpora_and_encoders_are_clear_errors(corpus, tmp_path):

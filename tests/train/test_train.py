@@ -116,7 +116,9 @@ def test_stopping_and_resuming_is_bitwise_identical(tmp_path):
     # Each epoch logged once, with the same numbers as the run that never stopped (epoch 1 was split).
     rows = [[json.loads(x) for x in open(tmp_path / name / "metrics.jsonl")] for name in ("straight", "resumed")]
     assert [r["epoch"] for r in rows[1]] == [0, 1, 2]
-    assert rows[0] == rows[1] == straight.history
+    assert all(r["system"]["step_time_s"] > 0 for r in rows[1])
+    numbers = lambda rs: [{k: v for k, v in r.items() if k != "system"} for r in rs]  # noqa: E731 (timings differ)
+    assert numbers(rows[0]) == numbers(rows[1]) == numbers(straight.history)
     for a, b in zip(_flat(straight.state.params), _flat(resumed.state.params), strict=True):
         np.testing.assert_array_equal(a, b)
     for a, b in zip(_flat(straight.state.opt_state), _flat(resumed.state.opt_state), strict=True):

@@ -1,0 +1,115 @@
+"""--logger tensorboard|wandb: the event files and the offline W&B run hold what metrics.jsonl holds."""
+
+import dataclasses
+import glob
+import json
+import os
+
+import pytest
+from tracking_readers import (
+    tensorboard_hparams,
+    tensorboard_scalars,
+    wandb_config,
+    wandb_history,
+    wandb_summary,
+)
+
+from jaxnav.data import synthetic_episodes
+from jaxnav.policy import PolicyConfig
+from jaxnav.tracking import TrackingError, check_logger, flat_config, open_tracker, row_scalars
+from jaxnav.train import OptimizerConfig, ScheduleConfig, TrainConfig, fit
+
+POLICY = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8)
+TRAIN = TrainConfig(
+    batch_size=8,
+    epochs=3,
+    optimizer=OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=3)),
+    checkpoint_every=4,
+    step_buckets=(8,),
+    option_buckets=(8,),
+    progress=False,
+    seed=3,
+)
+
+
+def episodes(n, seed):
+    return synthetic_episodes(n, seed, dim=16, options=(2, 6), targets=(1, 4))
+
+
+def metrics_rows(run):
+    return [json.loads(line) for line in open(os.path.join(run, "metrics.jsonl"))]
+
+
+def expected_scalars(rows):
+    return {(tag, r["step"]): v for r in rows for tag, v in row_scalars(r).items()}
+
+
+def test_rows_flatten_to_slash_tags_and_configs_to_hyperparameters():
+    row = {"epoch": 2, "step": 40, "lr": 1e-3, "train": {"loss": 0.5, "n": 3}, "val": {"ok": True}, "note": "x"}
+    assert row_scalars(row) == {"epoch": 2.0, "lr": 1e-3, "train/loss": 0.5, "train/n": 3.0}
+    flat = flat_config({"a": {"b": 1, "c": [1, 2], "d": None}, "e": "s"})
+    assert flat == {"a.b": 1, "a.c": "[1, 2]", "a.d": "null", "e": "s"}
+    with pytest.raises(TrackingError, match="--logger 'tb': expected one of none, tensorboard, wandb"):
+        check_logger("tb")
+    with pytest.raises(TrackingError, match="--logger"):
+        dataclasses.replace(TRAIN, logger="tb")
+
+
+def test_tensorboard_holds_every_metrics_row_once_across_a_resume(tmp_path):
+    train, val = episodes(40, 0), episodes(8, 1)
+    cfg = dataclasses.replace(TRAIN, logger="tensorboard")
+    run = str(tmp_path / "run")
+    fit(POLICY, dataclasses.replace(cfg, max_train_steps=7), train, val, run)  # stops inside epoch 1
+    first = tensorboard_scalars(os.path.join(run, "tensorboard", "train"))
+    assert {s for _, s in first} == {5}  # epoch 0's row only
+    fit(POLICY, cfg, train, val, run)
+    rows = metrics_rows(run)
+    assert [r["step"] for r in rows] == [5, 10, 15]
+    logged = tensorboard_scalars(os.path.join(run, "tensorboard", "train"))
+    assert logged == pytest.approx(expected_scalars(rows))
+    tags = {t for t, _ in logged}
+    assert {"lr", "train/loss", "val/step_accuracy", "system/step_time_s", "system/host_peak_rss_mb"} <= tags
+    hparams = tensorboard_hparams(os.path.join(run, "tensorboard", "train"))
+    assert hparams["policy_config.d_model"] == 32 and hparams["train_config.batch_size"] == 8
+    assert hparams["train_config.optimizer.schedule.peak_lr"] == pytest.approx(3e-3)
+
+
+def test_wandb_offline_run_holds_the_config_and_the_same_scalars(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    run = str(tmp_path / "run")
+    fit(POLICY, dataclasses.replace(TRAIN, logger="wandb"), episodes(40, 0), episodes(8, 1), run)
+    run_id = open(os.path.join(run, "wandb-train.id")).read().strip()
+    (folder,) = glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}"))
+    history = wandb_history(folder)
+    rows = metrics_rows(run)
+    assert sorted(history) == [r["step"] for r in rows]
+    for r in rows:
+        assert history[r["step"]] == pytest.approx(row_scalars(r))
+    config = wandb_config(folder)
+    assert config["policy_config"]["d_model"] == 32
+    assert config["train_config"]["optimizer"]["schedule"]["peak_lr"] == pytest.approx(3e-3)
+
+    # An evaluation's report goes to the summary of the same run (offline: a new folder of that id).
+    tracker = open_tracker("wandb", run, "train", {})
+    tracker.log_summary({"eval/office-real/policy/success_rate": 0.75}, step=15)
+    tracker.close()
+    folders = sorted(glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}")))
+    assert len(folders) == 2
+    assert wandb_summary(folders[-1])["eval/office-real/policy/success_rate"] == 0.75
+
+
+def test_a_missing_tracker_package_is_one_clear_line(tmp_path, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_tensorboardx(name, *args, **kwargs):
+        if name.startswith("tensorboardX"):
+            raise ImportError(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_tensorboardx)
+    with pytest.raises(TrackingError, match=r"--logger tensorboard needs tensorboardX: pip install 'jaxnav\[track\]'"):
+        open_tracker("tensorboard", str(tmp_path), "train", {})
