@@ -243,11 +243,17 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
 
 
 def training_memory(cfg: DemoTrainConfig, encoder: Any = None) -> dict[str, Any]:
-    """`jaxnav train --memory`: XLA's memory analysis of the step cfg would train, without training.
+    """`jaxnav train --memory`: XLA's memory analysis of the step cfg would train, without training."""
+    model, episodes = step_inputs(cfg, encoder)
+    return step_memory(model, cfg.policy_config(), cfg.train_config(), episodes)
 
-    The batch is the cfg.batch_size longest episodes of the datasets; frozen runs get zero tokens of
-    the encoder's width (the memory does not depend on their values), fine-tuned runs those episodes'
-    images and text."""
+
+def step_inputs(cfg: DemoTrainConfig, encoder: Any = None) -> tuple[Any, list[Any]]:
+    """(model, episodes) of the largest step cfg would train (None: the policy on tokens), no encoding.
+
+    The episodes are the cfg.batch_size longest of the datasets; frozen runs get zero tokens of the
+    encoder's width (the step's shapes and cost do not depend on their values), fine-tuned runs those
+    episodes' images and text."""
     from jaxnav.encoders import load_encoder
 
     encoder = encoder or load_encoder(cfg.encoder, require_processor=cfg.finetune)
@@ -263,12 +269,12 @@ def training_memory(cfg: DemoTrainConfig, encoder: Any = None) -> dict[str, Any]
     if cfg.finetune:
         splits = [(ds, [j for _, _, k, j in ranked if k == i], []) for i, ds in enumerate(datasets)]
         model, episodes, _ = finetune_model(encoder, cfg.policy_config(), splits, None, cfg.reencode_options, False)
-    else:
-        model, d = None, encoder.dim
-        episodes = [
-            TokenEpisode(
-                np.zeros((t, d), np.float32), np.zeros((k, d), np.float32), np.r_[np.zeros(t - 1), k].astype(np.int32)
-            )
-            for t, k, _, _ in ranked
-        ]
-    return step_memory(model, cfg.policy_config(), cfg.train_config(), episodes)
+        return model, episodes
+    d = encoder.dim
+    episodes = [
+        TokenEpisode(
+            np.zeros((t, d), np.float32), np.zeros((k, d), np.float32), np.r_[np.zeros(t - 1), k].astype(np.int32)
+        )
+        for t, k, _, _ in ranked
+    ]
+    return None, episodes

@@ -29,37 +29,58 @@ from jaxnav.train.steps import TokenPolicy, TrainState, train_step
 FIGURES = ("arguments", "outputs", "temporaries", "total")
 
 
+def largest_batch(model: Any, policy_config: PolicyConfig, config: TrainConfig, episodes: Sequence[Any]) -> dict:
+    """The optimizer-step batch [A, B/A, ...] of the config.batch_size longest episodes, on the mesh."""
+    if not episodes:
+        raise ValueError("step_memory needs at least one episode to shape the batch")
+    largest = sorted(episodes, key=lambda e: (e.num_steps, e.num_options), reverse=True)[: config.batch_size]
+    buckets = (capped_buckets(config.step_buckets, policy_config.max_steps), config.option_buckets)
+    one_batch = dataclasses.replace(config, seed=None)
+    return next(step_batches(model, largest, one_batch, 0, buckets, data_mesh(config.devices)))
+
+
+def initial_state(model: Any, config: TrainConfig, batch: dict) -> TrainState:
+    """The train state fit would start from for this model (parameters drawn from key 0)."""
+    params = model.init(jax.tree.map(lambda x: x[0], batch), jax.random.key(0))
+    return TrainState.create(
+        apply_fn=model,
+        params=params,
+        tx=make_optimizer(config.optimizer, params),
+        model_state=model.init_state(params),
+        loss_average=config.loss_average,
+        frozen=config.optimizer.frozen,
+    )
+
+
+def compile_step(
+    model: Any, policy_config: PolicyConfig, config: TrainConfig, episodes: Sequence[Any], state: Any = None
+):
+    """(train_step compiled for the largest batch of `episodes`, that batch, the state it takes).
+
+    Without `state`, the state is abstract (shapes only: nothing is allocated); with one (initial_state
+    of the same batch), the compiled step runs on it."""
+    model = model or TokenPolicy(Policy(policy_config))
+    mesh = data_mesh(config.devices)
+    batch = largest_batch(model, policy_config, config, episodes)
+    if state is None:
+        replicated = NamedSharding(mesh, PartitionSpec())
+        state = jax.tree.map(
+            lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=replicated, weak_type=s.weak_type),
+            jax.eval_shape(lambda: initial_state(model, config, batch)),
+        )
+    return train_step.lower(state, batch, jax.random.key(0)).compile(), batch, state
+
+
 def step_memory(
     model: Any, policy_config: PolicyConfig, config: TrainConfig, episodes: Sequence[Any]
 ) -> dict[str, int]:
     """XLA's memory analysis (bytes per device) of train_step for the largest batch of `episodes`."""
-    if not episodes:
-        raise ValueError("step_memory needs at least one episode to shape the batch")
-    model = model or TokenPolicy(Policy(policy_config))
-    mesh = data_mesh(config.devices)
-    largest = sorted(episodes, key=lambda e: (e.num_steps, e.num_options), reverse=True)[: config.batch_size]
-    buckets = (capped_buckets(config.step_buckets, policy_config.max_steps), config.option_buckets)
-    one_batch = dataclasses.replace(config, seed=None)
-    batch = next(step_batches(model, largest, one_batch, 0, buckets, mesh))
+    return memory_figures(*compile_step(model, policy_config, config, episodes))
+
+
+def memory_figures(compiled: Any, batch: dict, abstract: Any) -> dict[str, Any]:
+    """The figures of a step compiled by compile_step (bytes per device, XLA's flops, the batch's shape)."""
     example = jax.tree.map(lambda x: x[0], batch)
-
-    def make_state() -> TrainState:
-        params = model.init(example, jax.random.key(0))
-        return TrainState.create(
-            apply_fn=model,
-            params=params,
-            tx=make_optimizer(config.optimizer, params),
-            model_state=model.init_state(params),
-            loss_average=config.loss_average,
-            frozen=config.optimizer.frozen,
-        )
-
-    replicated = NamedSharding(mesh, PartitionSpec())
-    abstract = jax.tree.map(
-        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=replicated, weak_type=s.weak_type),
-        jax.eval_shape(make_state),
-    )
-    compiled = train_step.lower(abstract, batch, jax.random.key(0)).compile()
     analysis = compiled.memory_analysis()
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost  # older JAX: one dict per computation

@@ -138,3 +138,30 @@ def test_pretrain_in_domain_probes_both_arms(tmp_path):
     for arm in ("random", "pretrained"):
         assert run[arm]["one_word"] > 0 and run[arm]["order"] > 0 and 0 <= run[arm]["linear"] <= 1
     assert set(result["gain"]) == {"one_word", "order"} and run["pretrain_s"] > 0
+
+
+def test_gpu_check_dry_run_measures_every_section_on_the_cpu(tmp_path, virtual_dataset_folder):
+    env = {**os.environ, "JAXNAV_RESULTS": str(tmp_path / "results"), "JAXNAV_CACHE": str(tmp_path / "cache")}
+    script = os.path.join(EXPERIMENTS, "gpu_check.py")
+    args = ["--dry-run", "--data", virtual_dataset_folder, "--work", str(tmp_path / "work")]
+    subprocess.run([sys.executable, script, *args], cwd=EXPERIMENTS, env=env, check=True, capture_output=True)
+    results = json.load(open(tmp_path / "results" / "gpu_check_dry_run.json"))
+    assert results["dry_run"] and set(results["seconds"]) == {"devices", "parity", "latency", "train_step", "finetune"}
+    assert results["devices"]["devices"][0].startswith("cpu:0")
+    for kind in ("vilt", "flava"):  # against transformers: the CPU port agrees to float rounding
+        errors = results["parity"][kind]["max_abs_error"]
+        assert 0 <= errors["highest"] < 1e-4 and errors["default"] < 1e-4, (kind, errors)
+    assert 0 < results["latency"]["median_s"] < 60
+    rows = {(r["finetuned"], r["dtype"]): r for r in results["train_step"]["rows"]}
+    assert set(rows) == {(f, d) for f in (False, True) for d in ("float32", "bfloat16")}
+    assert all(r["step_ms"] > 0 and r["device"] == "cpu: cpu" for r in rows.values())
+    assert rows[True, "float32"]["memory_mib"] > rows[False, "float32"]["memory_mib"]  # the encoder's state too
+    assert [r["finetuned"] for r in results["train_step"]["table3"]] == [False, True]
+    tuned = results["finetune"]
+    assert len(tuned["cpu"]) == len(tuned["accelerator"]) == 3
+    assert tuned["equal_within_tolerance"] and tuned["max_relative_difference"] <= tuned["tolerance"]
+    md = open(tmp_path / "results" / "gpu_check_dry_run.md").read()
+    assert "dry run" in md and "max abs error" in md and "Fine-tuning" in md
+    with pytest.raises(subprocess.CalledProcessError) as refused:  # the real run needs an accelerator
+        subprocess.run([sys.executable, script], cwd=EXPERIMENTS, env=env, check=True, capture_output=True, text=True)
+    assert "no accelerator is visible to JAX; run with --dry-run" in refused.value.stderr
