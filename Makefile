@@ -11,7 +11,7 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-.PHONY: install install-hf install-dev demo test lint
+.PHONY: install install-hf install-dev demo test test-fast lint
 install: $(BIN)/python
 	$(BIN)/pip install -q -e .
 
@@ -30,6 +30,11 @@ demo: install-hf
 test: install-dev
 	$(BIN)/ruff check jaxnav tests experiments tools
 	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+
+# The fast lane while developing: the suite without the tests marked slow.
+test-fast: install-dev
+	$(BIN)/ruff check jaxnav tests experiments tools
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow"
 
 lint: install-dev
 	$(BIN)/ruff check jaxnav tests experiments tools

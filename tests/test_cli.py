@@ -49,6 +49,7 @@ def _rows(run):
         return [{k: v for k, v in json.loads(line).items() if k != "system"} for line in f]
 
 
+@pytest.mark.slow
 def test_collect_encode_train_kill_resume_and_eval(tmp_path):
     jaxnav("collect", "--scene", "office-virtual", "--episodes", "5", "--out", "data", cwd=tmp_path)
     out = jaxnav("encode", "--data", "data", "--encoder", "random:vilt-tiny", cwd=tmp_path).stdout
@@ -129,6 +130,7 @@ def test_encoder_init_and_bad_input_messages(tmp_path):
     assert missing.returncode != 0 and "nowhere/manifest.json: missing" in missing.stderr
 
 
+@pytest.mark.slow
 def test_bag_to_trained_policy_and_lerobot_export(tmp_path):
     pytest.importorskip("rosbags")
     pytest.importorskip("pyarrow")
@@ -156,6 +158,7 @@ def test_bag_to_trained_policy_and_lerobot_export(tmp_path):
     assert info["total_episodes"] == 4
 
 
+@pytest.mark.slow
 def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
     jaxnav("collect", "--scene", "office-virtual", "--episodes", "4", "--out", "data", cwd=tmp_path)
     small = ["--epochs", "3", "--warmup", "1", "--layers", "1", "--d-model", "32", "--batch-size", "2"]
@@ -203,6 +206,7 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
     assert float(abs(pick(agent.encoder.params) - pick(initial.params)).max()) > 1e-5  # the fine-tuned weights
 
 
+@pytest.mark.slow
 def test_encoder_probe_reports_pairs_and_the_linear_probe(tmp_path, virtual_dataset_folder):
     proc = jaxnav(
         "encoder", "probe", "--data", virtual_dataset_folder, "--encoder", "random:vilt-tiny", "--images", "6",
@@ -224,6 +228,7 @@ def test_encoder_probe_reports_pairs_and_the_linear_probe(tmp_path, virtual_data
     assert bad.returncode != 0 and "at least 2 images" in bad.stderr
 
 
+@pytest.mark.slow
 def test_collect_pretrain_encode_train_eval(tmp_path):
     """The in-domain path as a user runs it: the pretrained folder is the encoder of everything after."""
     jaxnav("collect", "--scene", "office-virtual", "--episodes", "4", "--out", "data", cwd=tmp_path)

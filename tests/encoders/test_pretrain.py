@@ -136,6 +136,7 @@ def test_the_corpus_holds_every_state_and_each_waypoint_sentence_once(corpus, vi
     assert all(p.group == "" for p in corpus if p.kind == "option")
 
 
+@pytest.mark.slow
 def test_heads_equal_transformers_own_classes(pretrained, corpus):
     import torch
     import transformers
@@ -175,6 +176,7 @@ def test_the_folder_records_metrics_per_objective_and_trains(pretrained):
     assert os.path.getsize(os.path.join(run, "curves.png")) > 0
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_equals_an_uninterrupted_run(corpus, pretrained, tmp_path, monkeypatch):
     from jaxnav.encoders import pretrain_run
     from jaxnav.encoders.checkpoint import read_state_dict

@@ -33,6 +33,7 @@ def test_summaries_follow_the_definitions():
     }
 
 
+@pytest.mark.slow
 def test_random_and_expert_on_the_same_seeds_serial_and_parallel():
     cfg = EvalConfig(scene="office-virtual", episodes=4, seed=500, agents=("random", "expert"), progress=False)
     serial = evaluate_closed_loop(cfg)
@@ -61,6 +62,7 @@ def test_bad_configs_are_refused():
         evaluate_closed_loop(EvalConfig(episodes=0))
 
 
+@pytest.mark.slow
 def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     """Collect (fixture), encode, train, evaluate on held-out seeds: far above the random policy."""
     from jaxnav.data.episodes import collect

@@ -35,6 +35,7 @@ def test_table5_counts_equal_transformers_and_the_estimate_where_it_is_exact(tmp
     assert rows["attention-score head"]["ours"] == 2 * d * d + 2 * d
 
 
+@pytest.mark.slow
 def test_table3_memory_grows_with_fine_tuning(tmp_path, virtual_dataset_folder):
     args = ("--data", virtual_dataset_folder, "--out", str(tmp_path))
     rows = run_script("table3_memory", tmp_path, *args, size="tiny")["rows"]
@@ -57,6 +58,7 @@ def accuracy(x) -> bool:
     return x is None or 0.0 <= x <= 1.0
 
 
+@pytest.mark.slow
 def test_table1_trains_and_drives_each_depth(tmp_path):
     result = run_tiny("table1_encoders_layers", tmp_path)
     assert [(r["encoder"], r["layers"]) for r in result["rows"]] == [("ViLT", 1), ("ViLT", 2)]
@@ -69,6 +71,7 @@ def test_table1_trains_and_drives_each_depth(tmp_path):
         assert config["policy_config"]["n_layers"] == layers
 
 
+@pytest.mark.slow
 def test_table2_starts_the_pretrained_arm_from_the_virtual_run(tmp_path):
     result = run_tiny("table2_sim_to_real", tmp_path)
     assert [r["arm"] for r in result["rows"]] == ["office-real alone", "virtual, then real"]
@@ -79,6 +82,7 @@ def test_table2_starts_the_pretrained_arm_from_the_virtual_run(tmp_path):
     assert set(result["val_step_accuracy"]) == {"office-real alone", "virtual, then real"}
 
 
+@pytest.mark.slow
 def test_table4_scores_every_head(tmp_path):
     result = run_tiny("table4_heads", tmp_path)
     assert sorted(r["head"] for r in result["rows"]) == sorted(
@@ -87,6 +91,7 @@ def test_table4_scores_every_head(tmp_path):
     assert all(accuracy(r["success_rate"]) and accuracy(r["val_step_accuracy"]) for r in result["rows"])
 
 
+@pytest.mark.slow
 def test_data_scaling_trains_on_the_first_n_episodes(tmp_path):
     result = run_tiny("data_scaling", tmp_path)
     assert [r["episodes"] for r in result["rows"]] == [2, 4]
@@ -94,6 +99,7 @@ def test_data_scaling_trains_on_the_first_n_episodes(tmp_path):
     assert all(accuracy(r["success_rate"]) and accuracy(r["unconditional_success"]) for r in result["rows"])
 
 
+@pytest.mark.slow
 def test_latency_times_both_variants_at_every_history(tmp_path):
     result = run_script("latency", tmp_path, "--out", str(tmp_path / "out"))
     rows = result["rows"]
@@ -104,6 +110,7 @@ def test_latency_times_both_variants_at_every_history(tmp_path):
     assert all(r["ms"] > 0 for r in rows) and set(result["full_ms_per_pair"]) == {"1", "2"}
 
 
+@pytest.mark.slow
 def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
     result = run_tiny("dynamic_vocabulary", tmp_path)
     heads = {r["head"] for r in result["rows"]}
@@ -115,6 +122,7 @@ def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
     assert by_head["attention"] < 1e-4 and by_head["fixed classes (MLP)"] > 1e-3  # only the fixed head sees order
 
 
+@pytest.mark.slow
 def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
     out = tmp_path / "out"
     args = ("--closed-loop", "--data", str(out / "probe"), "--train-data", str(out / "train"))
@@ -130,6 +138,7 @@ def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
     assert all(0 <= m <= 1 for m, _ in loop["mean_std"].values())
 
 
+@pytest.mark.slow
 def test_pretrain_in_domain_probes_both_arms(tmp_path):
     # The closed-loop arm trains and drives as token_probe's does (tested above); the probe is what is new.
     args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop")
@@ -140,6 +149,7 @@ def test_pretrain_in_domain_probes_both_arms(tmp_path):
     assert set(result["gain"]) == {"one_word", "order"} and run["pretrain_s"] > 0
 
 
+@pytest.mark.slow
 def test_gpu_check_dry_run_measures_every_section_on_the_cpu(tmp_path, virtual_dataset_folder):
     env = {**os.environ, "JAXNAV_RESULTS": str(tmp_path / "results"), "JAXNAV_CACHE": str(tmp_path / "cache")}
     script = os.path.join(EXPERIMENTS, "gpu_check.py")

@@ -4,6 +4,7 @@ import functools
 
 import jax
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -41,6 +42,7 @@ def episode(seed, t, k):
     seed=st.integers(0, 10_000),
     data=st.data(),
 )
+@pytest.mark.slow
 def test_logits_follow_the_options_and_ignore_padding(head, t, k, pad_t, pad_k, seed, data):
     policy, variables = model(head)
     states, actions, options = episode(seed, t, k)

@@ -71,6 +71,7 @@ def _small(folder, encoder, tmp_path, **kw):
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_memory_of_the_frozen_and_the_fine_tuned_step(virtual_dataset_folder, tiny_encoder_folder, tmp_path):
     """`jaxnav train --memory` in process: fine-tuning adds the encoder's parameters and both Adam moments
     to the step's arguments; nothing is trained or written."""

@@ -46,6 +46,7 @@ def _max_change(a, b) -> float:
     return max(jax.tree.leaves(jax.tree.map(lambda x, y: float(np.abs(np.asarray(x) - np.asarray(y)).max()), a, b)))
 
 
+@pytest.mark.slow
 def test_fine_tuning_moves_the_encoder_and_freezing_keeps_it_bitwise(setup, tmp_path):
     encoder, _ = setup
     before = jax.tree.map(np.asarray, encoder.params)
@@ -67,6 +68,7 @@ def test_fine_tuning_moves_the_encoder_and_freezing_keeps_it_bitwise(setup, tmp_
     assert flops["frozen"] < 0.6 * flops["tuned"]
 
 
+@pytest.mark.slow
 def test_options_are_re_encoded_at_the_set_rate_with_the_encoder_of_their_step(setup, tmp_path):
     """N = 4 over six steps re-encodes at steps 0 and 4; N = 6 only at step 0, with the initial encoder,
     so the tokens held after six steps are the loaded encoder's though the encoder itself has moved."""
@@ -92,6 +94,7 @@ def test_options_are_re_encoded_at_the_set_rate_with_the_encoder_of_their_step(s
     assert _max_change(result.state.params["encoder"], encoder.params) > 1e-4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("average", ["episode", "step"])
 def test_gradient_accumulation_equals_one_big_batch(tmp_path, average):
     train = synthetic_episodes(19, 0, dim=16, options=(2, 6), targets=(1, 4))  # a last batch of 3
@@ -119,6 +122,7 @@ def test_gradient_accumulation_equals_one_big_batch(tmp_path, average):
         assert _max_change(without_key_bias(runs[a].state.params), ref) <= 1e-5
 
 
+@pytest.mark.slow
 def test_bfloat16_trains_within_a_stated_tolerance_of_float32(tmp_path):
     train = synthetic_episodes(32, 0, dim=16, options=(2, 6), targets=(1, 4))
     cfg = TrainConfig(
@@ -141,6 +145,7 @@ def test_bfloat16_trains_within_a_stated_tolerance_of_float32(tmp_path):
     assert {x.dtype for x in jax.tree.leaves(runs["bfloat16"].state.params)} == {np.dtype(np.float32)}
 
 
+@pytest.mark.slow
 def test_memory_analysis_reports_the_four_figures(tmp_path):
     train = synthetic_episodes(4, 0, dim=16, options=(2, 6), targets=(1, 4))
     cfg = TrainConfig(batch_size=2, optimizer=OptimizerConfig(schedule=SCHEDULE), progress=False)

@@ -57,6 +57,7 @@ def assert_same_run(reference: dict[str, np.ndarray], results: np.lib.npyio.NpzF
         np.testing.assert_allclose(results[f"{variant}/{k}"], reference[k], atol=1e-5, rtol=0, err_msg=k)
 
 
+@pytest.mark.slow
 def test_forced_cpu_devices_and_micro_batches_match_one_device(
     one_device, tmp_path, tiny_encoder_folder, virtual_dataset_folder
 ):
@@ -77,6 +78,7 @@ def test_forced_cpu_devices_and_micro_batches_match_one_device(
         assert_same_run(one_device[FINETUNE], results, variant)
 
 
+@pytest.mark.slow
 def test_two_processes_match_one_device(one_device, tmp_path):
     out = tmp_path / "two.npz"
     port = 20000 + os.getpid() % 20000

@@ -104,6 +104,7 @@ def _flat(params):
     return [np.asarray(x) for x in jax.tree.leaves(params)]
 
 
+@pytest.mark.slow
 def test_stopping_and_resuming_is_bitwise_identical(tmp_path):
     train, val = episodes(40, 0), episodes(8, 1)
     total = TRAIN.epochs * 5  # 40 episodes / batch 8
@@ -152,6 +153,7 @@ def test_fit_rejects_an_empty_dataset(tmp_path):
         fit(POLICY, TRAIN, [], [], str(tmp_path))
 
 
+@pytest.mark.slow
 def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
     run = str(tmp_path / "run")
     train, val = episodes(16, 0), episodes(4, 1)
