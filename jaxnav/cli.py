@@ -302,6 +302,7 @@ def add_logger(parser: argparse.ArgumentParser, default: str | None = None, help
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="jaxnav", description=__doc__)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (or JAXNAV_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", help="the whole loop: collect, build an encoder, encode, train, evaluate")
@@ -460,7 +461,28 @@ def main(argv: list[str] | None = None) -> int:
         enable_compilation_cache()
     except OSError as e:  # an unwritable cache folder must not stop the command
         warnings.warn(f"XLA compilation cache off: {e}", stacklevel=1)
-    return args.func(args)
+    return run_command(args)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """args.func(args); a user's mistake (jaxnav's errors, and the OSError and ValueError beneath them)
+    becomes one line on stderr and exit 1 (2 for a bad argument), the traceback only with --debug."""
+    from jaxnav.errors import exit_code, one_line
+
+    name = " ".join(
+        part for part in (args.command, getattr(args, "encoder_command", None), getattr(args, "scene_command", None))
+        if part
+    )  # fmt: skip
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as e:
+        if args.debug or os.environ.get("JAXNAV_DEBUG") == "1":
+            raise
+        print(f"jaxnav {name}: error: {one_line(e)}", file=sys.stderr)
+        return exit_code(e)
+    except KeyboardInterrupt:
+        print(f"jaxnav {name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -30,11 +30,12 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from jaxnav.atomic import write_text
+from jaxnav.errors import ArgumentError
 
 LOGGERS = ("none", "tensorboard", "wandb")
 
 
-class TrackingError(ValueError):
+class TrackingError(ArgumentError):
     """A logger that is unknown or whose package is missing (the message names the flag)."""
 
 

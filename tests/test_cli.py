@@ -13,7 +13,7 @@ pytest.importorskip("transformers")
 
 
 def jaxnav(*args, cwd, check=True, **kw):
-    env = {**os.environ, "JAXNAV_CACHE": str(cwd / "cache")}
+    env = {**os.environ, "JAXNAV_CACHE": str(cwd / "cache"), **kw.pop("env", {})}
     proc = subprocess.run(
         [sys.executable, "-m", "jaxnav.cli", *args], cwd=cwd, env=env, capture_output=True, text=True, **kw
     )
@@ -128,6 +128,22 @@ def test_encoder_init_and_bad_input_messages(tmp_path):
         "train", "--data", "nowhere", "--out", "run", "--encoder", "random:vilt-tiny", cwd=tmp_path, check=False
     )
     assert missing.returncode != 0 and "nowhere/manifest.json: missing" in missing.stderr
+    # One line, `jaxnav <command>: error: <message>`, exit 1 (2 for a bad argument), no traceback...
+    for proc, command in ((bad, "encoder init"), (missing, "train")):
+        assert proc.returncode == 1 and "Traceback" not in proc.stderr
+        (line,) = [x for x in proc.stderr.splitlines() if x.startswith("jaxnav ")]
+        assert line.startswith(f"jaxnav {command}: error: ")
+    view = jaxnav("view", "nowhere", "--out", "a.rrd", cwd=tmp_path, check=False)
+    assert view.returncode == 1 and "jaxnav view: error: nowhere: no such dataset folder" in view.stderr
+    epochs = jaxnav("train", "--data", "nowhere", "--out", "run", "--epochs", "2", cwd=tmp_path, check=False)
+    assert epochs.returncode == 2 and "jaxnav train: error: --epochs (2) must exceed --warmup (5)" in epochs.stderr
+    logger = jaxnav("train", "--data", "x", "--out", "run", "--logger", "tb", cwd=tmp_path, check=False)
+    assert logger.returncode == 2 and "invalid choice: 'tb'" in logger.stderr  # argparse's own line
+    # ... and the traceback under --debug or JAXNAV_DEBUG=1.
+    debug = jaxnav("--debug", "view", "nowhere", "--out", "a.rrd", cwd=tmp_path, check=False)
+    assert debug.returncode == 1 and "Traceback" in debug.stderr and "ViewError" in debug.stderr
+    debug = jaxnav("view", "nowhere", "--out", "a.rrd", cwd=tmp_path, check=False, env={"JAXNAV_DEBUG": "1"})
+    assert "Traceback" in debug.stderr
 
 
 @pytest.mark.slow

@@ -26,11 +26,12 @@ from PIL import Image
 from tqdm.auto import tqdm
 
 from jaxnav.atomic import write_json
+from jaxnav.errors import FileError
 
 FORMAT, VERSION = "jaxnav-episodes", 1
 
 
-class DatasetError(ValueError):
+class DatasetError(FileError):
     """A dataset file that is missing or malformed; the message names the file and the field."""
 
 

@@ -27,13 +27,14 @@ import numpy as np
 from flax import traverse_util
 
 from jaxnav.atomic import atomic_write
+from jaxnav.errors import FileError
 
 WEIGHT_FILES = ("model.safetensors", "pytorch_model.bin")
 INDEX_FILES = ("model.safetensors.index.json", "pytorch_model.bin.index.json")
 log = logging.getLogger("jaxnav.encoders")
 
 
-class CheckpointError(ValueError):
+class CheckpointError(FileError):
     """A checkpoint that does not fit the model; the message lists the offending keys."""
 
 

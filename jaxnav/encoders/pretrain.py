@@ -37,13 +37,14 @@ import optax
 from jaxnav.encoders.encoder import KINDS, Encoder
 from jaxnav.encoders.pretrain_heads import ViltPretrainModel
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
+from jaxnav.errors import JaxnavError
 from jaxnav.tracking import check_logger
 
 OBJECTIVES = ("mlm", "itm", "pooled_text")
 MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
 
 
-class PretrainError(ValueError):
+class PretrainError(JaxnavError):
     """A corpus, encoder or setting pretraining cannot use; the message names it."""
 
 

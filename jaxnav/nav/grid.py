@@ -21,6 +21,7 @@ import yaml
 from PIL import Image
 
 from jaxnav.atomic import atomic_write
+from jaxnav.errors import FileError
 
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
 MODES = ("trinary", "scale", "raw")
@@ -29,7 +30,7 @@ SAVER_FREE, SAVER_OCCUPIED, SAVER_UNKNOWN = 254, 0, 205
 SAVER_OCCUPIED_THRESH, SAVER_FREE_THRESH = 0.65, 0.196
 
 
-class MapFileError(ValueError):
+class MapFileError(FileError):
     """A map yaml or image that cannot be read; the message names the file and the field."""
 
 

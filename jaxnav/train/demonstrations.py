@@ -22,6 +22,7 @@ from jaxnav.atomic import write_json
 from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
+from jaxnav.errors import ArgumentError
 from jaxnav.policy import PolicyConfig
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
@@ -71,15 +72,15 @@ class DemoTrainConfig:
 
     def __post_init__(self) -> None:
         if not self.data:
-            raise ValueError("DemoTrainConfig.data names no dataset")
+            raise ArgumentError("--data: DemoTrainConfig.data names no dataset")
         if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+            raise ArgumentError(f"--val-fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_episodes is not None and self.max_episodes < 1:
-            raise ValueError(f"max_episodes must be positive, got {self.max_episodes}")
+            raise ArgumentError(f"--max-episodes must be positive, got {self.max_episodes}")
         if self.init_from and self.finetune:
-            raise ValueError("init_from starts the policy of a frozen-token run; it cannot be combined with finetune")
+            raise ArgumentError("--init-from starts the policy of a frozen-token run; not with --finetune")
         if self.epochs <= self.warmup:
-            raise ValueError(f"epochs ({self.epochs}) must exceed the warmup ({self.warmup})")
+            raise ArgumentError(f"--epochs ({self.epochs}) must exceed --warmup ({self.warmup})")
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(

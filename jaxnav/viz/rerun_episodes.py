@@ -37,12 +37,13 @@ from typing import Any
 
 import numpy as np
 
+from jaxnav.errors import JaxnavError
 from jaxnav.nav.grid import OccupancyGrid
 
 PANEL_ROWS = 112  # the state image: camera rows [0, 112), LIDAR panel rows [112, 224)
 
 
-class ViewError(ValueError):
+class ViewError(JaxnavError):
     """A source the viewer cannot read or place on a map (the message names the file or flag)."""
 
 
