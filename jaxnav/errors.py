@@ -39,3 +39,21 @@ def one_line(error: BaseException) -> str:
 def exit_code(error: BaseException) -> int:
     """What the command exits with: 2 for a bad argument (argparse's own code), else 1."""
     return 2 if isinstance(error, ArgumentError) else 1
+
+
+def positive_int(flag: str, value: object) -> int:
+    """value itself when it is an integer >= 1 (not a bool), else an ArgumentError naming the flag."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ArgumentError(f"{flag} must be a positive integer, got {value!r}")
+    return value
+
+
+def finite_number(flag: str, value: object, low: float | None = None, high: float | None = None) -> float:
+    """value itself when it is a finite number in [low, high] (either bound optional), else an ArgumentError."""
+    import math
+
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and (low is None or value >= low) and (high is None or value <= high):
+        return float(value)
+    bounds = f" in [{low}, {high}]" if low is not None and high is not None else f" >= {low}" if low is not None else ""
+    raise ArgumentError(f"{flag} must be a finite number{bounds}, got {value!r}")

@@ -26,7 +26,7 @@ from PIL import Image
 from tqdm.auto import tqdm
 
 from jaxnav.atomic import write_json
-from jaxnav.errors import FileError
+from jaxnav.errors import FileError, positive_int
 
 FORMAT, VERSION = "jaxnav-episodes", 1
 
@@ -140,6 +140,8 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
     that this version collects the same data). The dataset is the same for any number of workers."""
     from jaxnav.sim.env import make_env
 
+    positive_int("--episodes", episodes)
+    positive_int("--workers", workers)
     env = make_env(scene)
     os.makedirs(os.path.join(out, "episodes"), exist_ok=True)
     manifest_path = os.path.join(out, "manifest.json")

@@ -29,6 +29,7 @@ from PIL import Image
 
 from jaxnav.atomic import write_json, write_text
 from jaxnav.data.episodes import read_dataset
+from jaxnav.errors import positive_int
 
 CHUNK = 1000  # episodes per chunk folder, LeRobot's default
 
@@ -55,6 +56,7 @@ def export_lerobot(data: str, out: str, fps: int = 1, robot_type: str = "differe
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    positive_int("--fps", fps)
     if os.path.exists(out):
         raise FileExistsError(f"{out} exists; export writes a new folder")
     dataset = read_dataset(data)

@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from jaxnav.errors import ArgumentError
 from jaxnav.nav.costmap import CostmapConfig
 from jaxnav.nav.navigator import Navigator, NavigatorConfig, NavResult
 from jaxnav.nav.planner import PlannerConfig
@@ -129,7 +130,11 @@ class NavEnv(gym.Env):
         rng = self.np_random
         options = options or {}
         self.task: Task = options.get("task") or sample_task(self.scene, rng)
-        needs = {**self.task.needs(), **{k: options[k] for k in ("door_open", "cone_present") if k in options}}
+        forced = {k: options[k] for k in ("door_open", "cone_present") if k in options}
+        for k, v in forced.items():
+            if not isinstance(v, bool | np.bool_):
+                raise ArgumentError(f"reset(options={{{k!r}: ...}}) must be True or False, got {v!r}")
+        needs = {**self.task.needs(), **forced}
         self.hidden: HiddenState = sample_hidden(self.scene, rng, **needs)
         self._world = World(self.scene, self.hidden, costmap=self.costmap_config)
         self.expert = Expert(self.scene, self.task, self.hidden)

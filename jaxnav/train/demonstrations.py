@@ -22,7 +22,7 @@ from jaxnav.atomic import write_json
 from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
-from jaxnav.errors import ArgumentError
+from jaxnav.errors import ArgumentError, finite_number, positive_int
 from jaxnav.policy import PolicyConfig
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
@@ -71,16 +71,44 @@ class DemoTrainConfig:
     logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
 
     def __post_init__(self) -> None:
+        self._check_numbers()
         if not self.data:
             raise ArgumentError("--data: DemoTrainConfig.data names no dataset")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ArgumentError(f"--val-fraction must be in [0, 1), got {self.val_fraction}")
-        if self.max_episodes is not None and self.max_episodes < 1:
-            raise ArgumentError(f"--max-episodes must be positive, got {self.max_episodes}")
         if self.init_from and self.finetune:
             raise ArgumentError("--init-from starts the policy of a frozen-token run; not with --finetune")
         if self.epochs <= self.warmup:
             raise ArgumentError(f"--epochs ({self.epochs}) must exceed --warmup ({self.warmup})")
+
+    def _check_numbers(self) -> None:
+        """Every numeric field in its range (NaN and infinities refused), each named by its flag."""
+        for name in (
+            "epochs",
+            "layers",
+            "heads",
+            "d_model",
+            "max_steps",
+            "batch_size",
+            "checkpoint_every",
+            "grad_accum",
+        ):
+            positive_int(f"--{name.replace('_', '-')}", getattr(self, name))
+        for name in ("max_train_steps", "devices", "max_episodes"):
+            if getattr(self, name) is not None:
+                positive_int(f"--{name.replace('_', '-')}", getattr(self, name))
+        for name in ("warmup", "reencode_options", "fixed_classes", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ArgumentError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
+        for name in ("lr", "encoder_lr"):
+            if finite_number(f"--{name.replace('_', '-')}", getattr(self, name), 0.0) == 0.0:
+                raise ArgumentError(f"--{name.replace('_', '-')} must be above 0, got 0")
+        finite_number("--weight-decay", self.weight_decay, 0.0)
+        finite_number("--dropout", self.dropout, 0.0, 0.99)
+        for name, choices in (("dtype", ("float32", "bfloat16")), ("loss_average", ("episode", "step"))):
+            if getattr(self, name) not in choices:
+                raise ArgumentError(f"--{name.replace('_', '-')} {getattr(self, name)!r}: expected one of {choices}")
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(
