@@ -159,6 +159,7 @@ def _eval(args: argparse.Namespace) -> int:
     from jaxnav.eval.closed_loop import (
         EvalConfig,
         draw_episodes,
+        eval_targets,
         evaluate_closed_loop,
         format_report,
         save_report,
@@ -166,9 +167,10 @@ def _eval(args: argparse.Namespace) -> int:
         training_seed_overlap,
     )
 
+    scene, out = eval_targets(args.run, args.scene, args.out, args.which)  # before any episode is driven
     cfg = EvalConfig(
         run=args.run,
-        scene=args.scene,
+        scene=scene,
         episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
@@ -178,22 +180,22 @@ def _eval(args: argparse.Namespace) -> int:
         logger=args.logger,
     )
     if args.run:
-        overlap = training_seed_overlap(args.run, args.scene, range(args.seed, args.seed + args.episodes))
+        overlap = training_seed_overlap(args.run, scene, range(args.seed, args.seed + args.episodes))
         if overlap:
             warnings.warn(
-                f"{len(overlap)} evaluation seeds ({overlap[:5]}...) also seeded training episodes of {args.scene}: "
+                f"{len(overlap)} evaluation seeds ({overlap[:5]}...) also seeded training episodes of {scene}: "
                 "the evaluation is not on held-out episodes; choose another --seed",
                 stacklevel=1,
             )
     report = evaluate_closed_loop(cfg)
     print(format_report(report))
-    if args.out:
-        save_report(report, args.out)
-        print(f"report in {args.out}")
+    if out:
+        save_report(report, out)
+        print(f"report in {out}")
     if args.run and track_report(report, cfg) != "none":
         print(f"report logged to the run's {cfg.logger or 'own'} tracker")
     if not args.no_pictures and "policy" in cfg.agents:
-        folder = args.pictures or os.path.join(args.run, "pictures", args.scene)
+        folder = args.pictures or os.path.join(args.run, "pictures", os.path.basename(os.path.normpath(scene)))
         paths = draw_episodes(cfg, report, folder)
         print(f"{len(paths)} pictures in {folder}")
     return 0
@@ -429,14 +431,16 @@ def main(argv: list[str] | None = None) -> int:
 
     ev = sub.add_parser("eval", help="closed-loop evaluation of a run beside a random policy and the expert")
     ev.add_argument("--run", help="a training run folder")
-    ev.add_argument("--scene", default="office-real")
+    ev.add_argument("--scene", help="default: the scene the run trained on (office-real without --run)")
     ev.add_argument("--episodes", type=int, default=20)
     ev.add_argument("--seed", type=int, default=10_000)
     ev.add_argument("--workers", type=int, default=1)
     ev.add_argument("--agents", default="policy,random,expert")
     ev.add_argument("--which", choices=["best", "last"], default="last", help="checkpoint (default: last)")
     ev.add_argument("--encoder", help="the run's encoder from another place (same weights)")
-    ev.add_argument("--out", help="write the report (JSON) here, and one line per episode beside it")
+    ev.add_argument(
+        "--out", help="the report (JSON), one line per episode beside it (default <run>/eval/<scene>-<which>.json)"
+    )
     ev.add_argument(
         "--pictures", help="folder for the decision and trajectory pictures (default <run>/pictures/<scene>)"
     )

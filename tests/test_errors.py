@@ -90,3 +90,28 @@ def test_collect_export_and_reset_refuse_bad_values_before_any_work(tmp_path, vi
         env.reset(seed=0, options={"door_open": "no"})
     env.reset(seed=0, options={"door_open": False})
     assert env.hidden.door_open is False
+
+
+def test_eval_defaults_to_the_runs_scene_and_checks_its_report_path_first(tmp_path):
+    import json
+
+    from jaxnav.eval.closed_loop import eval_targets
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"run": {"data": [{"scene": "office-virtual"}]}}))
+    assert eval_targets(str(run), None, None, "last") == (
+        "office-virtual",
+        str(run / "eval" / "office-virtual-last.json"),
+    )
+    assert eval_targets(str(run), "office-real", None, "best")[0] == "office-real"  # --scene wins
+    assert eval_targets(None, None, None, "last") == ("office-real", None)  # no run: the default scene, no report
+    with pytest.raises(ArgumentError, match=r"--out .* is a folder; name the report's file"):
+        eval_targets(str(run), None, str(tmp_path), "last")
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    with pytest.raises(ArgumentError, match="cannot make its folder"):
+        eval_targets(str(run), None, str(blocked / "sub" / "eval.json"), "last")
+    (run / "config.json").write_text(json.dumps({"run": {"data": [{"scene": "a"}, {"scene": "b"}]}}))
+    with pytest.raises(ArgumentError, match=r"--scene: .* trained on several scenes \(a, b\); name one"):
+        eval_targets(str(run), None, None, "last")

@@ -310,6 +310,37 @@ def report_scalars(report: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def eval_targets(run: str | None, scene: str | None, out: str | None, which: str) -> tuple[str, str | None]:
+    """(scene, report path) of `jaxnav eval`, checked before any episode is driven.
+
+    The scene defaults to the one the run trained on (office-real without a run, or when the run's data
+    came from several scenes, which must then be named); the report to <run>/eval/<scene>-<which>.json."""
+    from jaxnav.errors import ArgumentError
+
+    if scene is None and run is not None:
+        from jaxnav.train.checkpoint import load_run_meta
+
+        scenes = sorted({d["scene"] for d in load_run_meta(run).get("data", []) if "scene" in d})
+        if len(scenes) > 1:
+            raise ArgumentError(f"--scene: {run} trained on several scenes ({', '.join(scenes)}); name one")
+        scene = scenes[0] if scenes else None
+    scene = scene or "office-real"
+    if out is None and run is not None:
+        out = os.path.join(run, "eval", f"{os.path.basename(os.path.normpath(scene))}-{which}.json")
+    if out is not None:
+        if os.path.isdir(out) or out.endswith(os.sep):
+            example = os.path.join(out, "eval.json")
+            raise ArgumentError(f"--out {out} is a folder; name the report's file (e.g. {example})")
+        folder = os.path.dirname(os.path.abspath(out))
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as e:
+            raise ArgumentError(f"--out {out}: cannot make its folder ({e.strerror})") from e
+        if not os.access(folder, os.W_OK):
+            raise ArgumentError(f"--out {out}: its folder {folder} is not writable")
+    return scene, out
+
+
 def track_report(report: dict[str, Any], config: EvalConfig) -> str:
     """Log the report to config.run's tracker (config.logger, else the one the run trained with), at the
     step of the checkpoint evaluated. Returns the logger used ("none": nothing logged)."""
