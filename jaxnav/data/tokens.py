@@ -99,7 +99,7 @@ def dataset_fingerprint(dataset: Dataset) -> str:
         "scene": dataset.scene,
         "options": [(o.name, o.description, _file_digest(o.image_path)) for o in dataset.options],
         "episodes": [
-            (e.id, e.seed, e.prompt, len(e.state_paths), _file_digest(e.state_paths[0])) for e in dataset.episodes
+            (e.id, e.seed, e.prompt, [_file_digest(path) for path in e.state_paths]) for e in dataset.episodes
         ],
     }
     return hashlib.sha256(json.dumps(doc).encode()).hexdigest()
@@ -122,8 +122,11 @@ def encode_dataset(
     Every batch has exactly `batch_size` rows (the last one padded by repeating its final row) and the
     encoder pads text to a bucket, so the jitted encoder compiles once per text bucket."""
     fingerprint = encoder.fingerprint()
-    folder = os.path.join(cache_dir or os.path.join(dataset.root, "tokens"), fingerprint[:16])
     data_key = dataset_fingerprint(dataset)
+    # Beside the dataset, a folder per encoder; in a shared cache folder, one per encoder and dataset,
+    # so that several datasets never overwrite each other's tokens.
+    name = fingerprint[:16] if cache_dir is None else f"{fingerprint[:16]}-{data_key[:12]}"
+    folder = os.path.join(cache_dir or os.path.join(dataset.root, "tokens"), name)
     cached = _read_cache(folder, fingerprint, data_key, len(dataset.episodes))
     if cached is not None:
         options, states = cached

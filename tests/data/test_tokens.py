@@ -107,6 +107,36 @@ def test_an_extended_collection_is_encoded_again(virtual_dataset_folder, encoder
         assert json.load(f)["encoder_fingerprint"] == encoder.fingerprint()
 
 
+def test_a_changed_later_state_is_encoded_again(virtual_dataset_folder, encoder, tmp_path):
+    from PIL import Image
+
+    root = str(tmp_path / "edited")
+    shutil.copytree(virtual_dataset_folder, root)
+    shutil.rmtree(os.path.join(root, "tokens"), ignore_errors=True)
+    first = encode_dataset(read_dataset(root), encoder, batch_size=8, progress=False)
+    episode = next(e for e in read_dataset(root).episodes if len(e.state_paths) > 1)
+    last = episode.state_paths[-1]  # not the first state: the fingerprint must cover every state
+    Image.fromarray(255 - np.asarray(Image.open(last))).save(last)
+    again = encode_dataset(read_dataset(root), encoder, batch_size=8, progress=False)
+    i = [e.id for e in read_dataset(root).episodes].index(episode.id)
+    assert not np.allclose(first.states[i][-1], again.states[i][-1])  # re-encoded, not the stale token
+    np.testing.assert_allclose(first.states[i][0], again.states[i][0], atol=1e-5)
+
+
+def test_several_datasets_share_a_cache_folder_without_overwriting(virtual_dataset_folder, encoder, tmp_path):
+    other = str(tmp_path / "other")
+    collect("office-virtual", 2, other, seed=40, progress=False)
+    cache = str(tmp_path / "cache")
+    datasets = [read_dataset(virtual_dataset_folder), read_dataset(other)]
+    first = [encode_dataset(d, encoder, cache, batch_size=8, progress=False) for d in datasets]
+    assert first[0].cache_dir != first[1].cache_dir and len(os.listdir(cache)) == 2
+    counting = CountingEncoder(encoder)
+    second = [encode_dataset(d, counting, cache, batch_size=8, progress=False) for d in datasets]
+    assert counting.calls == 0  # each read its own cache back
+    for a, b in zip(first, second, strict=True):
+        np.testing.assert_array_equal(a.options, b.options)
+
+
 def test_token_stats_standardize_states_and_options():
     from jaxnav.data.batching import TokenEpisode
 
