@@ -26,3 +26,26 @@ def write_json(path: str, obj: Any, indent: int = 1) -> None:
 
 def write_text(path: str, text: str) -> None:
     atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def read_jsonl(path: str) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines log that is appended to (metrics.jsonl). A cut last line, which a kill
+    while appending leaves, is dropped with a warning (its row is written again when the work it
+    records is redone); a bad line before the last is a FileError naming the line."""
+    import warnings
+
+    from jaxnav.errors import FileError
+
+    if not os.path.isfile(path):
+        return []
+    with open(path) as f:
+        lines = [(n, line) for n, line in enumerate(f, 1) if line.strip()]
+    rows = []
+    for i, (n, line) in enumerate(lines):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError as e:
+            if i < len(lines) - 1:
+                raise FileError(f"{path}:{n}: not a JSON row ({e.msg}); the log is damaged before its end") from e
+            warnings.warn(f"{path}:{n}: the last line was cut (a kill while writing); it is dropped", stacklevel=2)
+    return rows

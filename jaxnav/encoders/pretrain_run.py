@@ -17,7 +17,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 from tqdm.auto import tqdm
 
-from jaxnav.atomic import write_json, write_text
+from jaxnav.atomic import read_jsonl, write_json, write_text
 from jaxnav.encoders.checkpoint import TensorStore, params_from_state_dict, write_checkpoint
 from jaxnav.encoders.encoder import KINDS, Encoder, load_encoder
 from jaxnav.encoders.pretrain import (
@@ -171,17 +171,7 @@ def corpus_key(pairs: Sequence[PretrainPair]) -> str:
 
 def _metrics_rows(path: str, upto: int) -> list[dict]:
     """metrics.jsonl's rows up to a step (a cut last line, from a kill, is dropped)."""
-    rows = []
-    if os.path.isfile(path):
-        with open(path) as f:
-            for line in f:
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                if row["step"] <= upto:
-                    rows.append(row)
-    return rows
+    return [row for row in read_jsonl(path) if row["step"] <= upto]
 
 
 def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:

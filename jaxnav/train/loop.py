@@ -20,7 +20,7 @@ import numpy as np
 from flax import traverse_util
 from tqdm.auto import tqdm
 
-from jaxnav.atomic import write_json, write_text
+from jaxnav.atomic import read_jsonl, write_json, write_text
 from jaxnav.data.batching import (
     DEFAULT_OPTION_BUCKETS,
     DEFAULT_STEP_BUCKETS,
@@ -28,6 +28,7 @@ from jaxnav.data.batching import (
     epoch_order,
     num_batches,
 )
+from jaxnav.errors import ResumeError
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.tracking import Tracker, check_logger, open_tracker, system_stats
 from jaxnav.train.checkpoint import Checkpointer
@@ -241,10 +242,7 @@ class MetricsLog:
         self.path = path
         self.write = write
         self.rows: list[dict[str, Any]] = []
-        if os.path.isfile(path):
-            with open(path) as f:
-                rows = [json.loads(line) for line in f if line.strip()]
-            self.rows = [r for r in rows if r["epoch"] < keep_epochs_before]
+        self.rows = [r for r in read_jsonl(path) if r["epoch"] < keep_epochs_before]
         if write:
             write_text(path, "".join(json.dumps(r) + "\n" for r in self.rows))
 
@@ -303,7 +301,7 @@ def check_resumable(config_path: str, meta: dict[str, Any], defaults: dict[str, 
     differ = sorted(k for k in set(stored) | set(new) if not same(k) and k not in RESUMABLE_CHANGES)
     if differ:
         shown = ", ".join(f"{k}: {_short(stored.get(k))} -> {_short(new.get(k))}" for k in differ[:8])
-        raise ValueError(
+        raise ResumeError(
             f"cannot resume {os.path.dirname(config_path)}: the command differs from the stored run in {shown}"
         )
 

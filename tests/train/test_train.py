@@ -252,3 +252,21 @@ def test_init_from_and_finetune_are_refused_together():
 
     with pytest.raises(ValueError, match="--init-from .* not with --finetune"):
         DemoTrainConfig(data=("d",), init_from="runs/virtual", finetune=True)
+
+
+def test_a_cut_last_line_of_metrics_does_not_block_a_resume_and_a_damaged_log_is_named(tmp_path):
+    from jaxnav.errors import FileError
+
+    train, val = episodes(40, 0), episodes(8, 1)
+    run = tmp_path / "run"
+    fit(POLICY, dataclasses.replace(TRAIN, max_train_steps=7), train, val, str(run))  # epoch 0's row, then step 7
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"epoch": 1, "step": 10, "tra')  # a kill while appending epoch 1's row
+    with pytest.warns(UserWarning, match=r"metrics.jsonl:2: the last line was cut"):
+        resumed = fit(POLICY, TRAIN, train, val, str(run))
+    assert [r["epoch"] for r in resumed.history] == [0, 1, 2]
+    assert [json.loads(x)["epoch"] for x in open(run / "metrics.jsonl")] == [0, 1, 2]
+    lines = open(run / "metrics.jsonl").read().splitlines()
+    (run / "metrics.jsonl").write_text("\n".join([lines[0], "garbage", *lines[1:]]) + "\n")
+    with pytest.raises(FileError, match=r"metrics.jsonl:2: not a JSON row .* damaged before its end"):
+        fit(POLICY, TRAIN, train, val, str(run))
