@@ -244,6 +244,9 @@ _COLLECTOR: dict[str, Any] = {}
 
 def _init_collector(scene: str) -> None:
     from jaxnav.sim.env import make_env
+    from jaxnav.workers import die_with_parent
+
+    die_with_parent()  # a killed collection must not leave workers writing into its folder
 
     _COLLECTOR["env"] = make_env(scene)
 

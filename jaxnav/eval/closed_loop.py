@@ -175,6 +175,9 @@ _WORKER: dict[str, Any] = {}
 
 def _init_worker(config: EvalConfig) -> None:
     from jaxnav.sim import make_env
+    from jaxnav.workers import die_with_parent
+
+    die_with_parent()
 
     _WORKER.clear()
     _WORKER.update(config=config, env=make_env(config.scene), agents={})

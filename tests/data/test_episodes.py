@@ -108,3 +108,32 @@ def test_resuming_a_folder_that_another_version_collected_is_an_error(dataset, t
     with pytest.raises(DatasetError, match=r"episode 0 as stored differs .*" + tamper.split()[-1]):
         collect("office-virtual", 4, root, seed=10, progress=False)
     assert sorted(os.listdir(os.path.join(root, "episodes"))) == ["000000", "000001", "000002"]
+
+
+def test_a_killed_parallel_collection_leaves_no_worker_running(tmp_path):
+    """SIGKILL of `jaxnav collect --workers 2`: its workers end with it, and nothing more is written."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    out = tmp_path / "data"
+    cmd = [sys.executable, "-m", "jaxnav.cli", "collect", "--scene", "office-virtual", "--episodes", "40"]
+    proc = subprocess.Popen(
+        [*cmd, "--workers", "2", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 240
+    folder = out / "episodes"
+    while not (folder.is_dir() and any(n.isdigit() for n in os.listdir(folder))):
+        assert time.time() < deadline, "no episode was written"
+        time.sleep(0.2)
+    workers = psutil.Process(proc.pid).children(recursive=True)
+    assert len(workers) >= 2
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    written = sorted(n for n in os.listdir(folder) if n.isdigit())  # at once: the workers were mid-episode
+    _, alive = psutil.wait_procs(workers, timeout=5)
+    assert not alive, f"workers still running after their parent was killed: {[p.pid for p in alive]}"
+    time.sleep(3)
+    assert sorted(n for n in os.listdir(folder) if n.isdigit()) == written  # nothing more was written
