@@ -161,5 +161,6 @@ def import_hdf5(path: str, waypoints: str, out: str, config: Hdf5ImportConfig = 
             raise DatasetError(f"{mapinfo}: field 'resolution' must be a number, got {info.get('resolution')!r}")
         files.append(mapinfo)
     return finish_import(
-        out, waypoints, scene, entries, candidates, [], config.match, config.keep_unmatched, files, "hdf5"
-    )
+        out, waypoints, scene, entries, candidates, [], config.match, config.keep_unmatched, files, "hdf5",
+        dataclasses.asdict(config),
+    )  # fmt: skip

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import math
 import os
 import shutil
@@ -182,9 +183,10 @@ def option_images(
     return images
 
 
-def source_fingerprint(paths: Sequence[str]) -> str:
-    """Names, sizes and modification times of the source files: a resumed import must read the same ones."""
-    h = hashlib.sha256()
+def source_fingerprint(paths: Sequence[str], settings: dict[str, Any] | None = None) -> str:
+    """Names, sizes and modification times of the source files, and the import's settings: a resumed
+    import must read the same files the same way."""
+    h = hashlib.sha256(json.dumps(settings or {}, sort_keys=True, default=str).encode())
     for p in paths:
         st = os.stat(p) if os.path.isfile(p) else None
         files = [p] if st else sorted(os.path.join(r, f) for r, _, fs in os.walk(p) for f in fs)
@@ -209,8 +211,13 @@ def write_imported(
         old = _read_json(manifest_path).get("source", {})
         if old.get("fingerprint") != source.get("fingerprint"):
             raise DatasetError(
-                f"{manifest_path}: holds an import of other files ({old.get('files')}); use another folder"
+                f"{manifest_path}: holds an import of other files or settings ({old.get('files')}, "
+                f"settings {old.get('settings')}); use another folder"
             )
+    elif os.path.isdir(os.path.join(out, "episodes")) and any(
+        name[:6].isdigit() for name in os.listdir(os.path.join(out, "episodes"))
+    ):  # a folder is one dataset of one origin, even one a killed collection left without a manifest
+        raise DatasetError(f"{out}: holds episodes of another dataset (no manifest.json); use another folder")
     os.makedirs(os.path.join(out, "episodes"), exist_ok=True)
     for name in os.listdir(os.path.join(out, "episodes")):
         if name.endswith(".partial"):  # left by a killed run
@@ -247,11 +254,13 @@ def finish_import(
     keep_unmatched: bool,
     source_files: Sequence[str],
     kind: str,
+    settings: dict[str, Any] | None = None,
 ) -> ImportReport:
     """Keep or skip the episodes with unmatched goals, take the option images, write the dataset.
 
     vocabulary: the file `scene, entries` were read from (`read_vocabulary`); candidates: each episode
-    with its unmatched goals (already left out of its actions)."""
+    with its unmatched goals (already left out of its actions); settings: the import's configuration
+    (topics, tolerances, ...), part of the fingerprint a rerun into the same folder must match."""
     episodes, unmatched = [], []
     for episode, bad in candidates:
         unmatched += [f"{episode.prompt!r}: {b}" for b in bad]
@@ -267,7 +276,8 @@ def finish_import(
     source = {
         "kind": kind,
         "files": [os.path.abspath(f) for f in source_files],
-        "fingerprint": source_fingerprint([*source_files, vocabulary]),
+        "settings": json.loads(json.dumps(settings or {}, default=str)),
+        "fingerprint": source_fingerprint([*source_files, vocabulary], settings),
     }
     dataset = write_imported(out, scene, entries, images, episodes, source)
     return ImportReport(dataset, len(episodes), skipped, unmatched)

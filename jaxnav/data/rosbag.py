@@ -385,7 +385,8 @@ def import_bags(
     source = ", ".join(os.path.basename(b) for b in bags)
     candidates, skipped, merged = build_episodes(recording, grid, entries, config, source)
     report = finish_import(
-        out, waypoints, scene, entries, candidates, skipped, config.match, config.keep_unmatched, bags, "rosbag"
-    )
+        out, waypoints, scene, entries, candidates, skipped, config.match, config.keep_unmatched, bags, "rosbag",
+        dataclasses.asdict(config) | {"map": os.path.abspath(map_yaml)},
+    )  # fmt: skip
     report.merged_goals, report.ignored_goals = merged, recording.ignored_goals
     return report

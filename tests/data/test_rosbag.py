@@ -14,6 +14,7 @@ pytest.importorskip("rosbags")
 
 from jaxnav.data.bag_recorder import _Messages, record_bag  # noqa: E402
 from jaxnav.data.episodes import DatasetError, read_dataset  # noqa: E402
+from jaxnav.data.importing import MatchConfig  # noqa: E402
 from jaxnav.data.rosbag import (  # noqa: E402
     BagImportConfig,
     BagImportError,
@@ -180,6 +181,16 @@ def test_resume_keeps_finished_episodes_and_refuses_other_bags(real_bag, tmp_pat
     record_bag(other, "office-virtual", episodes=1, seed=0)
     with pytest.raises(DatasetError, match="other files"):
         import_bags([other], scene_map(VIRTUAL), VIRTUAL, out)
+    # The same bag read with other matching settings would mix two imports in one folder: refused.
+    looser = BagImportConfig(match=MatchConfig(position_tolerance=2.0))
+    with pytest.raises(DatasetError, match="other files or settings"):
+        import_bags([bag], scene_map(REAL), REAL, out, looser)
+    # A folder holding another dataset's episodes without a manifest (a killed collection): refused.
+    killed = tmp_path / "killed"
+    os.makedirs(killed / "episodes" / "000000")
+    with pytest.raises(DatasetError, match=r"holds episodes of another dataset \(no manifest.json\)"):
+        import_bags([bag], scene_map(REAL), REAL, str(killed))
+    assert os.listdir(killed / "episodes") == ["000000"]
 
 
 def _hand_made_bag(path, events):
