@@ -188,6 +188,8 @@ def _eval(args: argparse.Namespace) -> int:
                 stacklevel=1,
             )
     report = evaluate_closed_loop(cfg)
+    if args.run:
+        report["run"]["seed_overlap"] = overlap  # evaluation seeds that also seeded training episodes
     print(format_report(report))
     if out:
         save_report(report, out)

@@ -104,6 +104,8 @@ def test_collect_encode_train_kill_resume_and_eval(tmp_path):
     assert "also seeded training episodes" in ev.stderr  # seeds 3, 4 were collected
     report = json.load(open(tmp_path / "eval.json"))
     assert {"scene", "episodes", "seed", "policy", "random", "expert"} <= set(report)
+    assert report["run"]["which"] == "last" and report["run"]["step"] == 60  # what was evaluated
+    assert report["run"]["encoder"] == "random:vilt-tiny" and report["run"]["seed_overlap"] == [3, 4]
     for agent in ("policy", "random", "expert"):
         assert {"success_rate", "spl", "decision_ms", "by_template"} <= set(report[agent])
         for t in report[agent]["by_template"].values():

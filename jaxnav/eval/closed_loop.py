@@ -253,6 +253,15 @@ def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
     seeds = [config.seed + i for i in range(config.episodes)]
     records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)
     report: dict[str, Any] = {"scene": config.scene, "episodes": config.episodes, "seed": config.seed}
+    if config.run is not None:  # what was evaluated: the run, its checkpoint and its encoder
+        from jaxnav.train.checkpoint import load_run_meta
+
+        report["run"] = {
+            "folder": os.path.abspath(config.run),
+            "which": config.which,
+            "step": checkpoint_step(config.run, config.which),
+            "encoder": config.encoder or load_run_meta(config.run).get("encoder"),
+        }
     for a in config.agents:
         report[a] = summarize_agent(records[a], records["expert"])
     report["records"] = {a: records[a] for a in config.agents}
@@ -313,6 +322,13 @@ def report_scalars(report: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def checkpoint_step(run: str, which: str) -> int | None:
+    """The step of the newest checkpoint in <run>/<which>/ (None when there is none)."""
+    folder = os.path.join(run, which)
+    steps = [int(n) for n in os.listdir(folder) if n.isdigit()] if os.path.isdir(folder) else []
+    return max(steps, default=None)
+
+
 def eval_targets(run: str | None, scene: str | None, out: str | None, which: str) -> tuple[str, str | None]:
     """(scene, report path) of `jaxnav eval`, checked before any episode is driven.
 
@@ -354,11 +370,10 @@ def track_report(report: dict[str, Any], config: EvalConfig) -> str:
     kind = check_logger(config.logger or stored.get("train_config", {}).get("logger", "none"))
     if kind == "none":
         return kind
-    folder = os.path.join(config.run, config.which)
-    step = max((int(n) for n in os.listdir(folder) if n.isdigit()), default=0)
+    step = checkpoint_step(config.run, config.which)
     name = f"eval-{os.path.basename(os.path.normpath(config.scene))}-{config.which}"
     tracker = open_eval_tracker(kind, config.run, name, {**stored, "eval": dataclasses.asdict(config)})
-    tracker.log_summary(report_scalars(report), step)
+    tracker.log_summary(report_scalars(report), step or 0)
     tracker.close()
     return kind
 
