@@ -6,6 +6,7 @@ import json
 import os
 
 import pytest
+from tiny_fit import POLICY, TRAIN, episodes
 from tracking_readers import (
     tensorboard_hparams,
     tensorboard_scalars,
@@ -14,26 +15,8 @@ from tracking_readers import (
     wandb_summary,
 )
 
-from jaxnav.data import synthetic_episodes
-from jaxnav.policy import PolicyConfig
 from jaxnav.tracking import TrackingError, check_logger, flat_config, open_tracker, row_scalars
-from jaxnav.train import OptimizerConfig, ScheduleConfig, TrainConfig, fit
-
-POLICY = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8)
-TRAIN = TrainConfig(
-    batch_size=8,
-    epochs=3,
-    optimizer=OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=3)),
-    checkpoint_every=4,
-    step_buckets=(8,),
-    option_buckets=(8,),
-    progress=False,
-    seed=3,
-)
-
-
-def episodes(n, seed):
-    return synthetic_episodes(n, seed, dim=16, options=(2, 6), targets=(1, 4))
+from jaxnav.train import fit
 
 
 def metrics_rows(run):
@@ -95,9 +78,8 @@ def test_wandb_offline_run_holds_the_config_and_the_same_scalars(tmp_path, monke
     tracker = open_tracker("wandb", run, "train", {})
     tracker.log_summary({"eval/office-real/policy/success_rate": 0.75}, step=15)
     tracker.close()
-    folders = sorted(glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}")))
-    assert len(folders) == 2
-    assert wandb_summary(folders[-1])["eval/office-real/policy/success_rate"] == 0.75
+    (evaluation,) = set(glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}"))) - {folder}
+    assert wandb_summary(evaluation)["eval/office-real/policy/success_rate"] == 0.75
 
 
 def test_a_missing_tracker_package_is_one_clear_line(tmp_path, monkeypatch):

@@ -5,10 +5,11 @@ import os
 import jax
 import numpy as np
 import pytest
+from tiny_fit import POLICY, TRAIN, episodes
 
-from jaxnav.data import pad_batch, synthetic_episodes
+from jaxnav.data import pad_batch
 from jaxnav.eval import evaluate_policy
-from jaxnav.policy import Policy, PolicyConfig
+from jaxnav.policy import Policy
 from jaxnav.train import (
     OptimizerConfig,
     ScheduleConfig,
@@ -22,23 +23,6 @@ from jaxnav.train import (
     make_optimizer,
     train_step,
 )
-
-POLICY = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8)
-TRAIN = TrainConfig(
-    batch_size=8,
-    epochs=3,
-    optimizer=OptimizerConfig(schedule=ScheduleConfig(peak_lr=3e-3, warmup=1, cosine=3)),
-    checkpoint_every=4,
-    keep_checkpoints=2,
-    step_buckets=(8,),
-    option_buckets=(8,),
-    progress=False,
-    seed=3,
-)
-
-
-def episodes(n, seed):
-    return synthetic_episodes(n, seed, dim=16, options=(2, 6), targets=(1, 4))
 
 
 def test_loss_and_metrics_match_a_brute_force_computation():
