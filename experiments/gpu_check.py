@@ -223,7 +223,7 @@ def step_row(cfg, repeats: int) -> dict:
     batch = largest_batch(model, policy_config, train_config, episodes)
     state = replicate(initial_state(model, train_config, batch), data_mesh(train_config.devices))
     start = time.perf_counter()
-    compiled, batch, state = compile_step(model, policy_config, train_config, episodes, state)
+    compiled, state = compile_step(model, train_config, batch, state)
     figures = memory_figures(compiled, batch, state)
     row = {"memory_mib": figures["total"] / 2**20, "compile_s": time.perf_counter() - start}
     limit = (jax.devices()[0].memory_stats() or {}).get("bytes_limit")

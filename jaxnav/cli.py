@@ -163,6 +163,7 @@ def _eval(args: argparse.Namespace) -> int:
         evaluate_closed_loop,
         format_report,
         save_report,
+        scene_label,
         track_report,
         training_seed_overlap,
     )
@@ -197,7 +198,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.run and track_report(report, cfg) != "none":
         print(f"report logged to the run's {cfg.logger or 'own'} tracker")
     if not args.no_pictures and "policy" in cfg.agents:
-        folder = args.pictures or os.path.join(args.run, "pictures", os.path.basename(os.path.normpath(scene)))
+        folder = args.pictures or os.path.join(args.run, "pictures", scene_label(scene))
         paths = draw_episodes(cfg, report, folder)
         print(f"{len(paths)} pictures in {folder}")
     return 0

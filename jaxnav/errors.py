@@ -13,6 +13,8 @@ an ArgumentError); `--debug` or JAXNAV_DEBUG=1 shows the traceback instead.
 
 from __future__ import annotations
 
+import math
+
 
 class JaxnavError(ValueError):
     """A mistake in what jaxnav was given (the message says what and where)."""
@@ -41,17 +43,17 @@ def exit_code(error: BaseException) -> int:
     return 2 if isinstance(error, ArgumentError) else 1
 
 
-def positive_int(flag: str, value: object) -> int:
-    """value itself when it is an integer >= 1 (not a bool), else an ArgumentError naming the flag."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ArgumentError(f"{flag} must be a positive integer, got {value!r}")
+def positive_int(flag: str, value: object, low: int = 1) -> int:
+    """value itself when it is an integer >= low (1 by default; not a bool), else an ArgumentError
+    naming the flag."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        wanted = "a positive integer" if low == 1 else f"an integer >= {low}"
+        raise ArgumentError(f"{flag} must be {wanted}, got {value!r}")
     return value
 
 
 def finite_number(flag: str, value: object, low: float | None = None, high: float | None = None) -> float:
     """value itself when it is a finite number in [low, high] (either bound optional), else an ArgumentError."""
-    import math
-
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
     if ok and (low is None or value >= low) and (high is None or value <= high):
         return float(value)

@@ -322,6 +322,11 @@ def report_scalars(report: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def scene_label(scene: str) -> str:
+    """A scene's name as a file name: a built-in name itself, a scene folder or file its last part."""
+    return os.path.basename(os.path.normpath(scene))
+
+
 def checkpoint_step(run: str, which: str) -> int | None:
     """The step of the newest checkpoint in <run>/<which>/ (None when there is none)."""
     folder = os.path.join(run, which)
@@ -345,7 +350,7 @@ def eval_targets(run: str | None, scene: str | None, out: str | None, which: str
         scene = scenes[0] if scenes else None
     scene = scene or "office-real"
     if out is None and run is not None:
-        out = os.path.join(run, "eval", f"{os.path.basename(os.path.normpath(scene))}-{which}.json")
+        out = os.path.join(run, "eval", f"{scene_label(scene)}-{which}.json")
     if out is not None:
         if os.path.isdir(out) or out.endswith(os.sep):
             example = os.path.join(out, "eval.json")
@@ -370,10 +375,9 @@ def track_report(report: dict[str, Any], config: EvalConfig) -> str:
     kind = check_logger(config.logger or stored.get("train_config", {}).get("logger", "none"))
     if kind == "none":
         return kind
-    step = checkpoint_step(config.run, config.which)
-    name = f"eval-{os.path.basename(os.path.normpath(config.scene))}-{config.which}"
+    name = f"eval-{scene_label(config.scene)}-{config.which}"
     tracker = open_eval_tracker(kind, config.run, name, {**stored, "eval": dataclasses.asdict(config)})
-    tracker.log_summary(report_scalars(report), step or 0)
+    tracker.log_summary(report_scalars(report), report["run"]["step"] or 0)
     tracker.close()
     return kind
 

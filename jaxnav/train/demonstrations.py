@@ -98,9 +98,7 @@ class DemoTrainConfig:
             if getattr(self, name) is not None:
                 positive_int(f"--{name.replace('_', '-')}", getattr(self, name))
         for name in ("warmup", "reencode_options", "fixed_classes", "seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ArgumentError(f"--{name.replace('_', '-')} must be an integer >= 0, got {value!r}")
+            positive_int(f"--{name.replace('_', '-')}", getattr(self, name), low=0)
         for name in ("lr", "encoder_lr"):
             if finite_number(f"--{name.replace('_', '-')}", getattr(self, name), 0.0) == 0.0:
                 raise ArgumentError(f"--{name.replace('_', '-')} must be above 0, got 0")

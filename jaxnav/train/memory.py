@@ -52,30 +52,28 @@ def initial_state(model: Any, config: TrainConfig, batch: dict) -> TrainState:
     )
 
 
-def compile_step(
-    model: Any, policy_config: PolicyConfig, config: TrainConfig, episodes: Sequence[Any], state: Any = None
-):
-    """(train_step compiled for the largest batch of `episodes`, that batch, the state it takes).
+def compile_step(model: Any, config: TrainConfig, batch: dict, state: Any = None) -> tuple[Any, Any]:
+    """(train_step compiled for `batch` (largest_batch's), the state it takes).
 
     Without `state`, the state is abstract (shapes only: nothing is allocated); with one (initial_state
     of the same batch), the compiled step runs on it."""
-    model = model or TokenPolicy(Policy(policy_config))
-    mesh = data_mesh(config.devices)
-    batch = largest_batch(model, policy_config, config, episodes)
     if state is None:
-        replicated = NamedSharding(mesh, PartitionSpec())
+        replicated = NamedSharding(data_mesh(config.devices), PartitionSpec())
         state = jax.tree.map(
             lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=replicated, weak_type=s.weak_type),
             jax.eval_shape(lambda: initial_state(model, config, batch)),
         )
-    return train_step.lower(state, batch, jax.random.key(0)).compile(), batch, state
+    return train_step.lower(state, batch, jax.random.key(0)).compile(), state
 
 
 def step_memory(
     model: Any, policy_config: PolicyConfig, config: TrainConfig, episodes: Sequence[Any]
 ) -> dict[str, int]:
     """XLA's memory analysis (bytes per device) of train_step for the largest batch of `episodes`."""
-    return memory_figures(*compile_step(model, policy_config, config, episodes))
+    model = model or TokenPolicy(Policy(policy_config))
+    batch = largest_batch(model, policy_config, config, episodes)
+    compiled, state = compile_step(model, config, batch)
+    return memory_figures(compiled, batch, state)
 
 
 def memory_figures(compiled: Any, batch: dict, abstract: Any) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from jaxnav.errors import JaxnavError
 from jaxnav.nav.grid import OccupancyGrid
@@ -94,8 +95,6 @@ def dataset_decisions(dataset: Any, grid: OccupancyGrid) -> Iterator[tuple[str, 
     for episode in dataset.episodes:
         decisions = []
         for t, path in enumerate(episode.state_paths):
-            from PIL import Image
-
             image = np.asarray(Image.open(path).convert("RGB"))
             pose = np.asarray(episode.poses[t], np.float64)
             decisions.append(
@@ -227,6 +226,17 @@ def log_episode(rec: Any, episode: str, decisions: Sequence[Decision], option_na
         rec.log(f"{base}/probabilities/names", rr.TextDocument(", ".join([*option_names, "EOS"])), static=True)
 
 
+def check_recording(out: str) -> Any:
+    """The rerun module, once it is known to be installed and `out` to name a .rrd file."""
+    try:
+        import rerun as rr
+    except ImportError as e:
+        raise ViewError("jaxnav view needs rerun-sdk: pip install 'jaxnav[view]'") from e
+    if not out.endswith(".rrd"):
+        raise ViewError(f"--out {out}: a Rerun recording's name ends in .rrd")
+    return rr
+
+
 def write_recording(
     out: str,
     grid: OccupancyGrid,
@@ -235,12 +245,7 @@ def write_recording(
     spawn: bool = False,
 ) -> int:
     """Write the .rrd (under a temporary name, renamed when complete); returns the episodes written."""
-    try:
-        import rerun as rr
-    except ImportError as e:
-        raise ViewError("jaxnav view needs rerun-sdk: pip install 'jaxnav[view]'") from e
-    if not out.endswith(".rrd"):
-        raise ViewError(f"--out {out}: a Rerun recording's name ends in .rrd")
+    rr = check_recording(out)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     partial = out + ".partial"
     rec = rr.RecordingStream("jaxnav", recording_id=os.path.basename(out))
@@ -275,6 +280,7 @@ def view(
 
     if max_episodes is not None and max_episodes < 1:
         raise ViewError(f"--episodes must be a positive integer, got {max_episodes}")
+    check_recording(out)  # before any episode is read or replayed
     if os.path.isdir(source):
         from jaxnav.data.episodes import read_dataset
 
