@@ -181,6 +181,7 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
     jaxnav("collect", "--scene", "office-virtual", "--episodes", "4", "--out", "data", cwd=tmp_path)
     small = ["--epochs", "3", "--warmup", "1", "--layers", "1", "--d-model", "32", "--batch-size", "2"]
     tune = [*TRAIN[:5], *small, "--finetune", "--grad-accum", "2", "--reencode-options", "2", "--encoder-lr", "1e-3"]
+    tune += ["--dtype", "bfloat16"]
     memory = jaxnav(*tune, "--out", "run", "--memory", cwd=tmp_path).stdout
     assert all(f"{name}:" in memory for name in ("arguments", "outputs", "temporaries", "total"))
     assert not (tmp_path / "run" / "last").exists()  # --memory trains nothing
@@ -208,6 +209,8 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
     )
     assert json.load(open(tmp_path / "eval.json"))["policy"]["decision_ms"] > 0, ev.stdout
 
+    import jax.numpy as jnp
+
     from jaxnav.encoders import load_encoder
     from jaxnav.eval.closed_loop import PolicyAgent
 
@@ -222,6 +225,7 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
         return params
 
     assert float(abs(pick(agent.encoder.params) - pick(initial.params)).max()) > 1e-5  # the fine-tuned weights
+    assert agent.encoder.module.dtype == jnp.bfloat16  # computed as in training (fp32 loses up to 0.31)
 
 
 @pytest.mark.slow

@@ -93,6 +93,15 @@ class Encoder:
             raise ValueError(f"{kind} embeddings are {sorted(spec.embeddings)}, got {self.embedding!r}")
         self._spec = spec
 
+    def with_params(self, params: Any, dtype: Any = None) -> Encoder:
+        """This encoder with other weights (a fine-tuned run's) and, given, another compute dtype (the
+        run's), the processor and settings kept."""
+        dtype = self.module.dtype if dtype is None else dtype
+        return Encoder(
+            self.kind, self.config, params, self.processor, dtype, self.embedding, self.folder, self.hf_config,
+            self.precision,
+        )  # fmt: skip
+
     @property
     def dim(self) -> int:
         return self.config.hidden_size

@@ -53,6 +53,8 @@ class PolicyAgent:
     name = "policy"
 
     def __init__(self, run_dir: str, which: str = "best", encoder: str | None = None):
+        import jax.numpy as jnp
+
         from jaxnav.data.tokens import TokenStats
         from jaxnav.encoders import load_encoder
         from jaxnav.train.checkpoint import load_run
@@ -65,8 +67,10 @@ class PolicyAgent:
         self.encoder = load_encoder(encoder or run["encoder"], require_processor=True)
         if self.encoder.fingerprint() != run["encoder_fingerprint"]:
             raise ValueError(f"the encoder {encoder or run['encoder']!r} is not the one {run_dir} was trained with")
-        if run.get("finetuned"):  # the fingerprint above is of the weights fine-tuning started from
-            self.encoder.params = encoder_params
+        if run.get("finetuned"):
+            # The fingerprint above is of the weights fine-tuning started from; the tuned encoder computed
+            # its tokens in the run's dtype (a frozen one made the cached tokens in float32).
+            self.encoder = self.encoder.with_params(encoder_params, jnp.dtype(self.config.dtype))
         self.stats = TokenStats.from_dict(run["token_stats"]) if run.get("token_stats") else None
 
     def _embed(self, images: Sequence[np.ndarray], texts: Sequence[str]) -> np.ndarray:

@@ -221,7 +221,8 @@ def step_batches(
             micro.append(model.pad(part or chunk[:1], mine.stop - mine.start, *shape))
             if not part:  # an all-padding micro-batch: every mask False
                 micro[-1] = {k: np.zeros_like(v) for k, v in micro[-1].items()}
-        yield shard_batch({k: np.stack([m[k] for m in micro]) for k in micro[0]}, mesh, rows)
+        stacked = {k: np.stack([m[k] for m in micro]) for k in micro[0]}
+        yield shard_batch(stacked, mesh, rows, mine.stop - mine.start)
 
 
 def check_same_shapes(given: Any, expected: Any) -> None:

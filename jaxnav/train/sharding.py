@@ -75,13 +75,22 @@ def local_rows(rows: int, mesh: Mesh) -> slice:
     return slice(mine[0] * per_device, (mine[-1] + 1) * per_device)
 
 
-def shard_batch(batch: dict[str, np.ndarray], mesh: Mesh, global_rows: int | None = None) -> dict[str, jax.Array]:
-    """Host arrays [A, B_local, ...] -> global arrays [A, B, ...] split on B over the mesh. On one host
-    B_local = B; on several, each process passes its `local_rows` and `global_rows` = B."""
+def shard_batch(
+    batch: dict[str, np.ndarray], mesh: Mesh, global_rows: int | None = None, local_rows: int | None = None
+) -> dict[str, jax.Array]:
+    """Host arrays [A, B_local * k, ...] -> global arrays [A, B * k, ...] split on axis 1 over the mesh.
+
+    Most arrays have one entry per row (k = 1); a fine-tuning batch's state inputs have one per row and
+    step (k = T, rows' steps contiguous), so each device still gets the entries of its own rows. On one
+    host B_local = B; on several, each process passes its share of the rows (`local_rows`, of this
+    module's function of that name) and `global_rows` = B."""
     sharding = batch_sharding(mesh)
     if jax.process_count() == 1:
         return jax.device_put(batch, sharding)
+    if global_rows is None or local_rows is None or global_rows % local_rows:
+        raise ValueError(f"several processes need global_rows and local_rows, got {global_rows}, {local_rows}")
+    processes = global_rows // local_rows  # every process holds an equal share of the rows
     return {
-        k: jax.make_array_from_process_local_data(sharding, v, (v.shape[0], global_rows, *v.shape[2:]))
+        k: jax.make_array_from_process_local_data(sharding, v, (v.shape[0], v.shape[1] * processes, *v.shape[2:]))
         for k, v in batch.items()
     }

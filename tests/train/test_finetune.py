@@ -172,3 +172,30 @@ def test_fine_tuned_tokens_are_standardized_by_the_token_statistics(setup):
     params = model.init(model.pad(train, 2, *batch_shape(train, (4,), (2,))), jax.random.key(0))
     state = model.refresh(params, model.init_state(params), jax.numpy.int32(0))
     np.testing.assert_allclose(np.asarray(state["option_tokens"]), stats.apply(direct), atol=1e-4)
+
+
+def test_a_fine_tuned_bf16_encoder_is_evaluated_in_the_runs_dtype(setup):
+    """The evaluation's encoder (`Encoder.with_params`, as PolicyAgent builds it) gives the tokens the
+    trained EncoderPolicy computes in bf16; in float32 it would give other tokens."""
+    import jax.numpy as jnp
+
+    encoder, dataset = setup
+    episode = dataset.episodes[0]
+    n = min(3, len(episode.state_paths))
+    model, _, _ = finetune_model(encoder, dataclasses.replace(POLICY, dtype="bfloat16"), [(dataset, [0], [])], None)
+    inputs = {k: v[:n] for k, v in model.states.items()}  # episode 0's first n states
+    zeros, ones = np.zeros(encoder.dim, np.float32), np.ones(encoder.dim, np.float32)
+    # Jitted, as the training step is: eager bf16 rounds after every op, and would differ as much as fp32.
+    trained = np.asarray(
+        jax.jit(lambda p: model.module.apply({"params": {"encoder": p}}, inputs, zeros, ones, method="encode"))(
+            encoder.params
+        )
+    )
+    images = [episode.image(t) for t in range(n)]
+    evaluated = {
+        dtype: np.asarray(encoder.with_params(encoder.params, dtype).embed(images, [episode.prompt] * n), np.float32)
+        for dtype in (jnp.bfloat16, jnp.float32)
+    }
+    bf16_error = np.abs(evaluated[jnp.bfloat16] - trained).max()
+    fp32_error = np.abs(evaluated[jnp.float32] - trained).max()
+    assert bf16_error < 0.25 * fp32_error  # left: bf16 rounding where XLA fuses the two programs differently

@@ -79,14 +79,16 @@ def test_forced_cpu_devices_and_micro_batches_match_one_device(
 
 
 @pytest.mark.slow
-def test_two_processes_match_one_device(one_device, tmp_path):
+def test_two_processes_match_one_device(one_device, tmp_path, tiny_encoder_folder, virtual_dataset_folder):
     out = tmp_path / "two.npz"
     port = 20000 + os.getpid() % 20000
     common = dict(JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES="2")
-    variant = "frozen-dall-b8-a2"  # all 4 devices of the 2 processes, 2 micro-batches
+    # All 4 devices of the 2 processes: the frozen run over 2 micro-batches; the fine-tuned one, whose
+    # state inputs hold rows x T entries on the batch axis, each process holding its rows' states.
+    variant, tuned = "frozen-dall-b8-a2", "finetune-dall-b4-a1"
     procs = [
         subprocess.Popen(
-            [sys.executable, SCRIPT, str(out), variant],
+            [sys.executable, SCRIPT, str(out), f"{variant},{tuned}", tiny_encoder_folder, virtual_dataset_folder],
             env=_env(2, JAX_PROCESS_ID=str(i), **common),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
@@ -96,6 +98,7 @@ def test_two_processes_match_one_device(one_device, tmp_path):
     errors = [p.communicate(timeout=300)[1].decode()[-2000:] for p in procs]
     assert all(p.returncode == 0 for p in procs), errors
     assert_same_run(one_device[FROZEN], np.load(out), variant)
+    assert_same_run(one_device[FINETUNE], np.load(out), tuned)
     assert sorted(os.listdir(tmp_path / "runs" / variant / "last")) == ["6"]  # one checkpoint, written together
 
 
