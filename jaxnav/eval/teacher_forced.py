@@ -18,7 +18,8 @@ def evaluate(
     step_buckets: Sequence[int] = DEFAULT_STEP_BUCKETS,
     option_buckets: Sequence[int] = DEFAULT_OPTION_BUCKETS,
 ) -> dict[str, Any]:
-    """Loss, step accuracy and episode accuracy over episodes, in order, batched by the state's model."""
+    """Loss (the state's average, as training minimizes it), step accuracy and episode accuracy over
+    episodes, in order, batched by the state's model."""
     if not episodes:
         raise ValueError("evaluate needs at least one episode")
     sums = []
@@ -26,7 +27,7 @@ def evaluate(
         chunk = episodes[start : start + batch_size]
         batch = state.apply_fn.pad(chunk, batch_size, *batch_shape(chunk, step_buckets, option_buckets))
         sums.append(eval_step(state, batch))
-    return summarize(sums)
+    return summarize(sums, state.loss_average)
 
 
 def evaluate_policy(

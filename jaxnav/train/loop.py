@@ -184,7 +184,7 @@ def fit(
             ckpt.save(state, {**meta, "epoch_sums": _host_sums(sums)}, step, force=True)
             break
         record: dict[str, Any] = {"epoch": epoch, "step": step, "lr": float(schedule(step - 1))}
-        record["train"] = summarize(sums)  # pulls the metrics to the host: the epoch's steps are done
+        record["train"] = summarize(sums, config.loss_average)  # pulls the metrics to the host: the epoch's steps are done
         # The first epoch of a process includes compiling the step.
         record["system"] = system_stats((time.perf_counter() - started) / max(step - first_step, 1))
         if val and (epoch + 1) % config.eval_every == 0:

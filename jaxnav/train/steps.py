@@ -100,8 +100,10 @@ def loss_and_metrics(
     predicted = jnp.argmax(jnp.where(where, logits, -jnp.inf), axis=-1)
     correct = (predicted == batch["labels"]) & step_mask
     has_steps = step_mask.any(axis=1)
+    per_episode = ce.sum(axis=1) / jnp.maximum(step_mask.sum(axis=1), 1)  # [B]; empty rows are 0
     metrics = {
         "loss_sum": ce.sum(),
+        "episode_loss_sum": per_episode.sum(),
         "steps": step_mask.sum(),
         "correct": correct.sum(),
         "episodes": has_steps.sum(),
@@ -109,7 +111,6 @@ def loss_and_metrics(
     }
     if average == "step":
         return ce.sum() / denominator, metrics
-    per_episode = ce.sum(axis=1) / jnp.maximum(step_mask.sum(axis=1), 1)  # [B]; empty rows are 0
     return per_episode.sum() / denominator, metrics
 
 
@@ -164,13 +165,21 @@ def eval_step(state: TrainState, batch: Batch) -> Metrics:
     return loss_and_metrics(logits, batch)[1]
 
 
-def summarize(metric_sums: list[Metrics] | Metrics) -> dict[str, Any]:
-    """Means over an epoch: loss, step accuracy, episode accuracy (every step right)."""
+def summarize(metric_sums: list[Metrics] | Metrics, average: str = "episode") -> dict[str, Any]:
+    """Means over an epoch: the loss the optimizer minimizes (`average`, see TrainState) as "loss", both
+    averages by name (each step weighing the same: "step_loss"; each episode: "episode_loss"), step
+    accuracy and episode accuracy (every step right)."""
+    if average not in LOSS_AVERAGES:
+        raise ValueError(f"loss average must be one of {LOSS_AVERAGES}, got {average!r}")
     if isinstance(metric_sums, dict):
         metric_sums = [metric_sums]
     total = {k: float(sum(float(m[k]) for m in metric_sums)) for k in metric_sums[0]}
+    step_loss = total["loss_sum"] / max(total["steps"], 1.0)
+    episode_loss = total["episode_loss_sum"] / max(total["episodes"], 1.0)
     return {
-        "loss": total["loss_sum"] / max(total["steps"], 1.0),
+        "loss": episode_loss if average == "episode" else step_loss,
+        "step_loss": step_loss,
+        "episode_loss": episode_loss,
         "step_accuracy": total["correct"] / max(total["steps"], 1.0),
         "episode_accuracy": total["episodes_correct"] / max(total["episodes"], 1.0),
         "steps": int(total["steps"]),

@@ -23,6 +23,7 @@ from jaxnav.train import (
     make_optimizer,
     train_step,
 )
+from jaxnav.train.steps import summarize
 
 
 def test_loss_and_metrics_match_a_brute_force_computation():
@@ -50,6 +51,28 @@ def test_loss_and_metrics_match_a_brute_force_computation():
     assert abs(np.mean(per_episode) - np.mean(ce)) > 1e-3  # the two averages really differ here
     assert int(m["steps"]) == len(ce) and int(m["correct"]) == correct
     assert int(m["episodes"]) == 4 and int(m["episodes_correct"]) == ep_ok
+    # What is logged as "loss" is what the optimizer minimized, and both averages are there by name.
+    for average, objective in (("step", np.mean(ce)), ("episode", np.mean(per_episode))):
+        row = summarize(m, average)
+        assert row["loss"] == pytest.approx(objective, rel=1e-5)
+    assert row["step_loss"] == pytest.approx(np.mean(ce), rel=1e-5)
+    assert row["episode_loss"] == pytest.approx(np.mean(per_episode), rel=1e-5)
+
+
+def test_the_logged_training_loss_is_the_optimized_objective(tmp_path):
+    """fit's train "loss" is the epoch's mean of the minimized loss: with one batch an epoch, no dropout
+    and a learning rate of 1e-12 (the parameters move by ~1e-12), the objective that loss_and_metrics
+    computes on that batch with the trained parameters."""
+    train, policy = episodes(8, 2), dataclasses.replace(POLICY, dropout=0.0)
+    cfg = dataclasses.replace(
+        TRAIN, epochs=1, batch_size=8, optimizer=OptimizerConfig(schedule=ScheduleConfig(1e-12, 0, 1))
+    )
+    result = fit(policy, cfg, train, [], str(tmp_path / "run"))
+    batch = pad_batch(train, (8,), (8,))
+    logits = TokenPolicy(Policy(policy))({"params": result.state.params}, batch)
+    logged = result.history[0]["train"]
+    assert logged["loss"] == pytest.approx(float(loss_and_metrics(logits, batch, "episode")[0]), rel=1e-5)
+    assert logged["loss"] != pytest.approx(logged["step_loss"], rel=1e-3)
 
 
 def _state(frozen=()):
