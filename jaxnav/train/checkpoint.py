@@ -7,13 +7,18 @@ checkpoint to a temporary folder and renames it, so a killed run never leaves a 
 
 from __future__ import annotations
 
+import json
 import os
+import warnings
 from typing import Any
 
 import jax
 import orbax.checkpoint as ocp
 
+from jaxnav.errors import ResumeError, one_line
 from jaxnav.policy import Policy, PolicyConfig
+
+DAMAGED = "damaged"  # run_dir/damaged/last-<step>: checkpoints a resume could not read, kept for a look
 
 
 def _manager(directory: str, **options) -> ocp.CheckpointManager:
@@ -64,10 +69,51 @@ class Checkpointer:
         return self.last.latest_step()
 
     def restore(self, state, step: int | None = None):
-        """Restore params, optimizer state and step into a state of the same structure."""
-        step = self.last.latest_step() if step is None else step
-        if step is None:
+        """(state, meta) of the newest intact checkpoint under last/ (or of `step`): params, optimizer
+        state and step restored into a state of the same structure.
+
+        A checkpoint that cannot be read (an empty step folder, a cut file, a missing item) is moved to
+        run_dir/damaged/ with a warning naming it and why, and the next older one is tried; when none is
+        intact the resume is refused (ResumeError) with each one's reason."""
+        if step is not None:
+            return self._restore(state, step)
+        steps = sorted(self.last.all_steps(), reverse=True)
+        if not steps:
             raise FileNotFoundError(f"no checkpoint under {self.run_dir}/last to resume from")
+        damaged = []
+        for candidate in steps:
+            try:
+                restored = self._restore(state, candidate)
+            except Exception as e:  # orbax raises KeyError, ValueError or a bare Exception for a damaged one
+                damaged.append((candidate, one_line(e)[:200]))
+                continue
+            if damaged:
+                self._set_aside([s for s, _ in damaged])
+                why = "; ".join(f"last/{s}: {reason}" for s, reason in damaged)
+                warnings.warn(
+                    f"{self.run_dir}: resuming from last/{candidate}; unreadable checkpoints moved to "
+                    f"{DAMAGED}/ ({why})",
+                    stacklevel=2,
+                )
+            return restored
+        why = "; ".join(f"last/{s}: {reason}" for s, reason in damaged)
+        raise ResumeError(f"cannot resume {self.run_dir}: no checkpoint under last/ is intact ({why})")
+
+    def _set_aside(self, steps: list[int]) -> None:
+        """Move unreadable step folders out of last/ (orbax would list them, and refuse to save over
+        them), then let the manager read the folder again."""
+        if jax.process_index() == 0:
+            folder = os.path.join(self.run_dir, DAMAGED)
+            os.makedirs(folder, exist_ok=True)
+            for step in steps:
+                target = os.path.join(folder, f"last-{step}")
+                while os.path.exists(target):  # set aside before, at the same step
+                    target += "+"
+                os.rename(os.path.join(self.run_dir, "last", str(step)), target)
+        self.last.reload()
+        self._last_saved = self.last.latest_step()
+
+    def _restore(self, state, step: int):
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
         items = dict(
             params=ocp.args.StandardRestore(abstract.params),
@@ -89,10 +135,30 @@ class Checkpointer:
         self.best.close()
 
 
+def stored_run_record(run_dir: str) -> tuple[dict[str, Any], str] | None:
+    """(record, where) of what a run folder was trained with: the configs and data stored inside its
+    newest checkpoint with a readable record (config.json beside them can be edited or deleted), else
+    config.json; None when neither exists. Reads files only (no orbax manager: with several hosts, one
+    would join a barrier the others may never reach)."""
+    last = os.path.join(run_dir, "last")
+    steps = sorted((int(n) for n in os.listdir(last) if n.isdigit()), reverse=True) if os.path.isdir(last) else []
+    for step in steps:
+        path = os.path.join(last, str(step), "meta", "metadata")
+        try:
+            with open(path) as f:
+                record = json.load(f)
+        except (OSError, ValueError):
+            continue
+        return {k: v for k, v in record.items() if k not in ("step", "epoch_sums")}, path
+    path = os.path.join(run_dir, "config.json")
+    if os.path.isfile(path):
+        with open(path) as f:
+            return json.load(f), path
+    return None
+
+
 def load_run_meta(run_dir: str) -> dict[str, Any]:
     """What a run was trained on (fit's run_meta: encoder, data, token statistics), from its config.json."""
-    import json
-
     path = os.path.join(run_dir, "config.json")
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{run_dir} holds no config.json: not a training run")

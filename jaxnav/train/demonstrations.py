@@ -180,6 +180,10 @@ def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, 
     return np.sort(order[n_val:]), np.sort(order[:n_val])
 
 
+# The command's fields that name folders: a resume compares them as absolute paths.
+COMMAND_PATHS = ("run.command.data", "run.command.cache", "run.command.init_from")
+
+
 def _command(cfg: DemoTrainConfig) -> dict[str, Any]:
     """The fields of cfg a run records and a resume compares (JSON types)."""
     return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RUNTIME_FIELDS}))
@@ -242,7 +246,9 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
 
         initial = load_policy(cfg.init_from, "last")[1]["params"]
     meta_defaults = {"command": _command(DemoTrainConfig(data=cfg.data))}
-    check_run_folder(cfg.out, cfg.policy_config(), cfg.train_config(), run_meta, cfg.resume, meta_defaults)
+    check_run_folder(
+        cfg.out, cfg.policy_config(), cfg.train_config(), run_meta, cfg.resume, meta_defaults, COMMAND_PATHS
+    )
     memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
     primary = jax.process_index() == 0  # with several hosts, one writes the run's files
     if primary:
@@ -261,6 +267,7 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         model=model,
         initial_params=initial,
         run_meta_defaults=meta_defaults,
+        path_fields=COMMAND_PATHS,
     )
     if primary:
         from jaxnav.eval.pictures import plot_curves

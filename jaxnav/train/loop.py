@@ -31,7 +31,7 @@ from jaxnav.data.batching import (
 from jaxnav.errors import ResumeError
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.tracking import Tracker, check_logger, open_tracker, system_stats
-from jaxnav.train.checkpoint import Checkpointer
+from jaxnav.train.checkpoint import Checkpointer, stored_run_record
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
 from jaxnav.train.sharding import data_mesh, local_rows, replicate, round_to_devices, shard_batch
@@ -100,6 +100,7 @@ def fit(
     model: Any = None,
     initial_params: Any = None,
     run_meta_defaults: dict[str, Any] | None = None,
+    path_fields: Sequence[str] = (),
 ) -> FitResult:
     """Behaviour cloning of the policy on episodes; resumes from run_dir/last when it can.
 
@@ -108,7 +109,8 @@ def fit(
     parameters of the same shapes (pretraining) instead of an init. `run_meta` (JSON: the data, token
     statistics, ...) is stored with every checkpoint and compared, with the configs, against the stored
     run on resume: a mismatch is refused, naming the fields (a field the stored run predates is
-    accepted at its default: the configs' defaults, and `run_meta_defaults` for run_meta)."""
+    accepted at its default: the configs' defaults, and `run_meta_defaults` for run_meta; the
+    `path_fields` of run_meta are compared as absolute paths)."""
     from jaxnav.eval.teacher_forced import evaluate  # eval builds on train's steps: import it late
 
     if not train:
@@ -150,7 +152,7 @@ def fit(
     )
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
-    check_run_folder(run_dir, policy_config, config, run_meta, resume, run_meta_defaults)
+    check_run_folder(run_dir, policy_config, config, run_meta, resume, run_meta_defaults, path_fields)
     meta = run_record(policy_config, config, run_meta)
     ckpt = Checkpointer(run_dir, config.checkpoint_every, config.keep_checkpoints)
     epoch_sums: dict[str, float] = {}  # metric sums of the current epoch's steps before the restored step
@@ -184,7 +186,8 @@ def fit(
             ckpt.save(state, {**meta, "epoch_sums": _host_sums(sums)}, step, force=True)
             break
         record: dict[str, Any] = {"epoch": epoch, "step": step, "lr": float(schedule(step - 1))}
-        record["train"] = summarize(sums, config.loss_average)  # pulls the metrics to the host: the epoch's steps are done
+        # Pulls the metrics to the host: the epoch's steps are done.
+        record["train"] = summarize(sums, config.loss_average)
         # The first epoch of a process includes compiling the step.
         record["system"] = system_stats((time.perf_counter() - started) / max(step - first_step, 1))
         if val and (epoch + 1) % config.eval_every == 0:
@@ -267,9 +270,10 @@ def check_run_folder(
     run_meta: dict[str, Any] | None,
     resume: bool,
     run_meta_defaults: dict[str, Any] | None = None,
+    path_fields: Sequence[str] = (),
 ) -> None:
-    """Refuse a folder that holds a run, unless resuming it with the same configs and data (see fit);
-    cheap, so callers check before they compile or train anything.
+    """Refuse a folder that holds a run, unless resuming it with the same configs and data (see fit and
+    `check_resumable`); cheap, so callers check before they compile or train anything.
 
     Reads the folder only: an orbax manager made here would join a cross-host barrier that the other
     hosts, which may not see the folder yet, never reach."""
@@ -278,21 +282,35 @@ def check_run_folder(
         return
     if not resume:
         raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
+    stored = stored_run_record(run_dir)
+    if stored is None:
+        raise ResumeError(
+            f"cannot resume {run_dir}: neither its checkpoints nor config.json hold a readable record of the run"
+        )
     defaults = run_record(PolicyConfig(), TrainConfig(), run_meta_defaults)
-    check_resumable(os.path.join(run_dir, "config.json"), run_record(policy_config, config, run_meta), defaults)
+    check_resumable(*stored, run_record(policy_config, config, run_meta), defaults, path_fields)
 
 
-def check_resumable(config_path: str, meta: dict[str, Any], defaults: dict[str, Any] | None = None) -> None:
-    """Refuse to resume a run whose stored configs or data differ from this command's.
+def check_resumable(
+    stored_record: dict[str, Any],
+    where: str,
+    meta: dict[str, Any],
+    defaults: dict[str, Any] | None = None,
+    path_fields: Sequence[str] = (),
+) -> None:
+    """Refuse to resume a run whose stored configs or data (`stored_record`, read from `where`) differ
+    from this command's (`meta`).
 
     defaults: meta as the default configs would make it. A field the stored run lacks (one added to
-    jaxnav after the run was stored) is accepted at its default value, so older runs stay resumable."""
-    if not os.path.isfile(config_path):
-        return
-    with open(config_path) as f:
-        stored = _flatten(json.load(f))
+    jaxnav after the run was stored) is accepted at its default value, so older runs stay resumable.
+    path_fields: "a.b" keys holding a path or a list of paths, compared as absolute paths, so "data",
+    "./data/" and /abs/data are one folder."""
+    stored = _flatten(stored_record)
     new = _flatten(json.loads(json.dumps(meta)))
     default = _flatten(json.loads(json.dumps(defaults or {})))
+    for flat in (stored, new, default):
+        for k in set(path_fields) & set(flat):
+            flat[k] = _absolute(flat[k])
 
     def same(k: str) -> bool:
         if k not in stored and k in default:
@@ -301,15 +319,27 @@ def check_resumable(config_path: str, meta: dict[str, Any], defaults: dict[str, 
 
     differ = sorted(k for k in set(stored) | set(new) if not same(k) and k not in RESUMABLE_CHANGES)
     if differ:
-        shown = ", ".join(f"{k}: {_short(stored.get(k))} -> {_short(new.get(k))}" for k in differ[:8])
-        raise ResumeError(
-            f"cannot resume {os.path.dirname(config_path)}: the command differs from the stored run in {shown}"
-        )
+        shown = ", ".join(f"{k}: {_difference(stored.get(k), new.get(k))}" for k in differ[:8])
+        raise ResumeError(f"cannot resume: the command differs from the run stored in {where} in {shown}")
 
 
-def _short(value: Any, width: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= width else text[: width - 3] + "..."
+def _absolute(value: Any) -> Any:
+    if isinstance(value, str):
+        return os.path.abspath(value)
+    return [_absolute(v) for v in value] if isinstance(value, list) else value
+
+
+def _difference(stored: Any, new: Any, width: int = 60) -> str:
+    """'stored -> new', each cut to `width` characters around where the two first differ."""
+    a, b = repr(stored), repr(new)
+    if len(a) <= width and len(b) <= width:
+        return f"{a} -> {b}"
+    start = max(0, len(os.path.commonprefix([a, b])) - width // 3)
+
+    def clip(text: str) -> str:
+        return ("..." if start else "") + text[start : start + width] + ("..." if len(text) > start + width else "")
+
+    return f"{clip(a)} -> {clip(b)}"
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:

@@ -160,6 +160,24 @@ def test_fit_rejects_an_empty_dataset(tmp_path):
         fit(POLICY, TRAIN, [], [], str(tmp_path))
 
 
+def _record_paths(run: str) -> list[str]:
+    last = os.path.join(run, "last")
+    return [os.path.join(last, step, "meta", "metadata") for step in sorted(os.listdir(last))]
+
+
+def _stored_records(run: str) -> list[dict]:
+    """The run records orbax keeps inside each checkpoint of last/ (without their step)."""
+    records = [json.load(open(path)) for path in _record_paths(run)]
+    return [{k: v for k, v in r.items() if k not in ("step", "epoch_sums")} for r in records]
+
+
+def _store_records(run: str, record: dict) -> None:
+    """Replace the record inside every checkpoint (keeping each one's step), as an older jaxnav wrote it."""
+    for path in _record_paths(run):
+        kept = {k: v for k, v in json.load(open(path)).items() if k in ("step", "epoch_sums")}
+        json.dump({**record, **kept}, open(path, "w"))
+
+
 @pytest.mark.slow
 def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
     run = str(tmp_path / "run")
@@ -174,14 +192,14 @@ def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
     with pytest.raises(FileExistsError, match="already holds a run"):
         fit(POLICY, TRAIN, train, val, run, resume=False, run_meta={"data": "a"})
     assert int(fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"}).state.step) == TRAIN.epochs * 2
-    stored = json.load(open(os.path.join(run, "config.json")))  # a run stored before two fields existed:
+    stored = _stored_records(run)[0]  # a run stored before two fields existed:
     del stored["policy_config"]["dropout"], stored["train_config"]["batch_size"]
-    json.dump(stored, open(os.path.join(run, "config.json"), "w"))
+    _store_records(run, stored)
     with pytest.raises(ValueError, match=r"train_config.batch_size: None -> 8") as refused:
         fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"})  # batch_size 8 is not the default 32
     assert "dropout" not in str(refused.value)  # dropout 0.0 is its default: what the old run trained with
     stored["train_config"]["batch_size"] = TRAIN.batch_size
-    json.dump(stored, open(os.path.join(run, "config.json"), "w"))
+    _store_records(run, stored)
     newer = {"data": "a", "added": 1}  # run_meta gained a field since; accepted only at its default
     with pytest.raises(ValueError, match=r"run.added: None -> 1"):
         fit(POLICY, TRAIN, train, val, run, run_meta=newer, run_meta_defaults={"added": 2})
@@ -277,3 +295,87 @@ def test_a_cut_last_line_of_metrics_does_not_block_a_resume_and_a_damaged_log_is
     (run / "metrics.jsonl").write_text("\n".join([lines[0], "garbage", *lines[1:]]) + "\n")
     with pytest.raises(FileError, match=r"metrics.jsonl:2: not a JSON row .* damaged before its end"):
         fit(POLICY, TRAIN, train, val, str(run))
+
+
+def _stopped_run(tmp_path, name: str) -> tuple[str, TrainConfig, list, list]:
+    """A run stopped at step 8 of 12, with checkpoints at steps 4, 6 and 8."""
+    cfg = dataclasses.replace(TRAIN, epochs=6, checkpoint_every=2, keep_checkpoints=3)
+    train, val = episodes(16, 0), episodes(4, 1)
+    run = str(tmp_path / name)
+    fit(POLICY, dataclasses.replace(cfg, max_train_steps=8), train, val, run)
+    assert sorted(os.listdir(os.path.join(run, "last")), key=int) == ["4", "6", "8"]
+    return run, cfg, train, val
+
+
+def _damage(run: str, how: str) -> None:
+    last = os.path.join(run, "last")
+    if how == "empty step folder":
+        os.makedirs(os.path.join(last, "999"))
+    elif how == "cut arrays":
+        for root, _, files in os.walk(os.path.join(last, "8", "params")):
+            for name in files:
+                if os.path.basename(root) == "d":  # the array data orbax's OCDBT store reads
+                    with open(os.path.join(root, name), "r+b") as f:
+                        f.truncate(10)
+    elif how == "missing item":
+        import shutil
+
+        shutil.rmtree(os.path.join(last, "8", "opt_state"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["empty step folder", "cut arrays", "missing item"])
+def test_a_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, how):
+    run, cfg, train, val = _stopped_run(tmp_path, "run")
+    straight = fit(POLICY, cfg, train, val, str(tmp_path / "straight"))
+    _damage(run, how)
+    bad = "999" if how == "empty step folder" else "8"
+    with pytest.warns(UserWarning, match=rf"resuming from last/{8 if bad == '999' else 6}; .* \(last/{bad}: "):
+        resumed = fit(POLICY, cfg, train, val, run)
+    assert os.listdir(os.path.join(run, "damaged")) == [f"last-{bad}"]  # kept, out of orbax's way
+    assert int(resumed.state.step) == 12
+    for a, b in zip(_flat(straight.state.params), _flat(resumed.state.params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["epoch"] for r in rows] == list(range(6))  # each epoch once
+
+
+@pytest.mark.slow
+def test_no_intact_checkpoint_and_the_checkpoints_own_record_refuse_a_resume(tmp_path):
+    from jaxnav.errors import ResumeError
+
+    run, cfg, train, val = _stopped_run(tmp_path, "run")
+    os.remove(os.path.join(run, "config.json"))  # the record inside the checkpoints still holds
+    with pytest.raises(ResumeError, match=r"last/8/meta/metadata in train_config.batch_size: 8 -> 4"):
+        fit(POLICY, dataclasses.replace(cfg, batch_size=4), train, val, run)
+    json.dump({"policy_config": {}, "train_config": {}, "run": {}}, open(os.path.join(run, "config.json"), "w"))
+    with pytest.raises(ResumeError, match=r"policy_config.n_layers: 1 -> 2"):  # an edited config.json neither
+        fit(dataclasses.replace(POLICY, n_layers=2), cfg, train, val, run)
+    for step in ("4", "6", "8"):
+        import shutil
+
+        shutil.rmtree(os.path.join(run, "last", step, "params"))
+    before = sorted(os.listdir(os.path.join(run, "last")))
+    with pytest.raises(ResumeError, match=r"no checkpoint under last/ is intact \(last/8: .*; last/6: .*; last/4: "):
+        fit(POLICY, cfg, train, val, run)
+    assert sorted(os.listdir(os.path.join(run, "last"))) == before  # nothing moved when nothing can resume
+
+
+def test_a_resume_accepts_a_re_spelled_data_path_and_shows_where_values_differ(tmp_path, monkeypatch):
+    from jaxnav.errors import ResumeError
+    from jaxnav.train.demonstrations import COMMAND_PATHS
+    from jaxnav.train.loop import check_resumable
+
+    monkeypatch.chdir(tmp_path)
+    stored = {"run": {"command": {"data": ["data"], "cache": None, "init_from": "runs/a"}, "seeds": [1, 2]}}
+    for data in (["./data/"], [str(tmp_path / "data")]):
+        new = {"run": {"command": {"data": data, "cache": None, "init_from": str(tmp_path / "runs" / "a")}}}
+        check_resumable(stored, "config.json", {"run": {**new["run"], "seeds": [1, 2]}}, None, COMMAND_PATHS)
+    with pytest.raises(ResumeError, match="run.command.data"):
+        check_resumable(stored, "config.json", {"run": {**stored["run"], "command": {"data": ["other"]}}})
+    long_a, long_b = {"run": {"seeds": list(range(40))}}, {"run": {"seeds": [*range(30), 99, *range(31, 40)]}}
+    with pytest.raises(ResumeError) as refused:
+        check_resumable(long_a, "config.json", long_b)
+    shown = str(refused.value).split("run.seeds: ")[1]
+    before, after = shown.split(" -> ")
+    assert before != after and "30" in before and "99" in after  # the part where they differ, not the prefix
