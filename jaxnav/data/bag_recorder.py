@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from jaxnav.data.episodes import refuse_unready_scene
 from jaxnav.data.rosbag import BagTopics, compose_2d
 from jaxnav.sim.env import make_env
 from jaxnav.sim.world import lidar_panel, stack_state_image
@@ -108,6 +109,7 @@ def record_bag(
         raise FileExistsError(f"{path} exists; a bag is written only to a new path")
     m = _Messages(storage == "ros1")
     env = make_env(scene)
+    refuse_unready_scene(env.scene)
     tmp = f"{path}.partial"
     with _open_writer(tmp, storage) as writer:
         conns: dict[str, Any] = {}

@@ -134,6 +134,19 @@ def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray
     os.replace(tmp, final)
 
 
+def refuse_unready_scene(scene: Any) -> None:
+    """A DatasetError naming what `jaxnav scene check` finds wrong, before any episode is collected: a
+    goal in an obstacle or out of reach would be moved or missed, and the episode still stored."""
+    from jaxnav.sim.authoring import scene_problems
+
+    problems = scene_problems(scene)
+    if problems:
+        raise DatasetError(
+            f"scene {scene.name!r} is not ready to collect in ({len(problems)} problems; `jaxnav scene check` "
+            f"draws them): {'; '.join(problems[:3])}"
+        )
+
+
 def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool = True, workers: int = 1) -> Dataset:
     """Run the expert in closed loop for `episodes` episodes (episode i has seed seed + i), in `workers`
     processes; resumes an interrupted collection (after driving its first stored episode again to check
@@ -143,6 +156,7 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
     positive_int("--episodes", episodes)
     positive_int("--workers", workers)
     env = make_env(scene)
+    refuse_unready_scene(env.scene)
     os.makedirs(os.path.join(out, "episodes"), exist_ok=True)
     manifest_path = os.path.join(out, "manifest.json")
     if os.path.isfile(manifest_path):

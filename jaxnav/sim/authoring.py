@@ -97,20 +97,33 @@ def check_scene(folder: str, picture: str | None = None) -> SceneCheck:
     if not doc.get("waypoints"):
         return SceneCheck([f"{path}: no waypoints yet: add at least one (name, description, pose)"], "")
     scene = Scene.from_yaml(path)
-    problems = []
+    problems = scene_problems(scene)
+    picture = picture or os.path.join(os.path.dirname(os.path.abspath(path)), "check.png")
+    from jaxnav.eval.pictures import plot_trajectory
+
+    grid = rasterize(scene.grid, [o for o in scene.objects if not o.static])
+    title = f"{scene.name}: {len(problems)} problems" if problems else f"{scene.name}: ready"
+    plot_trajectory(scene, grid, np.asarray([scene.start]), title, picture)
+    return SceneCheck(problems, picture)
+
+
+def scene_problems(scene: Scene) -> list[str]:
+    """What would make collecting in `scene` wrong, each named (empty when nothing): duplicate names,
+    a start or waypoint off the map or in an obstacle, a task naming what the scene lacks, and a
+    waypoint a task drives to that cannot be reached in an episode where the task drives there."""
     names = [w.name for w in scene.waypoints]
-    problems += [
+    problems = [
         f"waypoint name {n!r} is used {names.count(n)} times" for n in sorted(set(names)) if names.count(n) > 1
     ]
-    # The map with every dynamic object present: a waypoint must be reachable however an episode draws them.
+    # The map with every dynamic object present: a goal must be free however an episode draws them.
     grid = rasterize(scene.grid, [o for o in scene.objects if not o.static])
     costmap = inflate(grid, scene.costmap)
-    planner = GlobalPlanner(costmap, PlannerConfig(allow_unknown=scene.allow_unknown))
     start_cell = grid.world_to_cell(scene.start[:2])
     if not grid.contains(start_cell):
         problems.append(f"start {list(scene.start[:2])} is outside the map")
     elif costmap.costs[start_cell[0], start_cell[1]] >= INSCRIBED:
         problems.append(f"start {list(scene.start[:2])} is in or too close to an obstacle")
+    placed = []
     for w in scene.waypoints:
         cell = grid.world_to_cell(w.pose[:2])
         where = f"waypoint {w.name!r} at {list(w.pose[:2])}"
@@ -124,16 +137,46 @@ def check_scene(folder: str, picture: str | None = None) -> SceneCheck:
             )
             problems.append(f"{where} is {kind}")
             continue
-        plan = planner.plan(scene.start, w.pose)
-        if not plan.ok:
-            problems.append(f"{where} cannot be reached from the start: {plan.message}")
+        placed.append(w.name)
     for o in scene.objects:
         if not grid.contains(grid.world_to_cell(o.center)):
             problems.append(f"object {o.name!r} at {list(o.center)} is outside the map")
-    problems += check_tasks(scene, scene_tasks(scene))
-    picture = picture or os.path.join(os.path.dirname(os.path.abspath(path)), "check.png")
-    from jaxnav.eval.pictures import plot_trajectory
+    tasks = scene_tasks(scene)
+    task_problems = check_tasks(scene, tasks)
+    if not problems and not task_problems:
+        problems += unreachable_goals(scene, tasks)
+    return problems + task_problems
 
-    title = f"{scene.name}: {len(problems)} problems" if problems else f"{scene.name}: ready"
-    plot_trajectory(scene, grid, np.asarray([scene.start]), title, picture)
-    return SceneCheck(problems, picture)
+
+def unreachable_goals(scene: Scene, tasks: list) -> list[str]:
+    """For each branch an episode can draw (the door open or closed where a task is about it, the cone
+    there or not) with every other dynamic object present, the goals some task drives to in that branch
+    that the planner cannot reach from the start, each named once with the branch and a task."""
+    from jaxnav.sim.world import HiddenState
+
+    problems, reachable = {}, {}
+    for task in tasks:
+        needs = task.needs()
+        for door_open in (True, False) if needs["door_open"] is None else (needs["door_open"],):
+            for cone in (False, True) if scene.object("pink_cone") is not None else (False,):
+                objects = tuple(branch_objects(scene, door_open, cone))
+                if (door_open, cone) not in reachable:
+                    costmap = inflate(rasterize(scene.grid, list(objects)), scene.costmap)
+                    reachable[door_open, cone] = GlobalPlanner(costmap, PlannerConfig(allow_unknown=scene.allow_unknown))
+                planner = reachable[door_open, cone]
+                for name in task.plan(HiddenState(door_open, cone, 1.0, objects)):
+                    plan = planner.plan(scene.start, scene.waypoints[scene.waypoint(name)].pose)
+                    if not plan.ok and name not in problems:
+                        branch = f"door {'open' if door_open else 'closed'}, cone {'there' if cone else 'absent'}"
+                        problems[name] = (
+                            f"waypoint {name!r} cannot be reached from the start with the {branch}, where task "
+                            f"{task.prompt!r} drives there: {plan.message}"
+                        )
+    return list(problems.values())
+
+
+def branch_objects(scene: Scene, door_open: bool, cone_present: bool) -> list:
+    """The dynamic objects of a branch, at their centres: a door only when closed, the cone only when
+    there, every other one (drawn by its presence in an episode) as if present."""
+    keep = {"door": not door_open, "pink_cone": cone_present}
+    return [o for o in scene.objects if not o.static and keep.get(o.role, True)]

@@ -41,11 +41,9 @@ def test_each_variant_changes_only_the_vocabulary_it_names(tmp_path):
 
 
 def test_the_new_places_are_free_and_reachable(tmp_path):
-    """scene check plans to every waypoint with every dynamic object present; the built-in scene's own
-    halls then sit behind the closed door, but nothing may be wrong with the desk or the shelf."""
+    """scene check plans to every goal in every branch a task drives to it (tests/sim/test_authoring.py
+    shows it finds one the door blocks): nothing may be wrong with the twin, the desk or the shelf."""
     scene = load_scene("office-real")
     waypoints, tasks = variants(scene)["distractors +3"]  # the twin, the desk and the shelf
     folder = write_variant(scene, "all", waypoints, tasks, str(tmp_path / "all"))
-    problems = check_scene(folder, str(tmp_path / "check.png")).problems
-    assert not [p for p in problems if "'desk'" in p or "'shelf'" in p], problems
-    assert any("'outside'" in p for p in problems)  # the check really planned (the door blocks this one)
+    assert check_scene(folder, str(tmp_path / "check.png")).problems == []

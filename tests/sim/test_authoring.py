@@ -84,3 +84,51 @@ def test_a_checked_scene_collects_a_dataset(house, tmp_path):
     dataset = collect(house, 2, str(tmp_path / "data"), progress=False)
     assert len(dataset.options) == 3 and all(e.success for e in dataset.episodes)
     assert dataset.episodes[0].prompt.startswith("Go to point")
+
+
+def test_collect_refuses_a_scene_its_check_refuses_before_making_the_folder(house, tmp_path):
+    from jaxnav.data.episodes import DatasetError
+
+    (a,), grid = free_points(house, 1)
+    wall = grid.cell_to_world(np.argwhere(grid.data == 100)[0]).tolist()
+    waypoints = [
+        {"name": "a", "description": "place a", "pose": [*a, 0.0]},
+        {"name": "wall", "description": "inside a wall", "pose": [*wall, 0.0]},
+    ]
+    edit(house, waypoints=waypoints)
+    with pytest.raises(DatasetError, match=r"not ready to collect in \(1 problems.*waypoint 'wall' .* inside an obstacle"):
+        collect(house, 2, str(tmp_path / "data"), progress=False)
+    assert not os.path.exists(tmp_path / "data")
+
+
+@pytest.mark.parametrize("name", ["office-real", "office-virtual"])
+def test_every_built_in_scene_passes_its_own_check(name):
+    from jaxnav.sim.authoring import scene_problems
+    from jaxnav.sim.scene import load_scene
+
+    assert scene_problems(load_scene(name)) == []
+
+
+def test_a_goal_is_checked_in_every_branch_a_task_drives_to_it(tmp_path):
+    """office-virtual's "outside" lies beyond its door: reachable in every episode that goes there,
+    unless a task sends the robot there when the door is closed."""
+    import shutil
+
+    from jaxnav.sim.authoring import scene_problems
+    from jaxnav.sim.scene import BUILTIN, Scene
+
+    folder = tmp_path / "closed"
+    shutil.copytree(os.path.join(BUILTIN, "office-virtual"), folder)
+    door_task = {
+        "template": "door",
+        "prompt": "Go to the fridge; if the door is closed, go outside.",
+        "targets": ["fridge"],
+        "condition": {"object": "door", "present": ["outside"], "absent": []},
+    }
+    edit(str(folder), tasks=[door_task])
+    problems = scene_problems(Scene.from_yaml(str(folder / "scene.yaml")))
+    assert len(problems) == 1 and "waypoint 'outside' cannot be reached" in problems[0]
+    assert "with the door closed" in problems[0] and "Go to the fridge; if the door is closed" in problems[0]
+    door_task["condition"] = {"object": "door", "present": [], "absent": ["outside"]}  # goes out when open
+    edit(str(folder), tasks=[door_task])
+    assert scene_problems(Scene.from_yaml(str(folder / "scene.yaml"))) == []
