@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+from typing import Any
 
 import numpy as np
 import yaml
@@ -112,9 +113,7 @@ def scene_problems(scene: Scene) -> list[str]:
     a start or waypoint off the map or in an obstacle, a task naming what the scene lacks, and a
     waypoint a task drives to that cannot be reached in an episode where the task drives there."""
     names = [w.name for w in scene.waypoints]
-    problems = [
-        f"waypoint name {n!r} is used {names.count(n)} times" for n in sorted(set(names)) if names.count(n) > 1
-    ]
+    problems = [f"waypoint name {n!r} is used {names.count(n)} times" for n in sorted(set(names)) if names.count(n) > 1]
     # The map with every dynamic object present: a goal must be free however an episode draws them.
     grid = rasterize(scene.grid, [o for o in scene.objects if not o.static])
     costmap = inflate(grid, scene.costmap)
@@ -154,25 +153,31 @@ def unreachable_goals(scene: Scene, tasks: list) -> list[str]:
     that the planner cannot reach from the start, each named once with the branch and a task."""
     from jaxnav.sim.world import HiddenState
 
-    problems, reachable = {}, {}
+    planners: dict[tuple[bool, bool], GlobalPlanner] = {}
+    problems: dict[str, str] = {}
     for task in tasks:
-        needs = task.needs()
-        for door_open in (True, False) if needs["door_open"] is None else (needs["door_open"],):
-            for cone in (False, True) if scene.object("pink_cone") is not None else (False,):
-                objects = tuple(branch_objects(scene, door_open, cone))
-                if (door_open, cone) not in reachable:
-                    costmap = inflate(rasterize(scene.grid, list(objects)), scene.costmap)
-                    reachable[door_open, cone] = GlobalPlanner(costmap, PlannerConfig(allow_unknown=scene.allow_unknown))
-                planner = reachable[door_open, cone]
-                for name in task.plan(HiddenState(door_open, cone, 1.0, objects)):
-                    plan = planner.plan(scene.start, scene.waypoints[scene.waypoint(name)].pose)
-                    if not plan.ok and name not in problems:
-                        branch = f"door {'open' if door_open else 'closed'}, cone {'there' if cone else 'absent'}"
-                        problems[name] = (
-                            f"waypoint {name!r} cannot be reached from the start with the {branch}, where task "
-                            f"{task.prompt!r} drives there: {plan.message}"
-                        )
+        for door_open, cone in task_branches(scene, task):
+            objects = tuple(branch_objects(scene, door_open, cone))
+            if (door_open, cone) not in planners:
+                costmap = inflate(rasterize(scene.grid, list(objects)), scene.costmap)
+                planners[door_open, cone] = GlobalPlanner(costmap, PlannerConfig(allow_unknown=scene.allow_unknown))
+            for name in task.plan(HiddenState(door_open, cone, 1.0, objects)):
+                plan = planners[door_open, cone].plan(scene.start, scene.waypoints[scene.waypoint(name)].pose)
+                if not plan.ok and name not in problems:
+                    branch = f"door {'open' if door_open else 'closed'}, cone {'there' if cone else 'absent'}"
+                    problems[name] = (
+                        f"waypoint {name!r} cannot be reached from the start with the {branch}, where task "
+                        f"{task.prompt!r} drives there: {plan.message}"
+                    )
     return list(problems.values())
+
+
+def task_branches(scene: Scene, task: Any) -> list[tuple[bool, bool]]:
+    """(door open, cone there) pairs an episode of `task` can draw (see Task.needs)."""
+    door = task.needs()["door_open"]
+    doors = (True, False) if door is None else (door,)
+    cones = (False, True) if scene.object("pink_cone") is not None else (False,)
+    return [(d, c) for d in doors for c in cones]
 
 
 def branch_objects(scene: Scene, door_open: bool, cone_present: bool) -> list:

@@ -96,7 +96,8 @@ def test_collect_refuses_a_scene_its_check_refuses_before_making_the_folder(hous
         {"name": "wall", "description": "inside a wall", "pose": [*wall, 0.0]},
     ]
     edit(house, waypoints=waypoints)
-    with pytest.raises(DatasetError, match=r"not ready to collect in \(1 problems.*waypoint 'wall' .* inside an obstacle"):
+    refused = r"not ready to collect in \(1 problems.*waypoint 'wall' .* inside an obstacle"
+    with pytest.raises(DatasetError, match=refused):
         collect(house, 2, str(tmp_path / "data"), progress=False)
     assert not os.path.exists(tmp_path / "data")
 
