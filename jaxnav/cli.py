@@ -140,10 +140,15 @@ def _train(args: argparse.Namespace) -> int:
         given["logger"] = args.logger
     cfg = DemoTrainConfig.from_file(args.config, **given) if args.config else DemoTrainConfig(**given)
     if args.memory:
-        from jaxnav.train.memory import format_memory
+        from jaxnav.train.memory import format_memory, free_memory
+        from jaxnav.train.sharding import data_mesh
 
+        figures = training_memory(cfg)
+        free, what = free_memory(list(data_mesh(cfg.devices).devices.flat))
         print(f"training step memory (XLA's analysis, per device) of {cfg.encoder}, {cfg.layers} layers:")
-        print(format_memory(training_memory(cfg)))
+        print(format_memory(figures))
+        fits = "fits" if figures["total"] <= free else "does NOT fit"
+        print(f"{fits}: {free / 2**20:.1f} MiB available a device ({what})")
         return 0
     result = train_on_demonstrations(cfg)
     last = result.fit.history[-1] if result.fit.history else {}

@@ -184,6 +184,7 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
     tune += ["--dtype", "bfloat16"]
     memory = jaxnav(*tune, "--out", "run", "--memory", cwd=tmp_path).stdout
     assert all(f"{name}:" in memory for name in ("arguments", "outputs", "temporaries", "total"))
+    assert "fits: " in memory and "MiB available a device" in memory
     assert not (tmp_path / "run" / "last").exists()  # --memory trains nothing
 
     jaxnav(*tune, "--out", "run", cwd=tmp_path)

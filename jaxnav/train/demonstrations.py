@@ -26,9 +26,10 @@ from jaxnav.errors import ArgumentError, finite_number, positive_int
 from jaxnav.policy import PolicyConfig
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
-from jaxnav.train.memory import format_memory, step_memory
+from jaxnav.train.memory import format_memory, refuse_unfit_step, step_memory
 from jaxnav.train.optim import OptimizerConfig
 from jaxnav.train.schedule import ScheduleConfig
+from jaxnav.train.sharding import data_mesh
 
 
 @dataclasses.dataclass(frozen=True)
@@ -250,6 +251,7 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         cfg.out, cfg.policy_config(), cfg.train_config(), run_meta, cfg.resume, meta_defaults, COMMAND_PATHS
     )
     memory = step_memory(model, cfg.policy_config(), cfg.train_config(), train)
+    refuse_unfit_step(memory, list(data_mesh(cfg.devices).devices.flat))  # before the step allocates
     primary = jax.process_index() == 0  # with several hosts, one writes the run's files
     if primary:
         os.makedirs(cfg.out, exist_ok=True)

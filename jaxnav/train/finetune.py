@@ -188,6 +188,21 @@ def prepare_inputs(
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
+def refuse_unfit_inputs(encoder: Any, image: Any, text: str, text_length: int, count: int) -> None:
+    """An ArgumentError naming --finetune when the encoder inputs of `count` images (held in host memory
+    for the whole run) would not fit in what the host has available, before any is loaded."""
+    from jaxnav.errors import ArgumentError
+    from jaxnav.train.memory import host_available_bytes
+
+    one = sum(v.nbytes for v in encoder.preprocess([image()], [text], (text_length,)).values())
+    needed, available = one * count, host_available_bytes()
+    if needed > available:
+        raise ArgumentError(
+            f"--finetune: the encoder inputs of {count} images need {needed / 2**30:.2f} GiB of host memory "
+            f"({one / 2**20:.2f} MiB each) but {available / 2**30:.2f} GiB is available; lower --max-episodes"
+        )
+
+
 def finetune_model(
     encoder: Any,
     policy_config: PolicyConfig,
@@ -215,6 +230,7 @@ def finetune_model(
                 out.append(ImageEpisode(first, rows, np.asarray(e.actions, np.int32)))
     longest = max(len(ids) for ids in encoder.processor.tokenizer([*texts, *option_texts])["input_ids"])
     text_length = min(longest, encoder.config.max_position_embeddings)
+    refuse_unfit_inputs(encoder, state_items[0], texts[0], text_length, len(state_items) + len(option_items))
     states = prepare_inputs(encoder, state_items, texts, text_length, progress=progress)
     options = prepare_inputs(encoder, option_items, option_texts, text_length, progress=progress)
     if {k: v.shape[1:] for k, v in states.items()} != {k: v.shape[1:] for k, v in options.items()}:

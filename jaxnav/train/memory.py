@@ -14,12 +14,14 @@ step's floating-point work.
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Sequence
 from typing import Any
 
 import jax
 from jax.sharding import NamedSharding, PartitionSpec
 
+from jaxnav.errors import ArgumentError
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.train.loop import TrainConfig, capped_buckets, step_batches
 from jaxnav.train.optim import make_optimizer
@@ -93,6 +95,45 @@ def memory_figures(compiled: Any, batch: dict, abstract: Any) -> dict[str, Any]:
     figures["flops"] = float(cost.get("flops", 0.0))
     figures["batch"] = {"rows": int(example["step_mask"].shape[0]), "steps": int(example["step_mask"].shape[1])}
     return figures
+
+
+def free_memory(devices: Sequence[Any]) -> tuple[int, str]:
+    """(bytes each of `devices` can still allocate, what the figure is). An accelerator's allocator
+    states its limit and use; CPU devices share the host's available memory, split between those of
+    this process."""
+    stats = devices[0].memory_stats() or {}
+    if "bytes_limit" in stats:
+        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0)), f"free on {devices[0].platform}"
+    mine = [d for d in devices if d.process_index == jax.process_index()] or list(devices)
+    return host_available_bytes() // len(mine), f"of the host's available memory, split over {len(mine)} devices"
+
+
+def host_available_bytes() -> int:
+    """What the kernel says can be allocated without swapping (Linux: MemAvailable), else free pages."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+def refuse_unfit_step(figures: dict[str, Any], devices: Sequence[Any], available: int | None = None) -> None:
+    """An ArgumentError naming --batch-size when the step needs more than a device has free (by XLA's
+    analysis, before the step allocates anything). `available`: bytes per device (default: free_memory)."""
+    where = "per device"
+    if available is None:
+        available, where = free_memory(devices)
+    if figures["total"] > available:
+        rows = figures["batch"]["rows"]
+        raise ArgumentError(
+            f"--batch-size: the training step needs {figures['total'] / 2**30:.2f} GiB a device by XLA's analysis "
+            f"(batch of {rows} rows x {figures['batch']['steps']} steps) but {available / 2**30:.2f} GiB is "
+            f"available ({where}); lower --batch-size, split it with --grad-accum, use --dtype bfloat16 or "
+            "more --devices"
+        )
 
 
 def format_memory(figures: dict[str, Any]) -> str:

@@ -82,3 +82,46 @@ def test_memory_of_the_frozen_and_the_fine_tuned_step(virtual_dataset_folder, ti
     encoder_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(encoder.params))
     assert frozen["arguments"] > 0 and tuned["arguments"] - frozen["arguments"] >= 3 * encoder_bytes
     assert not os.path.exists(tmp_path / "run")
+
+
+def test_the_hosts_available_memory_is_the_kernels():
+    psutil = pytest.importorskip("psutil")
+    from jaxnav.train.memory import free_memory, host_available_bytes
+
+    # Both read the kernel's MemAvailable; other processes move it a little between the two reads.
+    assert host_available_bytes() == pytest.approx(psutil.virtual_memory().available, rel=0.05)
+    per_device, what = free_memory(jax.devices())
+    assert per_device == pytest.approx(host_available_bytes() / len(jax.devices()), rel=0.05)
+    assert "host" in what
+
+
+@pytest.mark.parametrize("finetune", [False, True])
+def test_a_step_or_inputs_that_cannot_fit_are_refused_before_anything_is_written(
+    virtual_dataset_folder, tiny_encoder_folder, tmp_path, monkeypatch, finetune
+):
+    """With the host's available memory made tiny, training is refused naming the flag to change, before
+    the run folder exists: fine-tuning's images (held for the whole run), or XLA's figure for the step."""
+    from jaxnav.errors import ArgumentError
+    from jaxnav.train import memory
+
+    cfg = _small(virtual_dataset_folder, tiny_encoder_folder, tmp_path, finetune=finetune)
+    monkeypatch.setattr(memory, "host_available_bytes", lambda: 1024)  # 1 KiB: less than either needs
+    flag = "--finetune: the encoder inputs of" if finetune else "--batch-size: the training step needs"
+    with pytest.raises(ArgumentError, match=rf"^{flag} .* but 0.00 GiB is available"):
+        train_on_demonstrations(cfg)
+    assert not os.path.exists(tmp_path / "run")
+
+
+def test_the_step_check_compares_xlas_total_with_what_is_free(tmp_path):
+    from jaxnav.data import synthetic_episodes
+    from jaxnav.errors import ArgumentError
+    from jaxnav.policy import PolicyConfig
+    from jaxnav.train import TrainConfig
+    from jaxnav.train.memory import refuse_unfit_step, step_memory
+
+    episodes = synthetic_episodes(4, 0, dim=16, options=(2, 6), targets=(1, 4))
+    config = TrainConfig(batch_size=4, step_buckets=(8,), option_buckets=(8,), progress=False)
+    figures = step_memory(None, PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8), config, episodes)
+    refuse_unfit_step(figures, jax.devices(), available=figures["total"])  # exactly fits
+    with pytest.raises(ArgumentError, match=r"batch of 4 rows x 8 steps"):
+        refuse_unfit_step(figures, jax.devices(), available=figures["total"] - 1)
