@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import sys
 import warnings
@@ -99,6 +100,7 @@ TRAIN_FLAGS = {
     "heads": int,
     "d_model": int,
     "head": str,
+    "fixed_classes": int,
     "max_steps": int,
     "dropout": float,
     "batch_size": int,
@@ -180,7 +182,7 @@ def _eval(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
-        agents=tuple(args.agents.split(",")),
+        agents=args.agents,
         which=args.which,
         encoder=args.encoder,
         logger=args.logger,
@@ -244,9 +246,8 @@ def _export(args: argparse.Namespace) -> int:
 def _record_bag(args: argparse.Namespace) -> int:
     from jaxnav.data.bag_recorder import record_bag
 
-    w, h = (int(v) for v in args.camera_size.split("x"))
     episodes = record_bag(
-        args.out, args.scene, args.episodes, args.seed, args.storage, args.image, args.pose_source, (w, h)
+        args.out, args.scene, args.episodes, args.seed, args.storage, args.image, args.pose_source, args.camera_size
     )
     print(f"{len(episodes)} expert episodes of {args.scene} recorded in {args.out} ({args.storage})")
     return 0
@@ -291,6 +292,52 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def at_least(low: int):
+    """An argparse type: an integer >= low, refused at parse time (argparse names the flag, exit 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            wanted = "a positive integer" if low == 1 else f"an integer >= {low}"
+            raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}")
+        return value
+
+    return parse
+
+
+def positive_number(text: str) -> float:
+    """An argparse type: a finite number above 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text!r}")
+    return value
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """An argparse type: WxH in pixels, both positive."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
+        raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT in pixels (e.g. 224x112), got {text!r}")
+    return int(parts[0]), int(parts[1])
+
+
+def agent_list(text: str) -> tuple[str, ...]:
+    """An argparse type: a comma-separated, non-empty subset of the evaluation's agents."""
+    from jaxnav.eval.closed_loop import AGENTS
+
+    agents = tuple(a for a in text.split(",") if a)
+    unknown = [a for a in agents if a not in AGENTS]
+    if unknown or not agents:
+        raise argparse.ArgumentTypeError(f"{unknown or text!r}: choose from {','.join(AGENTS)}")
+    return agents
+
+
 def _add(parser: argparse.ArgumentParser, flags: dict[str, type], defaults: object) -> None:
     for name, kind in flags.items():
         default = getattr(defaults, name)
@@ -318,19 +365,22 @@ def main(argv: list[str] | None = None) -> int:
     demo = sub.add_parser("demo", help="the whole loop: collect, build an encoder, encode, train, evaluate")
     demo.add_argument("--out", default="checkpoints/demo")
     demo.add_argument("--encoder", default="random:vilt-small", help="random:<preset>, a folder or a hub id")
-    demo.add_argument("--workers", type=int, default=2)
+    demo.add_argument("--workers", type=at_least(1), default=2)
     demo.add_argument("--quick", action="store_true", help="a tiny setting (a minute), for a smoke test")
     demo.add_argument(
-        "--pretrain-steps", type=int, default=0, help="pretrain the encoder in-domain first, this many steps (0: off)"
+        "--pretrain-steps",
+        type=at_least(0),
+        default=0,
+        help="pretrain the encoder in-domain first, this many steps (0: off)",
     )
     demo.set_defaults(func=_demo)
 
     collect = sub.add_parser("collect", help="collect expert demonstrations in closed loop (resumable)")
     collect.add_argument("--scene", default="office-real")
-    collect.add_argument("--episodes", type=int, required=True)
+    collect.add_argument("--episodes", type=at_least(1), required=True)
     collect.add_argument("--out", required=True)
-    collect.add_argument("--seed", type=int, default=0)
-    collect.add_argument("--workers", type=int, default=1)
+    collect.add_argument("--seed", type=at_least(0), default=0)
+    collect.add_argument("--workers", type=at_least(1), default=1)
     collect.set_defaults(func=_collect)
 
     from jaxnav.data.importing import MatchConfig
@@ -339,8 +389,10 @@ def main(argv: list[str] | None = None) -> int:
     def add_matching(p: argparse.ArgumentParser) -> None:
         p.add_argument("--waypoints", required=True, help="WAYPOINTS.yaml (the scene file's format) or a scene.yaml")
         p.add_argument("--out", required=True, help="the dataset folder to write (resumable)")
-        p.add_argument("--position-tolerance", type=float, default=MatchConfig.position_tolerance, help="metres")
-        p.add_argument("--yaw-tolerance", type=float, default=MatchConfig.yaw_tolerance, help="radians")
+        p.add_argument(
+            "--position-tolerance", type=positive_number, default=MatchConfig.position_tolerance, help="metres"
+        )
+        p.add_argument("--yaw-tolerance", type=positive_number, default=MatchConfig.yaw_tolerance, help="radians")
         p.add_argument("--keep-unmatched", action="store_true", help="keep episodes with a goal matching no waypoint")
 
     bag = sub.add_parser("import-bag", help="ROS 1 / ROS 2 bags of a teleoperated robot -> a dataset")
@@ -349,7 +401,9 @@ def main(argv: list[str] | None = None) -> int:
     add_matching(bag)
     for role, topic in dataclasses.asdict(BagTopics()).items():
         bag.add_argument(f"--{role}-topic", default=topic, help=f"default {topic}")
-    bag.add_argument("--sensor-tolerance", type=float, default=BagImportConfig.sensor_tolerance, help="seconds")
+    bag.add_argument(
+        "--sensor-tolerance", type=positive_number, default=BagImportConfig.sensor_tolerance, help="seconds"
+    )
     bag.add_argument("--map-frame", default=BagImportConfig.map_frame)
     bag.set_defaults(func=_import_bag)
 
@@ -364,18 +418,18 @@ def main(argv: list[str] | None = None) -> int:
     export.add_argument("--format", choices=["lerobot"], required=True)
     export.add_argument("--data", required=True)
     export.add_argument("--out", required=True)
-    export.add_argument("--fps", type=int, default=1, help="decisions per second stated in the metadata")
+    export.add_argument("--fps", type=at_least(1), default=1, help="decisions per second stated in the metadata")
     export.set_defaults(func=_export)
 
     record = sub.add_parser("record-bag", help="record simulated expert episodes as a ROS bag (to try import-bag)")
     record.add_argument("--scene", default="office-real")
-    record.add_argument("--episodes", type=int, default=10)
-    record.add_argument("--seed", type=int, default=0)
+    record.add_argument("--episodes", type=at_least(1), default=10)
+    record.add_argument("--seed", type=at_least(0), default=0)
     record.add_argument("--out", required=True, help="a new .bag file, or a ROS 2 bag folder")
     record.add_argument("--storage", choices=["ros1", "sqlite3", "mcap"], default="ros1")
     record.add_argument("--image", choices=["raw", "compressed", "jpeg"], default="raw")
     record.add_argument("--pose-source", choices=["amcl", "odom"], default="amcl")
-    record.add_argument("--camera-size", default="224x112", help="WxH the camera publishes")
+    record.add_argument("--camera-size", type=image_size, default=(224, 112), help="WxH the camera publishes")
     record.set_defaults(func=_record_bag)
 
     scene = sub.add_parser("scene", help="a scene of your own building: init from a map, check before collecting")
@@ -395,12 +449,12 @@ def main(argv: list[str] | None = None) -> int:
     init = encoder_sub.add_parser("init", help="write a random-init encoder folder that transformers loads")
     init.add_argument("--preset", required=True)
     init.add_argument("--out", required=True)
-    init.add_argument("--seed", type=int, default=0)
+    init.add_argument("--seed", type=at_least(0), default=0)
     init.set_defaults(func=_encoder_init)
     probe = encoder_sub.add_parser("probe", help="how much of the prompt the encoder's token holds (no training)")
     probe.add_argument("--data", required=True, help="a dataset folder: its state images and prompts")
     probe.add_argument("--encoder", required=True, help="random:<preset>[:<seed>], a folder or a hub id")
-    probe.add_argument("--images", type=int, default=16, help="state images, spread over the episodes")
+    probe.add_argument("--images", type=at_least(2), default=16, help="state images, spread over the episodes")
     probe.add_argument("--out", help="write the report (JSON) here")
     probe.set_defaults(func=_encoder_probe)
     from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig
@@ -419,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     encode.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
     encode.add_argument("--encoder", required=True, help="random:<preset>[:<seed>], a folder or a hub id")
     encode.add_argument("--cache", default=None, help="cache folder (default: <data>/tokens)")
-    encode.add_argument("--batch-size", type=int, default=16)
+    encode.add_argument("--batch-size", type=at_least(1), default=16)
     encode.set_defaults(func=_encode)
 
     from jaxnav.train.demonstrations import DemoTrainConfig
@@ -440,10 +494,10 @@ def main(argv: list[str] | None = None) -> int:
     ev = sub.add_parser("eval", help="closed-loop evaluation of a run beside a random policy and the expert")
     ev.add_argument("--run", help="a training run folder")
     ev.add_argument("--scene", help="default: the scene the run trained on (office-real without --run)")
-    ev.add_argument("--episodes", type=int, default=20)
-    ev.add_argument("--seed", type=int, default=10_000)
-    ev.add_argument("--workers", type=int, default=1)
-    ev.add_argument("--agents", default="policy,random,expert")
+    ev.add_argument("--episodes", type=at_least(1), default=20)
+    ev.add_argument("--seed", type=at_least(0), default=10_000)
+    ev.add_argument("--workers", type=at_least(1), default=1)
+    ev.add_argument("--agents", type=agent_list, default=("policy", "random", "expert"))
     ev.add_argument("--which", choices=["best", "last"], default="last", help="checkpoint (default: last)")
     ev.add_argument("--encoder", help="the run's encoder from another place (same weights)")
     ev.add_argument(
@@ -462,7 +516,7 @@ def main(argv: list[str] | None = None) -> int:
     view.add_argument("--scene", help="the scene (default: the dataset's, or the evaluation report's)")
     view.add_argument("--map", help="a map_server map.yaml to draw instead of the scene's (imported bags)")
     view.add_argument("--agent", default="policy", help="which agent's evaluation episodes (default policy)")
-    view.add_argument("--episodes", type=int, help="only the first N episodes")
+    view.add_argument("--episodes", type=at_least(1), help="only the first N episodes")
     view.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the file (needs a display)")
     view.set_defaults(func=_view)
 

@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 from jaxnav.atomic import write_json, write_text
+from jaxnav.errors import positive_int
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,6 +32,11 @@ class DemoConfig:
     eval_seed: int = 10_000  # collection uses seeds 0..N-1: these are held out
     epochs: int = 120
     pretrain_steps: int = 0  # in-domain pretraining of a ViLT encoder on both scenes' pairs first (0: off)
+
+    def __post_init__(self) -> None:
+        positive_int("--workers", self.workers)
+        positive_int("--pretrain-steps", self.pretrain_steps, low=0)
+        positive_int("--epochs", self.epochs)
 
     def sized(self) -> DemoConfig:
         """The --quick setting: a tiny encoder, few episodes and epochs (a smoke test, not a result)."""
@@ -110,7 +116,10 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
     second report per scene, "<scene> (in-domain pretrained)")."""
     from jaxnav.data.episodes import collect
 
+    from jaxnav.encoders import load_encoder
+
     cfg = cfg.sized()
+    load_encoder(cfg.encoder, require_processor=True)  # a bad --encoder fails before anything is collected
     if cfg.encoder.startswith("random:"):
         print(
             f"The encoder is {cfg.encoder}: random-init weights (nothing can be downloaded here), with a\n"

@@ -137,6 +137,8 @@ def import_hdf5(path: str, waypoints: str, out: str, config: Hdf5ImportConfig = 
 
     if not os.path.isfile(path):
         raise DatasetError(f"{path}: no such file")
+    if not h5py.is_hdf5(path):
+        raise DatasetError(f"{path}: not an HDF5 file (the paper's recordings are HDF5: data_<i> groups)")
     tasks = config.tasks or os.path.join(os.path.dirname(os.path.abspath(path)), "tasks.txt")
     if not os.path.isfile(tasks):
         raise DatasetError(f"{tasks}: missing (one prompt per line, line i for episode data_i)")

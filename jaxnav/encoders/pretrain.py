@@ -37,7 +37,7 @@ import optax
 from jaxnav.encoders.encoder import KINDS, Encoder
 from jaxnav.encoders.pretrain_heads import ViltPretrainModel
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
-from jaxnav.errors import JaxnavError
+from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import check_logger
 
 OBJECTIVES = ("mlm", "itm", "pooled_text")
@@ -46,6 +46,10 @@ MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
 
 class PretrainError(JaxnavError):
     """A corpus, encoder or setting pretraining cannot use; the message names it."""
+
+
+class PretrainArgumentError(PretrainError, ArgumentError):
+    """A pretraining flag or field out of its range (the command exits 2)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,18 +82,18 @@ class PretrainConfig:
         check_logger(self.logger)
         unknown = sorted(set(self.objectives) - set(OBJECTIVES))
         if unknown or not self.objectives:
-            raise PretrainError(f"--objectives: {unknown or 'none given'}; choose from {list(OBJECTIVES)}")
-        ints = {"steps": 1, "batch_size": 2, "warmup": 0, "eval_every": 1}
+            raise PretrainArgumentError(f"--objectives: {unknown or 'none given'}; choose from {list(OBJECTIVES)}")
+        ints = {"steps": 1, "batch_size": 2, "warmup": 0, "eval_every": 1, "seed": 0}
         for name, low in ints.items():
             value = getattr(self, name)
-            if not isinstance(value, int) or value < low:
-                raise PretrainError(f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise PretrainArgumentError(f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}")
         for name, (low, high) in {"lr": (0, 1), "mask_prob": (0, 1), "val_fraction": (0, 0.9)}.items():
             value = getattr(self, name)
-            if not (math.isfinite(value) and low <= value <= high) or (name == "lr" and value == 0):
-                raise PretrainError(f"--{name.replace('_', '-')} must be in ({low}, {high}], got {value!r}")
+            if not (math.isfinite(value) and low <= value <= high) or (name != "val_fraction" and value == 0):
+                raise PretrainArgumentError(f"--{name.replace('_', '-')} must be in ({low}, {high}], got {value!r}")
         if self.warmup >= self.steps:
-            raise PretrainError(f"--warmup ({self.warmup}) must be below --steps ({self.steps})")
+            raise PretrainArgumentError(f"--warmup ({self.warmup}) must be below --steps ({self.steps})")
 
 
 # ---- batches -------------------------------------------------------------------------------------

@@ -188,6 +188,8 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
         _check_resume(run, cfg, key)
     elif os.path.exists(os.path.join(run, "config.json")):
         raise PretrainError(f"--out {cfg.out} holds a pretraining run; continue it with --resume or pick another --out")
+    elif os.path.isfile(cfg.out) or (os.path.isdir(cfg.out) and os.listdir(cfg.out)):
+        raise PretrainError(f"--out {cfg.out} holds other files (not a pretraining run); name a new or empty folder")
     check_corpus(pairs, cfg)
     os.makedirs(run, exist_ok=True)
     write_json(

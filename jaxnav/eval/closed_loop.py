@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from jaxnav.errors import ArgumentError, positive_int
+
 AGENTS = ("policy", "random", "expert")
 
 
@@ -124,13 +126,13 @@ class ExpertAgent:
 def make_agent(name: str, config: EvalConfig):
     if name == "policy":
         if config.run is None:
-            raise ValueError("the policy agent needs a run folder (EvalConfig.run / --run)")
+            raise ArgumentError("--run: the policy agent needs a run folder (or --agents random,expert)")
         return PolicyAgent(config.run, config.which, config.encoder)
     if name == "random":
         return RandomAgent()
     if name == "expert":
         return ExpertAgent()
-    raise ValueError(f"unknown agent {name!r}; the agents are {AGENTS}")
+    raise ArgumentError(f"--agents: unknown agent {name!r}; the agents are {AGENTS}")
 
 
 def run_episode(env: Any, agent: Any, seed: int, keep_frames: bool = False) -> dict[str, Any]:
@@ -198,12 +200,21 @@ def run_agents(config: EvalConfig, agents: Sequence[str], seeds: Sequence[int]) 
     """Each agent's records on the seeds, in order, in config.workers processes (spawned: JAX and
     fork do not mix)."""
     jobs = [(a, s) for a in agents for s in seeds]
-    bar = tqdm(total=len(jobs), disable=not config.progress, desc=f"eval {config.scene}")
-    results = []
     if config.workers <= 1:
         _init_worker(config)
+        for a in agents:  # the run and its encoder are loaded and checked before any episode is driven
+            _WORKER["agents"][a] = make_agent(a, config)
+    elif "policy" in agents:
+        make_agent("policy", config)  # checked here: a worker's error would come after the bar started
+    shown = [a if a in config.agents else f"{a} (the SPL reference)" for a in agents]
+    bar = tqdm(total=len(jobs), disable=not config.progress, desc=f"eval {config.scene}: {', '.join(shown)}")
+    if "policy" in agents:  # its first episode compiles the encoder and the Decoder for the prompt's shapes
+        bar.set_postfix_str("the first policy episode compiles it")
+    results = []
+    if config.workers <= 1:
         for a, s in jobs:
             results.append(_worker_episode(a, s))
+            bar.set_postfix_str("")
             bar.update(1)
         _WORKER.clear()
     else:
@@ -251,9 +262,12 @@ def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
     records under report["records"][agent]."""
     unknown = set(config.agents) - set(AGENTS)
     if unknown or not config.agents:
-        raise ValueError(f"agents must be a non-empty subset of {AGENTS}, got {config.agents}")
-    if config.episodes < 1:
-        raise ValueError(f"episodes must be positive, got {config.episodes}")
+        raise ArgumentError(f"--agents must be a non-empty subset of {AGENTS}, got {config.agents}")
+    positive_int("--episodes", config.episodes)
+    positive_int("--workers", config.workers)
+    positive_int("--seed", config.seed, low=0)
+    if "policy" in config.agents and config.run is None:
+        raise ArgumentError("--run: the policy agent needs a run folder (or --agents random,expert)")
     seeds = [config.seed + i for i in range(config.episodes)]
     records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)
     report: dict[str, Any] = {"scene": config.scene, "episodes": config.episodes, "seed": config.seed}

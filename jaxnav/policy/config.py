@@ -6,6 +6,7 @@ import dataclasses
 from typing import Any, Literal
 
 HeadKind = Literal["attention", "cosine", "fixed"]
+HEADS = ("attention", "cosine", "fixed")
 DTYPES = ("float32", "bfloat16")
 
 
@@ -33,7 +34,7 @@ class PolicyConfig:
     fixed_classes: int = 0
 
     def __post_init__(self) -> None:
-        if self.head not in ("attention", "cosine", "fixed"):
+        if self.head not in HEADS:
             raise ValueError(f"PolicyConfig.head must be 'attention', 'cosine' or 'fixed', got {self.head!r}")
         if self.head == "fixed" and self.fixed_classes < 1:
             raise ValueError(

@@ -18,6 +18,7 @@ import yaml
 from scipy import ndimage
 
 from jaxnav.atomic import write_text
+from jaxnav.errors import one_line
 from jaxnav.nav.costmap import INSCRIBED, inflate
 from jaxnav.nav.grid import MapFileError, OccupancyGrid
 from jaxnav.nav.planner import GlobalPlanner, PlannerConfig
@@ -64,6 +65,8 @@ def init_scene(map_yaml: str, out: str, name: str | None = None) -> str:
     path = os.path.join(out, "scene.yaml")
     if os.path.exists(path):
         raise FileExistsError(f"{path} exists; scene init writes a new scene")
+    if os.path.isfile(out) or (os.path.isdir(out) and os.listdir(out)):
+        raise FileExistsError(f"--out {out} holds other files; scene init writes a new (or empty) folder")
     with open(map_yaml) as f:
         image = yaml.safe_load(f)["image"]
     os.makedirs(out, exist_ok=True)
@@ -93,9 +96,14 @@ class SceneCheck:
 def check_scene(folder: str, picture: str | None = None) -> SceneCheck:
     """Everything that would make collection in this scene wrong, each named; and a picture of it."""
     path = os.path.join(folder, "scene.yaml") if os.path.isdir(folder) else folder
+    if not os.path.isfile(path):
+        raise MapFileError(f"scene file not found: {path}")
     with open(path) as f:
-        doc = yaml.safe_load(f) or {}
-    if not doc.get("waypoints"):
+        try:
+            doc = yaml.safe_load(f) or {}
+        except yaml.YAMLError as e:
+            raise MapFileError(f"{path}: not valid YAML: {one_line(e)}") from e
+    if isinstance(doc, dict) and not doc.get("waypoints"):
         return SceneCheck([f"{path}: no waypoints yet: add at least one (name, description, pose)"], "")
     scene = Scene.from_yaml(path)
     problems = scene_problems(scene)

@@ -38,6 +38,10 @@ from jaxnav.sim.world import HiddenState, World, sample_hidden
 PROMPT_LENGTH = 1024
 
 
+# What reset(options=...) takes: a task to run instead of a drawn one, and the hidden state's switches.
+RESET_OPTIONS = ("task", "door_open", "cone_present")
+
+
 class PromptSpace(gym.spaces.Text):
     """Task prompts: any printable text (Unicode too, and tabs and newlines) up to max_length characters.
     Samples are drawn from printable ASCII; gymnasium's Text alone would hold only its finite charset."""
@@ -129,6 +133,13 @@ class NavEnv(gym.Env):
         super().reset(seed=seed)
         rng = self.np_random
         options = options or {}
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ArgumentError(f"reset(options=...): unknown keys {unknown}; the keys are {list(RESET_OPTIONS)}")
+        if "task" in options and not isinstance(options["task"], Task):
+            raise ArgumentError(
+                f"reset(options={{'task': ...}}) must be a jaxnav.sim.Task (see scene_tasks), got {options['task']!r}"
+            )
         self.task: Task = options.get("task") or sample_task(self.scene, rng)
         forced = {k: options[k] for k in ("door_open", "cone_present") if k in options}
         for k, v in forced.items():
@@ -155,7 +166,7 @@ class NavEnv(gym.Env):
             raise TypeError(f"action must be an integer option id, got {action!r} ({type(action).__name__})")
         k = int(action)
         if not 0 <= k <= self.eos:
-            raise ValueError(f"action {k} is outside 0..{self.eos} ({self.eos} options + EOS)")
+            raise ArgumentError(f"action {k} is outside 0..{self.eos} ({self.eos} options + EOS)")
         self.taken.append(k)
         if k == self.eos:
             # Done means the expert's waypoints, in order, each actually reached, then EOS.

@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from jaxnav.atomic import write_text
+from jaxnav.errors import one_line
 from jaxnav.nav.costmap import CostmapConfig
 from jaxnav.nav.grid import OCCUPIED, MapFileError, OccupancyGrid
 
@@ -136,33 +137,41 @@ class Scene:
                 doc = yaml.safe_load(f)
             except yaml.YAMLError as e:
                 raise MapFileError(f"{path}: not valid YAML: {e}") from e
-        try:
-            grid = OccupancyGrid.from_yaml(os.path.join(os.path.dirname(path), doc["map"]))
-            objects = [_object(o) for o in doc.get("objects", [])]
-            waypoints = [
-                Waypoint(w["name"], w["description"], tuple(float(v) for v in w["pose"]), w.get("label", ""))
-                for w in doc["waypoints"]
-            ]
-            visuals = Visuals(**doc.get("visuals", {}))
-            navigation = dict(doc.get("navigation") or {})
-            allow_unknown = navigation.pop("allow_unknown", False)
-            if not isinstance(allow_unknown, bool):
-                raise ValueError(f"navigation.allow_unknown must be true or false, got {allow_unknown!r}")
-            scene = cls(
-                doc["name"],
-                grid,
-                objects,
-                waypoints,
-                visuals,
-                float(doc.get("wall_height", 2.5)),
-                tuple(float(v) for v in doc["start"]),
-                float(doc.get("start_jitter", 0.2)),
-                CostmapConfig(**navigation),
-                allow_unknown,
-                _task_templates(doc.get("tasks") or []),
-            )
-        except (KeyError, TypeError, ValueError) as e:
-            raise MapFileError(f"{path}: bad scene field: {e!r}") from e
+        if not isinstance(doc, dict):
+            raise MapFileError(f"{path}: expected a mapping of scene fields, got {type(doc).__name__}")
+
+        def read(name: str, make: Any) -> Any:
+            """make(), a bad value named by its field."""
+            try:
+                return make()
+            except MapFileError:
+                raise
+            except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+                raise MapFileError(f"{path}: field {name}: {one_line(e)}") from e
+
+        grid = read("map", lambda: OccupancyGrid.from_yaml(os.path.join(os.path.dirname(path), doc["map"])))
+        objects = [read(f"objects[{i}]", lambda o=o: _object(o)) for i, o in enumerate(doc.get("objects") or [])]
+        waypoints = [
+            read(f"waypoints[{i}] ({w.get('name') if isinstance(w, dict) else w!r})", lambda w=w: _waypoint(w))
+            for i, w in enumerate(read("waypoints", lambda: list(doc["waypoints"] or [])))
+        ]
+        navigation = read("navigation", lambda: dict(doc.get("navigation") or {}))
+        allow_unknown = navigation.pop("allow_unknown", False)
+        if not isinstance(allow_unknown, bool):
+            raise MapFileError(f"{path}: field navigation.allow_unknown must be true or false, got {allow_unknown!r}")
+        scene = cls(
+            read("name", lambda: str(doc["name"])),
+            grid,
+            objects,
+            waypoints,
+            read("visuals", lambda: Visuals(**(doc.get("visuals") or {}))),
+            read("wall_height", lambda: float(doc.get("wall_height", 2.5))),
+            read("start", lambda: _pose(doc["start"])),
+            read("start_jitter", lambda: float(doc.get("start_jitter", 0.2))),
+            read("navigation", lambda: CostmapConfig(**navigation)),
+            allow_unknown,
+            read("tasks", lambda: _task_templates(doc.get("tasks") or [])),
+        )
         if not scene.waypoints:
             raise MapFileError(f"{path}: a scene needs at least one waypoint")
         return scene
@@ -200,6 +209,18 @@ def _task_templates(docs: list) -> list[dict[str, Any]]:
         if c is not None and not (isinstance(c, dict) and {"object", "present", "absent"} <= set(c)):
             raise ValueError(f"tasks[{i}].condition needs 'object', 'present' and 'absent', got {c!r}")
     return docs
+
+
+def _pose(values: Any) -> tuple[float, float, float]:
+    """[x, y, yaw] in the map frame (metres, radians)."""
+    pose = tuple(float(v) for v in values)
+    if len(pose) != 3:
+        raise ValueError(f"a pose is [x, y, yaw], got {list(values)!r}")
+    return pose
+
+
+def _waypoint(w: dict[str, Any]) -> Waypoint:
+    return Waypoint(str(w["name"]), str(w["description"]), _pose(w["pose"]), str(w.get("label") or ""))
 
 
 def _object(d: dict[str, Any]) -> SceneObject:

@@ -22,8 +22,9 @@ from jaxnav.atomic import write_json
 from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
-from jaxnav.errors import ArgumentError, finite_number, positive_int
+from jaxnav.errors import ArgumentError, FileError, finite_number, one_line, positive_int
 from jaxnav.policy import PolicyConfig
+from jaxnav.policy.config import HEADS
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
 from jaxnav.train.memory import format_memory, refuse_unfit_step, step_memory
@@ -105,9 +106,24 @@ class DemoTrainConfig:
                 raise ArgumentError(f"--{name.replace('_', '-')} must be above 0, got 0")
         finite_number("--weight-decay", self.weight_decay, 0.0)
         finite_number("--dropout", self.dropout, 0.0, 0.99)
-        for name, choices in (("dtype", ("float32", "bfloat16")), ("loss_average", ("episode", "step"))):
+        for name, choices in (
+            ("dtype", ("float32", "bfloat16")),
+            ("loss_average", ("episode", "step")),
+            ("head", HEADS),
+        ):
             if getattr(self, name) not in choices:
                 raise ArgumentError(f"--{name.replace('_', '-')} {getattr(self, name)!r}: expected one of {choices}")
+        if self.batch_size % self.grad_accum:
+            raise ArgumentError(
+                f"--batch-size {self.batch_size} must be a multiple of --grad-accum {self.grad_accum} "
+                "(each optimizer step splits its batch into that many micro-batches)"
+            )
+        if self.d_model % self.heads:
+            raise ArgumentError(f"--d-model {self.d_model} must be a multiple of --heads {self.heads}")
+        if self.head == "fixed" and self.fixed_classes < 1:
+            raise ArgumentError("--head fixed classifies option positions: give their number, --fixed-classes N")
+        if self.devices is not None and self.devices > jax.device_count():
+            raise ArgumentError(f"--devices {self.devices}: only {jax.device_count()} devices are visible")
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(
@@ -145,17 +161,21 @@ class DemoTrainConfig:
     @classmethod
     def from_file(cls, path: str, **overrides: Any) -> DemoTrainConfig:
         """A JSON or YAML file of these fields, then `overrides` (the command line) on top."""
-        with open(path) as f:
-            if path.endswith((".yaml", ".yml")):
-                import yaml
+        import yaml
 
-                doc = yaml.safe_load(f) or {}
-            else:
-                doc = json.load(f)
+        try:
+            with open(path) as f:
+                doc = yaml.safe_load(f) if path.endswith((".yaml", ".yml")) else json.load(f)
+        except (yaml.YAMLError, ValueError) as e:
+            kind = "YAML" if path.endswith((".yaml", ".yml")) else "JSON (name a YAML file .yaml)"
+            raise FileError(f"--config {path}: not valid {kind}: {one_line(e)}") from e
+        doc = {} if doc is None else doc
+        if not isinstance(doc, dict):
+            raise FileError(f"--config {path}: expected a mapping of DemoTrainConfig fields, got {type(doc).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(doc) - names
         if unknown:
-            raise ValueError(f"{path}: unknown fields {sorted(unknown)}; the fields are {sorted(names)}")
+            raise FileError(f"--config {path}: unknown fields {sorted(unknown)}; the fields are {sorted(names)}")
         merged = {**doc, **overrides}
         if isinstance(merged.get("data"), str):
             merged["data"] = (merged["data"],)

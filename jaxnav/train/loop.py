@@ -281,7 +281,7 @@ def check_run_folder(
     if not os.path.isdir(last) or not any(name.isdigit() for name in os.listdir(last)):  # orbax: last/<step>
         return
     if not resume:
-        raise FileExistsError(f"{run_dir} already holds a run; resume it or choose another folder")
+        raise ResumeError(f"--out {run_dir} already holds a run: continue it with --resume, or choose another --out")
     stored = stored_run_record(run_dir)
     if stored is None:
         raise ResumeError(

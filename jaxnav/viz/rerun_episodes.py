@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from jaxnav.errors import JaxnavError
+from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.nav.grid import OccupancyGrid
 
 PANEL_ROWS = 112  # the state image: camera rows [0, 112), LIDAR panel rows [112, 224)
@@ -233,7 +233,7 @@ def check_recording(out: str) -> Any:
     except ImportError as e:
         raise ViewError("jaxnav view needs rerun-sdk: pip install 'jaxnav[view]'") from e
     if not out.endswith(".rrd"):
-        raise ViewError(f"--out {out}: a Rerun recording's name ends in .rrd")
+        raise ArgumentError(f"--out {out}: a Rerun recording's name ends in .rrd")
     return rr
 
 
@@ -279,7 +279,7 @@ def view(
     from jaxnav.sim.scene import load_scene
 
     if max_episodes is not None and max_episodes < 1:
-        raise ViewError(f"--episodes must be a positive integer, got {max_episodes}")
+        raise ArgumentError(f"--episodes must be a positive integer, got {max_episodes}")
     check_recording(out)  # before any episode is read or replayed
     if os.path.isdir(source):
         from jaxnav.data.episodes import read_dataset

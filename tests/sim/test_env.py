@@ -162,5 +162,5 @@ def test_unknown_space_settings_come_from_the_scene_file_or_make_env(tmp_path):
     with pytest.raises(Exception, match="allow_unknown must be true or false"):
         make_env(str(tmp_path))
     (tmp_path / "scene.yaml").write_text(text.replace("inflate_unknown: true", "inflate_unknwn: true"))
-    with pytest.raises(Exception, match="bad scene field"):
+    with pytest.raises(Exception, match="field navigation: .*inflate_unknwn"):
         make_env(str(tmp_path))

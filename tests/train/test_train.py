@@ -8,6 +8,7 @@ import pytest
 from tiny_fit import POLICY, TRAIN, episodes
 
 from jaxnav.data import pad_batch
+from jaxnav.errors import ResumeError
 from jaxnav.eval import evaluate_policy
 from jaxnav.policy import Policy
 from jaxnav.train import (
@@ -189,7 +190,7 @@ def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
         fit(POLICY, TRAIN, train, val, run, run_meta={"data": "b"})
     with pytest.raises(ValueError, match=rf"train_config.batch_size: {TRAIN.batch_size} -> 2"):
         fit(POLICY, dataclasses.replace(TRAIN, batch_size=2), train, val, run, run_meta={"data": "a"})
-    with pytest.raises(FileExistsError, match="already holds a run"):
+    with pytest.raises(ResumeError, match="already holds a run: continue it with --resume"):
         fit(POLICY, TRAIN, train, val, run, resume=False, run_meta={"data": "a"})
     assert int(fit(POLICY, TRAIN, train, val, run, run_meta={"data": "a"}).state.step) == TRAIN.epochs * 2
     stored = _stored_records(run)[0]  # a run stored before two fields existed:
@@ -342,8 +343,6 @@ def test_a_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, how):
 
 @pytest.mark.slow
 def test_no_intact_checkpoint_and_the_checkpoints_own_record_refuse_a_resume(tmp_path):
-    from jaxnav.errors import ResumeError
-
     run, cfg, train, val = _stopped_run(tmp_path, "run")
     os.remove(os.path.join(run, "config.json"))  # the record inside the checkpoints still holds
     with pytest.raises(ResumeError, match=r"last/8/meta/metadata in train_config.batch_size: 8 -> 4"):

@@ -13,6 +13,7 @@ pytest.importorskip("datafusion")
 from rerun.chunk import RrdReader  # noqa: E402
 
 from jaxnav.sim.lidar import beam_angles  # noqa: E402
+from jaxnav.errors import ArgumentError  # noqa: E402
 from jaxnav.viz import ViewError, view  # noqa: E402
 
 
@@ -141,7 +142,7 @@ def test_bad_sources_are_one_clear_line(tmp_path, virtual_dataset_folder):
         view(str(tmp_path / "nothing"), str(tmp_path / "a.rrd"))
     with pytest.raises(ViewError, match=r"--out .*\.rrd"):
         view(virtual_dataset_folder, str(tmp_path / "a.png"))
-    with pytest.raises(ViewError, match="--episodes must be a positive integer"):
+    with pytest.raises(ArgumentError, match="--episodes must be a positive integer"):
         view(virtual_dataset_folder, str(tmp_path / "a.rrd"), max_episodes=0)
     lines = tmp_path / "x.episodes.jsonl"
     lines.write_text(json.dumps({"agent": "expert", "seed": 1}) + "\n")
