@@ -115,7 +115,6 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
     """Runs the whole loop; prints the tables and returns the per-scene reports (with pretraining on, a
     second report per scene, "<scene> (in-domain pretrained)")."""
     from jaxnav.data.episodes import collect
-
     from jaxnav.encoders import load_encoder
 
     cfg = cfg.sized()

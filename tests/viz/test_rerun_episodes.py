@@ -12,8 +12,8 @@ pytest.importorskip("datafusion")
 
 from rerun.chunk import RrdReader  # noqa: E402
 
-from jaxnav.sim.lidar import beam_angles  # noqa: E402
 from jaxnav.errors import ArgumentError  # noqa: E402
+from jaxnav.sim.lidar import beam_angles  # noqa: E402
 from jaxnav.viz import ViewError, view  # noqa: E402
 
 
