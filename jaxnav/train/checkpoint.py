@@ -15,7 +15,7 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-from jaxnav.errors import ResumeError, one_line
+from jaxnav.errors import ArgumentError, FileError, ResumeError, one_line
 from jaxnav.policy import Policy, PolicyConfig
 
 DAMAGED = "damaged"  # run_dir/damaged/last-<step>: checkpoints a resume could not read, kept for a look
@@ -167,18 +167,27 @@ def load_run_meta(run_dir: str) -> dict[str, Any]:
 
 
 def _restore_params(run_dir: str, which: str, step: int | None) -> tuple[Any, dict]:
+    """(params, meta) of a checkpoint, read straight from its folder: a read-only orbax manager would
+    print three warnings a load, and finished checkpoints are exactly the step-named folders (orbax
+    writes each under a temporary name and renames it)."""
     if which not in ("best", "last"):
-        raise ValueError(f"which must be 'best' or 'last', got {which!r}")
+        raise ArgumentError(f"--which must be 'best' or 'last', got {which!r}")
     directory = os.path.join(run_dir, which)
     if not os.path.isdir(directory):
         raise FileNotFoundError(f"no {which}/ checkpoints in {run_dir}")
-    manager = _manager(directory, read_only=True)
-    step = manager.latest_step() if step is None else step
+    steps = sorted(int(name) for name in os.listdir(directory) if name.isdigit())
     if step is None:
-        raise FileNotFoundError(f"{directory} holds no checkpoint")
-    meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
-    params = manager.restore(step, args=ocp.args.Composite(params=ocp.args.StandardRestore())).params
-    manager.close()
+        if not steps:
+            raise FileNotFoundError(f"{directory} holds no checkpoint")
+        step = steps[-1]
+    folder = os.path.join(directory, str(step))
+    try:
+        with open(os.path.join(folder, "meta", "metadata")) as f:
+            meta = json.load(f)
+        with ocp.StandardCheckpointer() as checkpointer:
+            params = checkpointer.restore(os.path.join(folder, "params"))
+    except Exception as e:  # orbax raises ValueError, KeyError or a bare Exception for a damaged one
+        raise FileError(f"{folder}: not a readable checkpoint ({one_line(e)[:200]})") from e
     return params, meta
 
 

@@ -378,3 +378,21 @@ def test_a_resume_accepts_a_re_spelled_data_path_and_shows_where_values_differ(t
     shown = str(refused.value).split("run.seeds: ")[1]
     before, after = shown.split(" -> ")
     assert before != after and "30" in before and "99" in after  # the part where they differ, not the prefix
+
+
+def test_loading_a_run_warns_nothing_and_names_a_damaged_checkpoint(tmp_path, caplog):
+    import logging
+
+    from jaxnav.errors import FileError
+
+    run = str(tmp_path / "run")
+    fit(POLICY, TRAIN, episodes(16, 0), episodes(4, 1), run)
+    with caplog.at_level(logging.WARNING):
+        _, _, meta = load_policy(run, "last")
+    assert meta["step"] == 6 and [r.getMessage() for r in caplog.records] == []  # orbax's read-only notes
+    import shutil
+
+    shutil.rmtree(os.path.join(run, "last", "6", "params"))
+    with pytest.raises(FileError, match=r"last/6: not a readable checkpoint"):
+        load_policy(run, "last")
+    assert load_policy(run, "last", step=4)[2]["step"] == 4
