@@ -18,6 +18,7 @@ from common import save_json, save_table
 from scipy import ndimage
 
 from jaxnav.nav import INSCRIBED, GlobalPlanner, KinematicRobot, Navigator, OccupancyGrid, inflate
+from jaxnav.nav.maps import gapped_office
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SHARED_MAPS = os.path.join(HERE, "..", "..", "shared", "maps")
@@ -40,8 +41,9 @@ def sample_pairs(grid: OccupancyGrid, costmap, n: int, seed: int) -> list[tuple[
     return pairs
 
 
-def run_map(path: str, n: int, seed: int = 0) -> dict:
-    grid = OccupancyGrid.from_yaml(path)
+def run_map(path: str, n: int, seed: int = 0, grid: OccupancyGrid | None = None, name: str = "") -> dict:
+    """n far-apart goals on the map at `path` (or on a generated `grid` called `name`)."""
+    grid = grid or OccupancyGrid.from_yaml(path)
     costmap = inflate(grid)
     navigator = Navigator()
     planner = GlobalPlanner(costmap)
@@ -67,7 +69,7 @@ def run_map(path: str, n: int, seed: int = 0) -> dict:
             }
         )
     return {
-        "map": os.path.basename(os.path.dirname(os.path.abspath(path))),
+        "map": name or os.path.basename(os.path.dirname(os.path.abspath(path))),
         "shape": list(grid.shape),
         "resolution": grid.resolution,
         "goals": n,
@@ -134,6 +136,9 @@ def main(n: int = 20, folder: str = SHARED_MAPS) -> None:
         r = results[-1]
         print(f"{r['map']}: {r['reached']}/{n} reached, {r['collisions']} collisions, "
               f"{[f['reason'] for f in r['failures']]}", flush=True)  # fmt: skip
+    # A generated floor at a real office map's resolution: doorways 5-10 cells wide and wall gaps of 2-4
+    # cells, some passable to the planner but too tight for the controller.
+    results.append(run_map("", n, grid=gapped_office(), name="generated gapped_office()"))
     text = table(results)
     slam = next((p for p in maps if "ucsd" in p), None)
     if slam:

@@ -42,6 +42,32 @@ def office_map(seed: int = 0, resolution: float = 0.05, rooms: int = 3, door_wid
     return OccupancyGrid(data, resolution, (0.0, 0.0, 0.0))
 
 
+def gapped_office(
+    resolution: float = 0.1, doors: tuple[int, ...] = (5, 6, 7, 8, 9, 10), gaps: tuple[int, ...] = (2, 3, 4)
+) -> OccupancyGrid:
+    """A 30 x 12 m floor at a real office map's resolution with one-cell walls: a 2 m corridor along the
+    middle, rooms above and below it, each entered by a doorway `doors[i]` cells wide, and in every wall
+    between two rooms two gaps `gaps[...]` cells wide (a gap of 3 cells is wider than a 0.21 m robot,
+    which the planner may take, yet too tight for DWA's padded footprint)."""
+    h, w = int(round(12 / resolution)), int(round(30 / resolution))
+    data = np.full((h, w), FREE, np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = OCCUPIED
+    mid, half = h // 2, int(round(1.0 / resolution))  # the corridor: rows mid - half .. mid + half
+    data[mid - half, :] = data[mid + half, :] = OCCUPIED
+    rooms = len(doors)
+    for i in range(1, rooms):  # walls between rooms, above and below the corridor
+        x = i * w // rooms
+        data[: mid - half, x] = data[mid + half :, x] = OCCUPIED
+        k = gaps[(i - 1) % len(gaps)]
+        lo, hi = int(round(2.0 / resolution)), mid + half + int(round(3.0 / resolution))
+        data[lo : lo + k, x] = data[hi : hi + k, x] = FREE
+    for i, k in enumerate(doors):  # a doorway into each room above and below
+        x = int((i + 0.5) * w / rooms)
+        data[mid - half, x - k // 2 : x - k // 2 + k] = FREE
+        data[mid + half, x - k // 2 + 5 : x - k // 2 + 5 + k] = FREE
+    return OccupancyGrid(data, resolution, (0.0, 0.0, 0.0))
+
+
 def door_centres(grid: OccupancyGrid, rooms: int = 3) -> list[tuple[float, float]]:
     """World (x, y) of each doorway of an office_map, found as the gaps in the corridor wall."""
     res = grid.resolution

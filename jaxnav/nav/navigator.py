@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxnav.nav.checks import finite_pose
 from jaxnav.nav.control import DiffDriveConfig, WheelController, body_velocity, wrap_angle
+from jaxnav.nav.costmap import INSCRIBED
 from jaxnav.nav.dwa import DWAConfig, DWAPlanner, local_goal
 from jaxnav.nav.planner import GlobalPlanner, Plan, PlannerConfig
 from jaxnav.nav.robot import Robot
@@ -57,6 +58,7 @@ class NavResult:
     recoveries: int
     plan: Plan | None  # the last global plan
     trajectory: np.ndarray  # [N, 3] poses at the control rate
+    message: str = ""  # what went wrong, in words, when the reason alone does not say
 
 
 class Navigator:
@@ -97,6 +99,8 @@ class _Run:
         self.recoveries = 0
         self.plan: Plan | None = None
         self.collisions_at_start = getattr(robot, "collisions", 0)
+        self.closed: list[np.ndarray] = []  # the tight points recovery closed to the planner, (x, y)
+        self.message = ""
 
     # -- the loop -------------------------------------------------------------------------------------------
     def run(self) -> NavResult:
@@ -141,9 +145,14 @@ class _Run:
                     self._bumped()
                 continue
             if self.recoveries >= cfg.max_recoveries:
+                if self.closed and not self.message:
+                    self.message = self._narrow_message("even around the closed points")
                 return self._result(False, "stuck")
             self._recover()
             if not self.plan.ok:
+                if self.closed:  # no way round the narrow point: that is why it is stuck
+                    self.message = self._narrow_message(f"no other path reaches the goal ({self.plan.message})")
+                    return self._result(False, "stuck")
                 return self._result(False, self.plan.status.value)
             best, best_time, last_plan = math.inf, self.time, self.time
         return self._result(False, "timeout")
@@ -195,6 +204,8 @@ class _Run:
         if self.planner.grid.contains(cell) and self.planner.passable[cell[0], cell[1]]:
             for _ in range(int(math.ceil(self.cfg.backoff_distance / self.cfg.backoff_speed / self.dt))):
                 self._step(-self.cfg.backoff_speed, 0.0)
+        if self.recoveries >= 2:  # stuck twice: the path's tightest point is one the controller cannot pass
+            self._close_tightest_point()
         self.plan = self.planner.plan(self.robot.pose(), self.goal)
         if not self.plan.ok:
             return  # the run ends with the plan's status
@@ -205,6 +216,36 @@ class _Run:
                 break
             self._rotate_towards(err)
         self._step(0.0, 0.0)
+
+    def _close_tightest_point(self, ahead: float = 1.0) -> None:
+        """Replan around the narrowest point of the path's next `ahead` metres (a gap the planner finds
+        passable, wider than the robot, but too tight for DWA's padded footprint): the cells there
+        nearer a wall than that point's clearance become impassable to this navigation's planner."""
+        costmap = self.planner.costmap
+        poses = self.dwa.densified(self.plan.poses)
+        nearest, _ = self.dwa.track(self.robot.pose(), self.plan.poses)
+        steps = np.linalg.norm(np.diff(poses[nearest:, :2], axis=0), axis=1)
+        window = poses[nearest : nearest + 1 + int(np.searchsorted(np.cumsum(steps), ahead)), :2]
+        cells = np.asarray([costmap.grid.world_to_cell(p) for p in window])
+        clearance = costmap.distance[cells[:, 0], cells[:, 1]]
+        tight = int(np.argmin(clearance))
+        point, radius = window[tight], float(clearance[tight]) + 0.5 * costmap.resolution
+        self.closed.append(point)
+        reach = int(math.ceil(radius / costmap.resolution)) + 1
+        (r, c), (h, w) = cells[tight], costmap.shape
+        rows, cols = np.mgrid[max(r - reach, 0) : min(r + reach + 1, h), max(c - reach, 0) : min(c + reach + 1, w)]
+        near = np.linalg.norm(costmap.grid.cell_to_world(np.stack([rows, cols], -1)) - point, axis=-1) < radius
+        costs = costmap.costs.copy()
+        block = near & (costs[rows, cols] < INSCRIBED)
+        costs[rows[block], cols[block]] = INSCRIBED
+        self.planner = GlobalPlanner(dataclasses.replace(costmap, costs=costs), self.planner.config)
+
+    def _narrow_message(self, why: str) -> str:
+        points = ", ".join(f"({x:.2f}, {y:.2f})" for x, y in self.closed)
+        return (
+            f"the path passes a gap too narrow for the controller (DWA's footprint with "
+            f"{self.cfg.dwa.footprint_padding} m padding) at {points}; {why}"
+        )
 
     # -- plumbing ------------------------------------------------------------------------------------------
     def _step(self, v: float, w: float) -> None:
@@ -221,5 +262,6 @@ class _Run:
     def _result(self, reached: bool, reason: str) -> NavResult:
         collisions = getattr(self.robot, "collisions", 0) - self.collisions_at_start
         return NavResult(
-            reached, reason, self.time, self.driven, collisions, self.recoveries, self.plan, np.asarray(self.trajectory)
-        )
+            reached, reason, self.time, self.driven, collisions, self.recoveries, self.plan,
+            np.asarray(self.trajectory), self.message,
+        )  # fmt: skip

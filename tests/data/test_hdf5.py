@@ -134,5 +134,5 @@ def test_bad_files_name_what_is_wrong(virtual, tmp_path):
     junk = tmp_path / "junk.h5"
     junk.write_bytes(b"no hdf5 here")
     (tmp_path / "t.txt").write_text("a prompt\n")
-    with pytest.raises(DatasetError, match="not a readable HDF5 file"):
+    with pytest.raises(DatasetError, match="not an HDF5 file"):
         import_hdf5(str(junk), VIRTUAL, out, Hdf5ImportConfig(tasks=str(tmp_path / "t.txt")))

@@ -140,7 +140,7 @@ def test_evaluation_episodes_replay_with_their_probabilities_and_the_expert(tmp_
 def test_bad_sources_are_one_clear_line(tmp_path, virtual_dataset_folder):
     with pytest.raises(ViewError, match="no such dataset folder or evaluation file"):
         view(str(tmp_path / "nothing"), str(tmp_path / "a.rrd"))
-    with pytest.raises(ViewError, match=r"--out .*\.rrd"):
+    with pytest.raises(ArgumentError, match=r"--out .*\.rrd"):
         view(virtual_dataset_folder, str(tmp_path / "a.png"))
     with pytest.raises(ArgumentError, match="--episodes must be a positive integer"):
         view(virtual_dataset_folder, str(tmp_path / "a.rrd"), max_episodes=0)
