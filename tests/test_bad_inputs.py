@@ -56,7 +56,12 @@ def world(tmp_path_factory, virtual_dataset_folder, tiny_encoder_folder):
     """What earlier commands left: a dataset, an encoder, a tiny trained run, a bag, a scene, a file."""
     pytest.importorskip("transformers")
     root = tmp_path_factory.mktemp("world")
-    os.environ["JAXNAV_CACHE"] = str(root / "cache")
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("JAXNAV_CACHE", str(root / "cache"))  # the random encoders built here, for this module
+        yield _world(root, virtual_dataset_folder, tiny_encoder_folder)
+
+
+def _world(root, virtual_dataset_folder, tiny_encoder_folder):
     data = str(root / "data")
     shutil.copytree(virtual_dataset_folder, data)
     run = str(root / "run")
