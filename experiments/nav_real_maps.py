@@ -66,6 +66,7 @@ def run_map(path: str, n: int, seed: int = 0, grid: OccupancyGrid | None = None,
                 "wall_time": time.perf_counter() - t0,
                 "plan_ms": plan_ms,
                 "recoveries": result.recoveries,
+                "message": result.message,
             }
         )
     return {

@@ -16,6 +16,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import json
+import math
 import multiprocessing
 import os
 import time
@@ -245,9 +246,13 @@ def summarize_agent(records: Sequence[dict[str, Any]], expert: Sequence[dict[str
     for t in by_template.values():
         t["success_rate"] = t.pop("successes") / t["episodes"]
     ms = [c["ms"] for r in records for c in r["choices"]]
+    successes = int(sum(bool(r["success"]) for r in records))
     return {
         "episodes": len(records),
         "success_rate": float(np.mean([r["success"] for r in records])),
+        # Success moves by a few episodes between machines (near-tie decisions flip with float rounding):
+        # the 95% Wilson interval says how far a figure is to be trusted.
+        "success_interval": wilson_interval(successes, len(records)),
         "spl": float(np.mean(spl)),
         "path_length": float(np.mean([r["path_length"] for r in records])),
         "collisions": int(sum(r["collisions"] for r in records)),
@@ -255,6 +260,16 @@ def summarize_agent(records: Sequence[dict[str, Any]], expert: Sequence[dict[str
         "decision_ms": float(np.mean(ms)) if ms else 0.0,
         "by_template": dict(sorted(by_template.items())),
     }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float]:
+    """The Wilson score interval [low, high] of a success rate (95% by default; [0, 1] for n = 0)."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [max(0.0, centre - half), min(1.0, centre + half)]
 
 
 def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
@@ -300,12 +315,16 @@ def format_report(report: dict[str, Any]) -> str:
     """A plain table: agents x (success, SPL, decisions, ms), then success by task template."""
     agents = [a for a in ("policy", "random", "expert") if a in report]
     rows = [f"{report['scene']}: {report['episodes']} episodes from seed {report['seed']}"]
-    rows.append(f"{'agent':8} {'success':>8} {'SPL':>6} {'collisions':>10} {'decisions':>9} {'ms/decision':>11}")
+    rows.append(
+        f"{'agent':8} {'success':>8} {'(95% interval)':>14} {'SPL':>6} {'collisions':>10} {'decisions':>9} "
+        f"{'ms/decision':>11}"
+    )
     for a in agents:
         r = report[a]
+        low, high = r.get("success_interval", (math.nan, math.nan))
         rows.append(
-            f"{a:8} {r['success_rate']:8.2f} {r['spl']:6.2f} {r['collisions']:10d} {r['decisions']:9.1f} "
-            f"{r['decision_ms']:11.1f}"
+            f"{a:8} {r['success_rate']:8.2f} {f'({low:.2f}-{high:.2f})':>14} {r['spl']:6.2f} {r['collisions']:10d} "
+            f"{r['decisions']:9.1f} {r['decision_ms']:11.1f}"
         )
     templates = sorted({t for a in agents for t in report[a]["by_template"]})
     rows.append("success by template: " + "  ".join(f"{t}" for t in templates))
@@ -335,6 +354,8 @@ def report_scalars(report: dict[str, Any]) -> dict[str, float]:
         prefix = f"eval/{report['scene']}/{agent}"
         for key in ("success_rate", "spl", "path_length", "collisions", "decisions", "decision_ms"):
             out[f"{prefix}/{key}"] = float(report[agent][key])
+        if "success_interval" in report[agent]:
+            out[f"{prefix}/success_low"], out[f"{prefix}/success_high"] = report[agent]["success_interval"]
         for template, t in report[agent]["by_template"].items():
             out[f"{prefix}/by_template/{template}/success_rate"] = float(t["success_rate"])
     return out

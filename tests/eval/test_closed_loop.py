@@ -91,3 +91,17 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     assert chosen[-1]["option"] == "EOS" or report["records"]["policy"][0]["truncated"]
     assert all(abs(sum(c["probabilities"]) - 1) < 1e-3 for c in chosen)
     assert np.isfinite(report["policy"]["spl"])
+
+
+def test_the_success_interval_is_scipys_wilson_interval():
+    from scipy.stats import binomtest
+
+    from jaxnav.eval.closed_loop import wilson_interval
+
+    for k, n in ((0, 5), (3, 5), (40, 40), (29, 40), (1, 1)):
+        expected = binomtest(k, n).proportion_ci(0.95, method="wilson")
+        assert wilson_interval(k, n) == pytest.approx([expected.low, expected.high], abs=1e-6)
+    expert = [_record(i, True, 1.0) for i in range(4)]
+    policy = [_record(i, i < 3, 1.0) for i in range(4)]
+    low, high = summarize_agent(policy, expert)["success_interval"]
+    assert low < 0.75 < high
