@@ -20,8 +20,14 @@ PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def die_with_parent(parent: int | None = None) -> None:
-    """Arrange for this process to end when `parent` (default: its parent now) does."""
-    parent = os.getppid() if parent is None else parent
+    """Arrange for this process to end when `parent` (default: the process that started it) does."""
+    if parent is None:
+        import multiprocessing
+
+        # The starter's pid as multiprocessing recorded it: getppid() now would already be init's when
+        # the parent died while this worker was still importing.
+        starter = multiprocessing.parent_process()
+        parent = starter.pid if starter is not None and starter.pid else os.getppid()
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)

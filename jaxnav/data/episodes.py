@@ -15,6 +15,7 @@ so a killed collection resumes where it stopped without duplicating or half-writ
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import os
 import shutil
@@ -173,12 +174,17 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
     done = {int(n) for n in os.listdir(os.path.join(out, "episodes")) if n.isdigit()}
     if done:
         check_resumable(env, out, min(done), seed)
-    todo = [i for i in range(episodes) if i not in done]
-    bar = tqdm(total=episodes, initial=episodes - len(todo), disable=not progress, desc=f"collect {env.scene.name}")
+    # The to-do list is lazy and the workers get a few episodes at a time: a huge --episodes costs
+    # nothing before the disk check below refuses it.
+    remaining = episodes - len({i for i in done if i < episodes})
+    todo = (i for i in range(episodes) if i not in done)
+    bar = tqdm(total=episodes, initial=episodes - remaining, disable=not progress, desc=f"collect {env.scene.name}")
     if workers <= 1:
-        for i in todo:
+        for n, i in enumerate(todo):
             write_expert_episode(env, out, i, seed)
             bar.update(1)
+            if n == 0:
+                refuse_unfit_collection(out, i, remaining - 1, episodes)
     else:
         import concurrent.futures
         import multiprocessing
@@ -187,8 +193,22 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
         with concurrent.futures.ProcessPoolExecutor(
             workers, mp_context=context, initializer=_init_collector, initargs=(scene,)
         ) as pool:
-            for _ in pool.map(_collect_in_worker, todo, [out] * len(todo), [seed] * len(todo)):
-                bar.update(1)
+            pending, checked = {}, False
+            for i in itertools.chain(todo, [None]):
+                if i is not None:
+                    pending[pool.submit(_collect_in_worker, i, out, seed)] = i
+                if len(pending) >= 2 * workers or (i is None and pending):
+                    last = i is None
+                    finished, _ = concurrent.futures.wait(
+                        pending, return_when="ALL_COMPLETED" if last else concurrent.futures.FIRST_COMPLETED
+                    )
+                    for future in finished:
+                        future.result()  # a worker's error, raised here
+                        bar.update(1)
+                        if not checked:
+                            refuse_unfit_collection(out, pending[future], remaining - 1, episodes)
+                            checked = True
+                        del pending[future]
     bar.close()
     write_json(
         manifest_path,
@@ -201,6 +221,20 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
         },
     )
     return read_dataset(out)
+
+
+def refuse_unfit_collection(out: str, written: int, remaining: int, episodes: int) -> None:
+    """A DatasetError naming --episodes when `remaining` more episodes the size of episode `written`
+    (with a 1.5x margin: episodes differ in length) would not fit on the disk holding `out`."""
+    folder = os.path.join(out, "episodes", f"{written:06d}")
+    size = sum(os.path.getsize(os.path.join(folder, name)) for name in os.listdir(folder))
+    need, free = 1.5 * size * remaining, shutil.disk_usage(out).free
+    if need > free:
+        raise DatasetError(
+            f"--episodes {episodes}: {remaining} more episodes of about {size / 2**10:.0f} KiB each need "
+            f"{need / 2**30:.1f} GiB, but {free / 2**30:.1f} GiB is free on {out}; collect fewer (the folder "
+            "resumes where it stopped)"
+        )
 
 
 def expert_episode(env, i: int, seed: int) -> tuple[dict[str, Any], list[np.ndarray]]:

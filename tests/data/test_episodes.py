@@ -137,3 +137,20 @@ def test_a_killed_parallel_collection_leaves_no_worker_running(tmp_path):
     assert not alive, f"workers still running after their parent was killed: {[p.pid for p in alive]}"
     time.sleep(3)
     assert sorted(n for n in os.listdir(folder) if n.isdigit()) == written  # nothing more was written
+
+
+def test_a_collection_too_large_for_the_disk_is_refused_after_one_episode(tmp_path, monkeypatch):
+    """--episodes 10**12 builds no to-do list; the first episode's size times the rest, against the free
+    space (made small here), refuses it naming the flag; the folder resumes with a sane count."""
+    import collections
+
+    from jaxnav.data import episodes as module
+    from jaxnav.data.episodes import DatasetError, collect
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(module.shutil, "disk_usage", lambda path: usage(2**40, 0, 2**30))  # 1 GiB free
+    out = tmp_path / "data"
+    with pytest.raises(DatasetError, match=r"^--episodes 1000000000000: 999999999999 more episodes .* 1.0 GiB is free"):
+        collect("office-virtual", 10**12, str(out), progress=False)
+    assert os.listdir(out / "episodes") == ["000000"]
+    assert len(collect("office-virtual", 2, str(out), progress=False).episodes) == 2
