@@ -229,6 +229,7 @@ def test_train_into_a_run_without_resume_or_with_other_settings(capsys, world):
         (["--run", "{run}", "--encoder", "random:vilt-tiny:7"], 1, ["random:vilt-tiny:7"]),
         (["--run", "{run}", "--logger", "paper"], 2, ["--logger"]),
         (["--agents", "policy"], 2, ["--run"]),
+        (["--run", "{run}", "--episodes", "1000000000000"], 2, ["--episodes 1000000000000", "GiB"]),
     ],
 )
 def test_eval_refuses_before_driving(capsys, world, flags, code, named):

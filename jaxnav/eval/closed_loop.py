@@ -262,6 +262,23 @@ def summarize_agent(records: Sequence[dict[str, Any]], expert: Sequence[dict[str
     }
 
 
+# About what one episode's record holds in memory (choices with their probabilities, the expert's plan).
+RECORD_BYTES = 4096
+
+
+def refuse_unfit_evaluation(config: EvalConfig) -> None:
+    """An ArgumentError naming --episodes when the report's records (kept until the report is written)
+    would not fit in the host's available memory, before any episode is driven."""
+    from jaxnav.train.memory import host_available_bytes
+
+    need = config.episodes * len({"expert", *config.agents}) * RECORD_BYTES
+    if need > host_available_bytes():
+        raise ArgumentError(
+            f"--episodes {config.episodes}: the report's records would need about {need / 2**30:.1f} GiB of "
+            f"memory, more than is available; evaluate fewer episodes (another --seed covers others)"
+        )
+
+
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float]:
     """The Wilson score interval [low, high] of a success rate (95% by default; [0, 1] for n = 0)."""
     if n == 0:
@@ -283,6 +300,7 @@ def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
     positive_int("--seed", config.seed, low=0)
     if "policy" in config.agents and config.run is None:
         raise ArgumentError("--run: the policy agent needs a run folder (or --agents random,expert)")
+    refuse_unfit_evaluation(config)
     seeds = [config.seed + i for i in range(config.episodes)]
     records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)
     report: dict[str, Any] = {"scene": config.scene, "episodes": config.episodes, "seed": config.seed}
@@ -308,7 +326,7 @@ def training_seed_overlap(run_dir: str, scene: str, seeds: Sequence[int]) -> lis
 
     name = load_scene(scene).name
     used = {s for d in load_run_meta(run_dir).get("data", []) if d.get("scene") == name for s in d["seeds"]}
-    return sorted(used & set(seeds))
+    return sorted(s for s in used if s in seeds)  # `seeds` may be a huge range: never materialized
 
 
 def format_report(report: dict[str, Any]) -> str:
