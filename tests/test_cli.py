@@ -248,7 +248,7 @@ def test_encoder_probe_reports_pairs_and_the_linear_probe(tmp_path, virtual_data
         "encoder", "probe", "--data", virtual_dataset_folder, "--encoder", "random:vilt-tiny", "--images", "1",
         cwd=tmp_path, check=False,
     )  # fmt: skip
-    assert bad.returncode != 0 and "at least 2 images" in bad.stderr
+    assert bad.returncode == 2 and "argument --images: must be an integer >= 2" in bad.stderr
 
 
 @pytest.mark.slow

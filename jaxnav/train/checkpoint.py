@@ -180,7 +180,7 @@ def _restore_params(run_dir: str, which: str, step: int | None) -> tuple[Any, di
         if not steps:
             raise FileNotFoundError(f"{directory} holds no checkpoint")
         step = steps[-1]
-    folder = os.path.join(directory, str(step))
+    folder = os.path.join(os.path.abspath(directory), str(step))  # orbax takes absolute paths only
     try:
         with open(os.path.join(folder, "meta", "metadata")) as f:
             meta = json.load(f)

@@ -380,15 +380,16 @@ def test_a_resume_accepts_a_re_spelled_data_path_and_shows_where_values_differ(t
     assert before != after and "30" in before and "99" in after  # the part where they differ, not the prefix
 
 
-def test_loading_a_run_warns_nothing_and_names_a_damaged_checkpoint(tmp_path, caplog):
+def test_loading_a_run_warns_nothing_and_names_a_damaged_checkpoint(tmp_path, caplog, monkeypatch):
     import logging
 
     from jaxnav.errors import FileError
 
     run = str(tmp_path / "run")
     fit(POLICY, TRAIN, episodes(16, 0), episodes(4, 1), run)
+    monkeypatch.chdir(tmp_path)  # a relative run folder, as a user types it (orbax wants absolute paths)
     with caplog.at_level(logging.WARNING):
-        _, _, meta = load_policy(run, "last")
+        _, _, meta = load_policy("run", "last")
     assert meta["step"] == 6 and [r.getMessage() for r in caplog.records] == []  # orbax's read-only notes
     import shutil
 
