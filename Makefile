@@ -11,7 +11,7 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-.PHONY: install install-hf install-dev demo test test-fast lint
+.PHONY: install install-hf install-dev demo test test-fast lint docs
 install: $(BIN)/python
 	$(BIN)/pip install -q -e .
 
@@ -29,7 +29,14 @@ demo: install-hf
 
 test: install-dev
 	$(BIN)/ruff check jaxnav tests experiments tools
+	$(MAKE) docs
 	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+
+# The docs site in build/site: the results pages generated from experiments/results/, then mkdocs with
+# warnings as errors (a broken link or API reference fails it).
+docs: install-dev
+	$(BIN)/python tools/docs_pages.py
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 # The fast lane while developing: the suite without the tests marked slow.
 test-fast: install-dev

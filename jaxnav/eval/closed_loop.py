@@ -290,8 +290,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float]:
 
 
 def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
-    """The report: {"scene", "episodes", "seed", <agent>: summary, ...} with each agent's per-episode
-    records under report["records"][agent]."""
+    """The report: `{"scene", "episodes", "seed", <agent>: summary, ...}` with each agent's per-episode
+    records under `report["records"][agent]`."""
     unknown = set(config.agents) - set(AGENTS)
     if unknown or not config.agents:
         raise ArgumentError(f"--agents must be a non-empty subset of {AGENTS}, got {config.agents}")
