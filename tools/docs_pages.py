@@ -40,38 +40,39 @@ def json_page(path: str) -> str:
     return f"# {name}\n\nThe numbers `experiments/results/{name}.json` holds.\n\n```json\n{body}\n```\n"
 
 
-def main() -> int:
-    if os.path.isdir(OUT):
-        shutil.rmtree(OUT)
-    os.makedirs(OUT)
-    names = sorted(os.listdir(RESULTS))
+def main(results: str = RESULTS, out: str = OUT, changelog: str = os.path.join(ROOT, "docs", "changelog.md")) -> int:
+    """Write the results pages of `results` into `out` (made afresh) and CHANGELOG.md to `changelog`."""
+    if os.path.isdir(out):
+        shutil.rmtree(out)
+    os.makedirs(out)
+    names = sorted(os.listdir(results))
     rows = []
     for name in names:
         stem, ext = os.path.splitext(name)
-        source = os.path.join(RESULTS, name)
+        source = os.path.join(results, name)
         if ext == ".png":
-            shutil.copyfile(source, os.path.join(OUT, name))
+            shutil.copyfile(source, os.path.join(out, name))
         elif ext == ".md":
             text = open(source).read()
             pictures = [p for p in names if p.startswith(stem) and p.endswith(".png")]
             text += "".join(f"\n![{p}]({p})\n" for p in pictures)
-            with open(os.path.join(OUT, name), "w") as f:
+            with open(os.path.join(out, name), "w") as f:
                 f.write(text if text.startswith("#") else f"# {stem}\n\n{text}")
             rows.append((stem, title(source), name))
         elif ext == ".json" and f"{stem}.md" not in names:
-            with open(os.path.join(OUT, f"{stem}.md"), "w") as f:
+            with open(os.path.join(out, f"{stem}.md"), "w") as f:
                 f.write(json_page(source))
             rows.append((stem, f"{stem} (JSON)", f"{stem}.md"))
         elif ext == ".txt":
-            with open(os.path.join(OUT, f"{stem}_printout.md"), "w") as f:
+            with open(os.path.join(out, f"{stem}_printout.md"), "w") as f:
                 f.write(f"# {stem}\n\n```\n{open(source).read()}\n```\n")
             rows.append((stem, f"{stem} (printout)", f"{stem}_printout.md"))
-    shutil.copyfile(os.path.join(ROOT, "CHANGELOG.md"), os.path.join(ROOT, "docs", "changelog.md"))
+    shutil.copyfile(os.path.join(ROOT, "CHANGELOG.md"), changelog)
     index = ["# Results", "", "Every page here is generated from `experiments/results/` by `tools/docs_pages.py`.", ""]
     index += [f"- [{heading}]({page}) (`{stem}`)" for stem, heading, page in rows]
-    with open(os.path.join(OUT, "index.md"), "w") as f:
+    with open(os.path.join(out, "index.md"), "w") as f:
         f.write("\n".join(index) + "\n")
-    print(f"{len(rows)} results pages in {OUT}")
+    print(f"{len(rows)} results pages in {out}")
     return 0
 
 
