@@ -6,7 +6,6 @@ import dataclasses
 from typing import Any, Literal
 
 HeadKind = Literal["attention", "cosine", "fixed"]
-HEADS = ("attention", "cosine", "fixed")
 DTYPES = ("float32", "bfloat16")
 
 
@@ -34,8 +33,10 @@ class PolicyConfig:
     fixed_classes: int = 0
 
     def __post_init__(self) -> None:
+        from jaxnav.policy.heads import HEADS
+
         if self.head not in HEADS:
-            raise ValueError(f"PolicyConfig.head must be 'attention', 'cosine' or 'fixed', got {self.head!r}")
+            raise ValueError(f"PolicyConfig.head must be one of {sorted(HEADS)}, got {self.head!r}")
         if self.head == "fixed" and self.fixed_classes < 1:
             raise ValueError(
                 f"PolicyConfig.fixed_classes must be positive for the fixed head, got {self.fixed_classes}"

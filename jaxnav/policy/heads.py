@@ -1,11 +1,15 @@
 """Option-scoring heads: compare an option-agnostic prediction with however many option tokens there are.
 
-Neither head has a weight per option, so options can be added, removed or reordered freely.
+Neither the attention nor the cosine head has a weight per option, so options can be added, removed or
+reordered freely. Each head turns the option tokens into its own keys (`keys(options, project)`, given
+the policy's input projection), and `HEADS` names them: a new head is a class here and one entry there.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -38,7 +42,7 @@ class AttentionScoreHead(nn.Module):
         self.query = nn.Dense(self.key_dim, kernel_init=dense_init(), dtype=self.dtype, name="query")
         self.key = nn.Dense(self.key_dim, kernel_init=dense_init(), dtype=self.dtype, name="key")
 
-    def keys(self, options: jax.Array) -> jax.Array:
+    def keys(self, options: jax.Array, project: Callable[[jax.Array], jax.Array]) -> jax.Array:
         """options [B, K, D] -> keys [B, K, dk]; computed once per vocabulary."""
         return self.key(options)
 
@@ -54,9 +58,10 @@ class CosineHead(nn.Module):
     learned_temperature: bool = True
     init_temperature: float = 10.0
 
-    def keys(self, options: jax.Array) -> jax.Array:
-        """options [B, K, d] (already in model width) -> unit vectors [B, K, d]."""
-        return l2_normalize(options)
+    def keys(self, options: jax.Array, project: Callable[[jax.Array], jax.Array]) -> jax.Array:
+        """options [B, K, D] -> unit vectors [B, K, d], in model width through the policy's projection
+        (the prediction they are compared with lives there)."""
+        return l2_normalize(project(options))
 
     @nn.compact
     def __call__(self, pred: jax.Array, keys: jax.Array) -> jax.Array:
@@ -76,7 +81,7 @@ class FixedClassHead(nn.Module):
     num_classes: int
     dtype: jnp.dtype = jnp.float32
 
-    def keys(self, options: jax.Array) -> jax.Array:
+    def keys(self, options: jax.Array, project: Callable[[jax.Array], jax.Array]) -> jax.Array:
         """The number of option slots is all this head takes from the options: [B, K + 1, 0]."""
         return options[..., :0]
 
@@ -90,3 +95,11 @@ class FixedClassHead(nn.Module):
         options = scores[..., : min(k, self.num_classes)]
         beyond = jnp.full((*scores.shape[:-1], max(k - self.num_classes, 0)), NEG_INF, jnp.float32)
         return jnp.concatenate([options, beyond, scores[..., -1:]], axis=-1)
+
+
+# PolicyConfig.head -> the head it builds, from the config and the compute dtype.
+HEADS: dict[str, Callable[[Any, Any], nn.Module]] = {
+    "attention": lambda c, dtype: AttentionScoreHead(c.key_dim, dtype),
+    "cosine": lambda c, dtype: CosineHead(c.cosine_learned_temperature, c.cosine_init_temperature),
+    "fixed": lambda c, dtype: FixedClassHead(c.fixed_classes, dtype),
+}

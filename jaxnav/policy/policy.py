@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from jaxnav.policy.config import PolicyConfig
 from jaxnav.policy.gpt import Cache, CausalTransformer, dense_init
-from jaxnav.policy.heads import AttentionScoreHead, CosineHead, FixedClassHead, mask_options
+from jaxnav.policy.heads import HEADS, mask_options
 
 STATE, ACTION = 0, 1  # modality ids
 
@@ -57,12 +57,7 @@ class Policy(nn.Module):
         self.embed_dropout = nn.Dropout(c.dropout)
         self.gpt = CausalTransformer(c.n_layers, c.n_heads, c.mlp_ratio, c.dropout, c.layer_norm_eps, dtype)
         self.eos = EOSToken()
-        if c.head == "attention":
-            self.head = AttentionScoreHead(c.key_dim, dtype)
-        elif c.head == "cosine":
-            self.head = CosineHead(c.cosine_learned_temperature, c.cosine_init_temperature)
-        else:
-            self.head = FixedClassHead(c.fixed_classes, dtype)
+        self.head = HEADS[c.head](c, dtype)
 
     def __call__(
         self,
@@ -89,10 +84,7 @@ class Policy(nn.Module):
 
     def option_keys(self, options: jax.Array) -> jax.Array:
         """options [B, K, D] -> head keys [B, K + 1, dk], EOS last; computed once per vocabulary."""
-        options = self.eos(options)
-        if self.config.head == "cosine":
-            options = self.project_in(options)
-        return self.head.keys(options)
+        return self.head.keys(self.eos(options), self.project_in)
 
     def score(self, pred: jax.Array, keys: jax.Array, option_mask: jax.Array) -> jax.Array:
         """pred [B, T, d], keys [B, K + 1, dk], option_mask [B, K] -> logits [B, T, K + 1]."""

@@ -24,7 +24,7 @@ from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
 from jaxnav.errors import ArgumentError, FileError, finite_number, one_line, positive_int
 from jaxnav.policy import PolicyConfig
-from jaxnav.policy.config import HEADS
+from jaxnav.policy.heads import HEADS
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
 from jaxnav.train.memory import format_memory, refuse_unfit_step, step_memory
@@ -109,7 +109,7 @@ class DemoTrainConfig:
         for name, choices in (
             ("dtype", ("float32", "bfloat16")),
             ("loss_average", ("episode", "step")),
-            ("head", HEADS),
+            ("head", tuple(HEADS)),
         ):
             if getattr(self, name) not in choices:
                 raise ArgumentError(f"--{name.replace('_', '-')} {getattr(self, name)!r}: expected one of {choices}")
