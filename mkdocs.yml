@@ -20,6 +20,10 @@ plugins:
             show_if_no_docstring: false
 markdown_extensions:
   - tables
+  # `--8<-- "experiments/results/X.md"` includes a result file at build time: no number copied by hand.
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
   - admonition
   - toc:
       permalink: true
