@@ -26,7 +26,7 @@ from jaxnav.errors import ArgumentError, FileError, finite_number, one_line, pos
 from jaxnav.policy import PolicyConfig
 from jaxnav.policy.heads import HEADS
 from jaxnav.train.finetune import finetune_model
-from jaxnav.train.loop import FitResult, TrainConfig, check_run_folder, fit
+from jaxnav.train.loop import RESUMABLE_FIELDS, FitResult, TrainConfig, check_run_folder, fit
 from jaxnav.train.memory import format_memory, refuse_unfit_step, step_memory
 from jaxnav.train.optim import OptimizerConfig
 from jaxnav.train.schedule import ScheduleConfig
@@ -182,8 +182,9 @@ class DemoTrainConfig:
         return cls(**{**merged, "data": tuple(merged.get("data", ()))})
 
 
-# Not compared on resume: they do not change what the finished run computes.
-_RUNTIME_FIELDS = ("out", "resume", "progress", "max_train_steps", "cache", "devices", "logger")
+# Not in the command a run records: where it runs and caches (the data's own fingerprints are compared),
+# and the TrainConfig fields a resume may change (loop.RESUMABLE_FIELDS, the one list of those).
+_RUNTIME_FIELDS = ("out", "resume", "cache", *RESUMABLE_FIELDS)
 
 
 @dataclasses.dataclass
@@ -202,7 +203,7 @@ def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, 
 
 
 # The command's fields that name folders: a resume compares them as absolute paths.
-COMMAND_PATHS = ("run.command.data", "run.command.cache", "run.command.init_from")
+COMMAND_PATHS = ("run.command.data", "run.command.init_from")
 
 
 def _command(cfg: DemoTrainConfig) -> dict[str, Any]:

@@ -67,14 +67,10 @@ class TrainConfig:
         return int(math.ceil(s.rounds * (s.warmup + s.cosine) + (s.rounds - 1) * s.constant))
 
 
-# Fields a resumed run may change: they do not alter what the finished run computes.
-# A run moved to another number of devices computes the same (to float rounding), so it may resume there.
-RESUMABLE_CHANGES = (
-    "train_config.max_train_steps",
-    "train_config.progress",
-    "train_config.devices",
-    "train_config.logger",
-)
+# The one list of what a resumed run may change: TrainConfig fields that do not alter what the finished
+# run computes. A run moved to another number of devices computes the same (to float rounding).
+RESUMABLE_FIELDS = ("max_train_steps", "progress", "devices", "logger")
+RESUMABLE_CHANGES = tuple(f"train_config.{name}" for name in RESUMABLE_FIELDS)
 
 
 @dataclasses.dataclass
