@@ -19,7 +19,7 @@ import itertools
 import json
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -179,36 +179,21 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
     remaining = episodes - len({i for i in done if i < episodes})
     todo = (i for i in range(episodes) if i not in done)
     bar = tqdm(total=episodes, initial=episodes - remaining, disable=not progress, desc=f"collect {env.scene.name}")
-    if workers <= 1:
-        for n, i in enumerate(todo):
-            write_expert_episode(env, out, i, seed)
-            bar.update(1)
-            if n == 0:
-                refuse_unfit_collection(out, i, remaining - 1, episodes)
-    else:
-        import concurrent.futures
-        import multiprocessing
+    checked = False
 
-        context = multiprocessing.get_context("spawn")  # JAX and fork do not mix
-        with concurrent.futures.ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_init_collector, initargs=(scene,)
-        ) as pool:
-            pending, checked = {}, False
-            for i in itertools.chain(todo, [None]):
-                if i is not None:
-                    pending[pool.submit(_collect_in_worker, i, out, seed)] = i
-                if len(pending) >= 2 * workers or (i is None and pending):
-                    last = i is None
-                    finished, _ = concurrent.futures.wait(
-                        pending, return_when="ALL_COMPLETED" if last else concurrent.futures.FIRST_COMPLETED
-                    )
-                    for future in finished:
-                        future.result()  # a worker's error, raised here
-                        bar.update(1)
-                        if not checked:
-                            refuse_unfit_collection(out, pending[future], remaining - 1, episodes)
-                            checked = True
-                        del pending[future]
+    def written(i: int) -> None:  # after each episode: the bar, and once, the disk check
+        nonlocal checked
+        bar.update(1)
+        if not checked:
+            refuse_unfit_collection(out, i, remaining - 1, episodes)
+            checked = True
+
+    if workers <= 1:
+        for i in todo:
+            write_expert_episode(env, out, i, seed)
+            written(i)
+    else:
+        _collect_in_pool(scene, out, seed, workers, todo, written)
     bar.close()
     write_json(
         manifest_path,
@@ -221,6 +206,29 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
         },
     )
     return read_dataset(out)
+
+
+def _collect_in_pool(scene: str, out: str, seed: int, workers: int, todo: Iterable[int], written: Any) -> None:
+    """The episodes of `todo` in `workers` spawned processes (JAX and fork do not mix), at most two a
+    worker in flight; `written(i)` after each, in the order they finish."""
+    import concurrent.futures
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_init_collector, initargs=(scene,)
+    ) as pool:
+        pending: dict[concurrent.futures.Future, int] = {}
+        for i in itertools.chain(todo, [None]):
+            if i is not None:
+                pending[pool.submit(_collect_in_worker, i, out, seed)] = i
+            if len(pending) >= 2 * workers or (i is None and pending):
+                finished, _ = concurrent.futures.wait(
+                    pending, return_when="ALL_COMPLETED" if i is None else concurrent.futures.FIRST_COMPLETED
+                )
+                for future in finished:
+                    future.result()  # a worker's error, raised here
+                    written(pending.pop(future))
 
 
 def refuse_unfit_collection(out: str, written: int, remaining: int, episodes: int) -> None:
