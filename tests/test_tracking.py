@@ -57,14 +57,40 @@ def test_tensorboard_holds_every_metrics_row_once_across_a_resume(tmp_path):
     assert hparams["train_config.optimizer.schedule.peak_lr"] == pytest.approx(3e-3)
 
 
-def test_wandb_offline_run_holds_the_config_and_the_same_scalars(tmp_path, monkeypatch):
+# Run in a fresh process, as `jaxnav train --logger wandb` is: W&B keeps a per-process singleton (its
+# settings and service connection), and a suite process that earlier tests have used can leave it in a
+# state where an offline run's records never reach its file.
+WANDB_RUN = """
+import dataclasses, sys
+sys.path.insert(0, {tests!r})
+from tiny_fit import POLICY, TRAIN, episodes
+from jaxnav.tracking import open_tracker
+from jaxnav.train import fit
+
+fit(POLICY, dataclasses.replace(TRAIN, logger="wandb"), episodes(40, 0), episodes(8, 1), {run!r})
+# An evaluation's report goes to the summary of the same run (offline: a new folder of that id).
+tracker = open_tracker("wandb", {run!r}, "train", {{}})
+tracker.log_summary({{"eval/office-real/policy/success_rate": 0.75}}, step=15)
+tracker.close()
+"""
+
+
+def test_wandb_offline_run_holds_the_config_and_the_same_scalars(tmp_path):
+    import subprocess
+    import sys
+
     pytest.importorskip("wandb")
-    monkeypatch.setenv("WANDB_MODE", "offline")
-    monkeypatch.setenv("WANDB_SILENT", "true")
     run = str(tmp_path / "run")
-    fit(POLICY, dataclasses.replace(TRAIN, logger="wandb"), episodes(40, 0), episodes(8, 1), run)
+    env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
+    code = WANDB_RUN.format(tests=os.path.dirname(os.path.abspath(__file__)), run=run)
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
     run_id = open(os.path.join(run, "wandb-train.id")).read().strip()
-    (folder,) = glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}"))
+    folders = sorted(glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}")))
+    assert len(folders) == 2  # the training run, and the evaluation's summary in a new folder of that id
+    with_history = [f for f in folders if wandb_history(f)]
+    (folder,) = with_history
+    (evaluation,) = set(folders) - {folder}
     history = wandb_history(folder)
     rows = metrics_rows(run)
     assert sorted(history) == [r["step"] for r in rows]
@@ -73,12 +99,6 @@ def test_wandb_offline_run_holds_the_config_and_the_same_scalars(tmp_path, monke
     config = wandb_config(folder)
     assert config["policy_config"]["d_model"] == 32
     assert config["train_config"]["optimizer"]["schedule"]["peak_lr"] == pytest.approx(3e-3)
-
-    # An evaluation's report goes to the summary of the same run (offline: a new folder of that id).
-    tracker = open_tracker("wandb", run, "train", {})
-    tracker.log_summary({"eval/office-real/policy/success_rate": 0.75}, step=15)
-    tracker.close()
-    (evaluation,) = set(glob.glob(os.path.join(run, "wandb", f"offline-run-*-{run_id}"))) - {folder}
     assert wandb_summary(evaluation)["eval/office-real/policy/success_rate"] == 0.75
 
 
