@@ -13,13 +13,14 @@ import dataclasses
 import io
 import math
 import os
+import shutil
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from PIL import Image
 
-from jaxnav.data.episodes import refuse_unready_scene
+from jaxnav.data.episodes import DatasetError, refuse_unready_scene
 from jaxnav.data.rosbag import BagTopics, compose_2d
 from jaxnav.sim.env import make_env
 from jaxnav.sim.world import lidar_panel, stack_state_image
@@ -111,20 +112,44 @@ def record_bag(
     env = make_env(scene)
     refuse_unready_scene(env.scene)
     tmp = f"{path}.partial"
-    with _open_writer(tmp, storage) as writer:
-        conns: dict[str, Any] = {}
+    written = [0]  # message bytes so far
+    try:
+        with _open_writer(tmp, storage) as writer:
+            conns: dict[str, Any] = {}
 
-        def write(topic: str, time: float, msg: Any) -> None:
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=m.ts)
-            writer.write(conns[topic], int(round(time * 1e9)), m.serialize(msg))
+            def write(topic: str, time: float, msg: Any) -> None:
+                if topic not in conns:
+                    conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=m.ts)
+                data = m.serialize(msg)
+                written[0] += len(data)
+                writer.write(conns[topic], int(round(time * 1e9)), data)
 
-        truth, t = [], start_time
-        for i in range(episodes):
-            episode, t = _record_episode(env, m, write, seed + i, t, image, pose_source, camera_size, topics)
-            truth.append(episode)
+            truth, t = [], start_time
+            for i in range(episodes):
+                episode, t = _record_episode(env, m, write, seed + i, t, image, pose_source, camera_size, topics)
+                truth.append(episode)
+                if i == 0:
+                    refuse_unfit_bag(path, written[0], episodes)
+    except BaseException:  # nothing half-written is left behind
+        if os.path.isdir(tmp):
+            shutil.rmtree(tmp)
+        elif os.path.exists(tmp):
+            os.remove(tmp)
+        raise
     os.replace(tmp, path)
     return truth
+
+
+def refuse_unfit_bag(path: str, first_episode_bytes: int, episodes: int) -> None:
+    """A DatasetError naming --episodes when `episodes` episodes the size of the first (with a 1.5x
+    margin) would not fit on the disk holding `path`, after that first one."""
+    need = 1.5 * first_episode_bytes * episodes
+    free = shutil.disk_usage(os.path.dirname(os.path.abspath(path))).free
+    if need > free:
+        raise DatasetError(
+            f"--episodes {episodes}: episodes of about {first_episode_bytes / 2**20:.1f} MiB of messages each "
+            f"need {need / 2**30:.1f} GiB, but {free / 2**30:.1f} GiB is free beside {path}; record fewer"
+        )
 
 
 def _open_writer(path: str, storage: str) -> Any:

@@ -415,3 +415,22 @@ def test_every_8_bit_encoding_decodes_to_the_same_rgb(encoding):
     rows[:, : 3 * len(channels)] = pixels.reshape(2, -1)
     msg = types.SimpleNamespace(encoding=encoding, width=3, height=2, step=step, data=rows.tobytes())
     np.testing.assert_array_equal(decode_image(msg, "sensor_msgs/msg/Image"), rgb)
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_a_recording_too_large_for_the_disk_is_refused_after_one_episode_and_leaves_nothing(
+    tmp_path, monkeypatch, storage
+):
+    import collections
+
+    from jaxnav.data import bag_recorder
+    from jaxnav.data.episodes import DatasetError
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(bag_recorder.shutil, "disk_usage", lambda path: usage(2**40, 0, 2**20))  # 1 MiB free
+    path = tmp_path / ("big.bag" if storage == "ros1" else "big")
+    with pytest.raises(
+        DatasetError, match=r"^--episodes 1000000000: episodes of about [0-9.]+ MiB of messages each need"
+    ):
+        bag_recorder.record_bag(str(path), "office-virtual", 10**9, storage=storage)
+    assert os.listdir(tmp_path) == []  # neither the bag nor its .partial
