@@ -226,7 +226,7 @@ class _Run:
         nearest, _ = self.dwa.track(self.robot.pose(), self.plan.poses)
         steps = np.linalg.norm(np.diff(poses[nearest:, :2], axis=0), axis=1)
         window = poses[nearest : nearest + 1 + int(np.searchsorted(np.cumsum(steps), ahead)), :2]
-        cells = np.asarray([costmap.grid.world_to_cell(p) for p in window])
+        cells = costmap.grid.world_to_cell(window)  # [N, 2]
         clearance = costmap.distance[cells[:, 0], cells[:, 1]]
         tight = int(np.argmin(clearance))
         point, radius = window[tight], float(clearance[tight]) + 0.5 * costmap.resolution

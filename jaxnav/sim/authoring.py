@@ -130,7 +130,6 @@ def scene_problems(scene: Scene) -> list[str]:
         problems.append(f"start {list(scene.start[:2])} is outside the map")
     elif costmap.costs[start_cell[0], start_cell[1]] >= INSCRIBED:
         problems.append(f"start {list(scene.start[:2])} is in or too close to an obstacle")
-    placed = []
     for w in scene.waypoints:
         cell = grid.world_to_cell(w.pose[:2])
         where = f"waypoint {w.name!r} at {list(w.pose[:2])}"
@@ -143,8 +142,6 @@ def scene_problems(scene: Scene) -> list[str]:
                 cost, "closer to an obstacle than the robot's radius"
             )
             problems.append(f"{where} is {kind}")
-            continue
-        placed.append(w.name)
     for o in scene.objects:
         if not grid.contains(grid.world_to_cell(o.center)):
             problems.append(f"object {o.name!r} at {list(o.center)} is outside the map")
