@@ -386,9 +386,9 @@ def scene_label(scene: str) -> str:
 
 def checkpoint_step(run: str, which: str) -> int | None:
     """The step of the newest checkpoint in <run>/<which>/ (None when there is none)."""
-    folder = os.path.join(run, which)
-    steps = [int(n) for n in os.listdir(folder) if n.isdigit()] if os.path.isdir(folder) else []
-    return max(steps, default=None)
+    from jaxnav.train.checkpoint import checkpoint_steps
+
+    return max(checkpoint_steps(os.path.join(run, which)), default=None)
 
 
 def eval_targets(run: str | None, scene: str | None, out: str | None, which: str) -> tuple[str, str | None]:

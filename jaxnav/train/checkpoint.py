@@ -135,14 +135,19 @@ class Checkpointer:
         self.best.close()
 
 
+def checkpoint_steps(folder: str) -> list[int]:
+    """The steps of the finished checkpoints in `folder` (last/ or best/), ascending: orbax writes each
+    under a temporary name and renames it to its step, so they are the step-named folders."""
+    return sorted(int(name) for name in os.listdir(folder) if name.isdigit()) if os.path.isdir(folder) else []
+
+
 def stored_run_record(run_dir: str) -> tuple[dict[str, Any], str] | None:
     """(record, where) of what a run folder was trained with: the configs and data stored inside its
     newest checkpoint with a readable record (config.json beside them can be edited or deleted), else
     config.json; None when neither exists. Reads files only (no orbax manager: with several hosts, one
     would join a barrier the others may never reach)."""
     last = os.path.join(run_dir, "last")
-    steps = sorted((int(n) for n in os.listdir(last) if n.isdigit()), reverse=True) if os.path.isdir(last) else []
-    for step in steps:
+    for step in reversed(checkpoint_steps(last)):
         path = os.path.join(last, str(step), "meta", "metadata")
         try:
             with open(path) as f:
@@ -167,15 +172,14 @@ def load_run_meta(run_dir: str) -> dict[str, Any]:
 
 
 def _restore_params(run_dir: str, which: str, step: int | None) -> tuple[Any, dict]:
-    """(params, meta) of a checkpoint, read straight from its folder: a read-only orbax manager would
-    print three warnings a load, and finished checkpoints are exactly the step-named folders (orbax
-    writes each under a temporary name and renames it)."""
+    """(params, meta) of a checkpoint, read straight from its folder (a read-only orbax manager would
+    print three warnings a load)."""
     if which not in ("best", "last"):
         raise ArgumentError(f"--which must be 'best' or 'last', got {which!r}")
     directory = os.path.join(run_dir, which)
     if not os.path.isdir(directory):
         raise FileNotFoundError(f"no {which}/ checkpoints in {run_dir}")
-    steps = sorted(int(name) for name in os.listdir(directory) if name.isdigit())
+    steps = checkpoint_steps(directory)
     if step is None:
         if not steps:
             raise FileNotFoundError(f"{directory} holds no checkpoint")

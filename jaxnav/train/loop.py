@@ -31,7 +31,7 @@ from jaxnav.data.batching import (
 from jaxnav.errors import ResumeError
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.tracking import Tracker, check_logger, open_tracker, system_stats
-from jaxnav.train.checkpoint import Checkpointer, stored_run_record
+from jaxnav.train.checkpoint import Checkpointer, checkpoint_steps, stored_run_record
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
 from jaxnav.train.sharding import data_mesh, local_rows, replicate, round_to_devices, shard_batch
@@ -274,7 +274,7 @@ def check_run_folder(
     Reads the folder only: an orbax manager made here would join a cross-host barrier that the other
     hosts, which may not see the folder yet, never reach."""
     last = os.path.join(run_dir, "last")
-    if not os.path.isdir(last) or not any(name.isdigit() for name in os.listdir(last)):  # orbax: last/<step>
+    if not checkpoint_steps(last):
         return
     if not resume:
         raise ResumeError(f"--out {run_dir} already holds a run: continue it with --resume, or choose another --out")
