@@ -329,13 +329,13 @@ def image_size(text: str) -> tuple[int, int]:
 
 def agent_list(text: str) -> tuple[str, ...]:
     """An argparse type: a comma-separated, non-empty subset of the evaluation's agents."""
-    from jaxnav.eval.closed_loop import AGENTS
+    from jaxnav.errors import ArgumentError
+    from jaxnav.eval.closed_loop import check_agents
 
-    agents = tuple(a for a in text.split(",") if a)
-    unknown = [a for a in agents if a not in AGENTS]
-    if unknown or not agents:
-        raise argparse.ArgumentTypeError(f"{unknown or text!r}: choose from {','.join(AGENTS)}")
-    return agents
+    try:
+        return check_agents([a for a in text.split(",") if a])
+    except ArgumentError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--agents ")) from None
 
 
 def _add(parser: argparse.ArgumentParser, flags: dict[str, type], defaults: object) -> None:

@@ -124,6 +124,14 @@ class ExpertAgent:
         return k, [float(j == k) for j in range(self.n)]
 
 
+def check_agents(agents: Sequence[str]) -> tuple[str, ...]:
+    """The agents themselves when they are a non-empty subset of AGENTS, else an ArgumentError."""
+    unknown = [a for a in agents if a not in AGENTS]
+    if unknown or not agents:
+        raise ArgumentError(f"--agents must be a non-empty subset of {AGENTS}, got {tuple(agents)}")
+    return tuple(agents)
+
+
 def make_agent(name: str, config: EvalConfig):
     if name == "policy":
         if config.run is None:
@@ -292,15 +300,11 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float]:
 def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
     """The report: `{"scene", "episodes", "seed", <agent>: summary, ...}` with each agent's per-episode
     records under `report["records"][agent]`."""
-    unknown = set(config.agents) - set(AGENTS)
-    if unknown or not config.agents:
-        raise ArgumentError(f"--agents must be a non-empty subset of {AGENTS}, got {config.agents}")
+    check_agents(config.agents)
     positive_int("--episodes", config.episodes)
     positive_int("--workers", config.workers)
     positive_int("--seed", config.seed, low=0)
-    if "policy" in config.agents and config.run is None:
-        raise ArgumentError("--run: the policy agent needs a run folder (or --agents random,expert)")
-    refuse_unfit_evaluation(config)
+    refuse_unfit_evaluation(config)  # make_agent then checks --run before any episode is driven
     seeds = [config.seed + i for i in range(config.episodes)]
     records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)
     report: dict[str, Any] = {"scene": config.scene, "episodes": config.episodes, "seed": config.seed}

@@ -74,10 +74,15 @@ def model_inputs(batch: Batch) -> tuple[jax.Array, ...]:
     return batch["states"], batch["actions"], batch["options"], batch["option_mask"], batch["step_mask"]
 
 
-def loss_denominator(step_mask: jax.Array, average: str) -> jax.Array:
-    """What the summed loss is divided by: the episodes with steps, or the valid steps; step_mask [..., T]."""
+def check_loss_average(average: str) -> str:
     if average not in LOSS_AVERAGES:
         raise ValueError(f"loss average must be one of {LOSS_AVERAGES}, got {average!r}")
+    return average
+
+
+def loss_denominator(step_mask: jax.Array, average: str) -> jax.Array:
+    """What the summed loss is divided by: the episodes with steps, or the valid steps; step_mask [..., T]."""
+    check_loss_average(average)
     count = step_mask.any(axis=-1).sum() if average == "episode" else step_mask.sum()
     return jnp.maximum(count, 1)
 
@@ -169,8 +174,7 @@ def summarize(metric_sums: list[Metrics] | Metrics, average: str = "episode") ->
     """Means over an epoch: the loss the optimizer minimizes (`average`, see TrainState) as "loss", both
     averages by name (each step weighing the same: "step_loss"; each episode: "episode_loss"), step
     accuracy and episode accuracy (every step right)."""
-    if average not in LOSS_AVERAGES:
-        raise ValueError(f"loss average must be one of {LOSS_AVERAGES}, got {average!r}")
+    check_loss_average(average)
     if isinstance(metric_sums, dict):
         metric_sums = [metric_sums]
     total = {k: float(sum(float(m[k]) for m in metric_sums)) for k in metric_sums[0]}
