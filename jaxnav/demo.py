@@ -73,9 +73,16 @@ def pretrained_encoder(cfg: DemoConfig, data: list[str]) -> str:
 
 
 def train_and_evaluate(
-    cfg: DemoConfig, scene: str, data: str, encoder: str, suffix: str, timings: dict[str, float]
+    cfg: DemoConfig,
+    scene: str,
+    data: str,
+    encoder: str,
+    suffix: str,
+    timings: dict[str, float],
+    loaded: Any = None,
 ) -> tuple[dict[str, Any], str]:
-    """One scene's policy on one encoder, trained and evaluated: (report without records, table)."""
+    """One scene's policy on one encoder (named `encoder`; `loaded`, when given, is it already loaded),
+    trained and evaluated: (report without records, table)."""
     from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
     from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
@@ -83,7 +90,8 @@ def train_and_evaluate(
     start = time.perf_counter()
     run_dir = os.path.join(cfg.out, f"run-{name}")
     shutil.rmtree(run_dir, ignore_errors=True)  # the data and its token cache are kept and reused
-    trained = train_on_demonstrations(DemoTrainConfig(data=(data,), encoder=encoder, out=run_dir, epochs=cfg.epochs))
+    train_cfg = DemoTrainConfig(data=(data,), encoder=encoder, out=run_dir, epochs=cfg.epochs)
+    trained = train_on_demonstrations(train_cfg, loaded)
     timings["encode_and_train_s"] += time.perf_counter() - start
 
     start = time.perf_counter()
@@ -118,7 +126,7 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
     from jaxnav.encoders import load_encoder
 
     cfg = cfg.sized()
-    load_encoder(cfg.encoder, require_processor=True)  # a bad --encoder fails before anything is collected
+    loaded = load_encoder(cfg.encoder, require_processor=True)  # a bad --encoder fails before collecting
     if cfg.encoder.startswith("random:"):
         print(
             f"The encoder is {cfg.encoder}: random-init weights (nothing can be downloaded here), with a\n"
@@ -140,7 +148,10 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
     reports, tables = {}, []
     for scene, _ in cfg.train_episodes:
         for suffix, encoder in arms:
-            reports[scene + suffix], table = train_and_evaluate(cfg, scene, data[scene], encoder, suffix, timings)
+            given = loaded if encoder == cfg.encoder else None  # the one loaded above, not loaded again
+            reports[scene + suffix], table = train_and_evaluate(
+                cfg, scene, data[scene], encoder, suffix, timings, given
+            )
             tables.append(table)
     header = f"encoder {cfg.encoder} (frozen); one policy per scene; held-out evaluation seeds from {cfg.eval_seed}"
     text = "\n\n".join([header, *tables, "seconds: " + ", ".join(f"{k} {v:.0f}" for k, v in timings.items())])

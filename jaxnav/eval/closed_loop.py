@@ -220,11 +220,16 @@ def run_agents(config: EvalConfig, agents: Sequence[str], seeds: Sequence[int]) 
     if "policy" in agents:  # its first episode compiles the encoder and the Decoder for the prompt's shapes
         bar.set_postfix_str("the first policy episode compiles it")
     results = []
+
+    def done(record: dict[str, Any]) -> None:  # records come in the jobs' order, serial or not
+        if jobs[len(results)][0] == "policy":
+            bar.set_postfix_str("")  # compiled
+        results.append(record)
+        bar.update(1)
+
     if config.workers <= 1:
         for a, s in jobs:
-            results.append(_worker_episode(a, s))
-            bar.set_postfix_str("")
-            bar.update(1)
+            done(_worker_episode(a, s))
         _WORKER.clear()
     else:
         context = multiprocessing.get_context("spawn")
@@ -232,8 +237,7 @@ def run_agents(config: EvalConfig, agents: Sequence[str], seeds: Sequence[int]) 
             config.workers, mp_context=context, initializer=_init_worker, initargs=(config,)
         ) as pool:
             for r in pool.map(_worker_episode, *zip(*jobs, strict=True)):
-                results.append(r)
-                bar.update(1)
+                done(r)
     bar.close()
     return {a: results[i * len(seeds) : (i + 1) * len(seeds)] for i, a in enumerate(agents)}
 
