@@ -175,6 +175,10 @@ def _eval(args: argparse.Namespace) -> int:
         training_seed_overlap,
     )
 
+    if args.server and not args.scene and not args.run:
+        from jaxnav.eval.closed_loop import server_metadata
+
+        args.scene = server_metadata(args.server, args.token_file)["scene"]  # the server's own scene
     scene, out = eval_targets(args.run, args.scene, args.out, args.which)  # before any episode is driven
     cfg = EvalConfig(
         run=args.run,
@@ -186,6 +190,8 @@ def _eval(args: argparse.Namespace) -> int:
         which=args.which,
         encoder=args.encoder,
         logger=args.logger,
+        server=args.server,
+        token_file=args.token_file,
     )
     if args.run:
         overlap = training_seed_overlap(args.run, scene, range(args.seed, args.seed + args.episodes))
@@ -204,7 +210,7 @@ def _eval(args: argparse.Namespace) -> int:
         print(f"report in {out}")
     if args.run and track_report(report, cfg) != "none":
         print(f"report logged to the run's {cfg.logger or 'own'} tracker")
-    if not args.no_pictures and "policy" in cfg.agents:
+    if not args.no_pictures and "policy" in cfg.agents and (args.run or args.pictures):
         folder = args.pictures or os.path.join(args.run, "pictures", scene_label(scene))
         paths = draw_episodes(cfg, report, folder)
         print(f"{len(paths)} pictures in {folder}")
@@ -289,6 +295,53 @@ def _demo(args: argparse.Namespace) -> int:
         out=args.out, encoder=args.encoder, workers=args.workers, quick=args.quick, pretrain_steps=args.pretrain_steps
     )
     run_demo(cfg)
+    return 0
+
+
+def config_flags(parser: argparse.ArgumentParser, cls: type, required: tuple[str, ...] = ()) -> None:
+    """One flag per field of a config dataclass (--max-batch for max_batch), typed by its annotation,
+    its help the field's own comment: the dataclass is the one place a setting is defined."""
+    import inspect
+    import re
+    import typing
+
+    comments = dict(re.findall(r"^    (\w+):[^#\n]*#\s*(.*)$", inspect.getsource(cls), re.M))
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind = next(t for t in typing.get_args(hints[f.name]) or (hints[f.name],) if t is not type(None))
+        default = None if f.default is dataclasses.MISSING else f.default
+        help = comments.get(f.name, "") + ("" if default is None else f" (default {default})")
+        parser.add_argument(
+            "--" + f.name.replace("_", "-"), dest=f.name, type=kind, default=default, required=f.name in required,
+            help=help.replace("%", "%%"),
+        )
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import asyncio
+    import signal
+
+    from jaxnav.serve.config import ServeConfig, require_serving_extra
+
+    config = ServeConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(ServeConfig)})
+    require_serving_extra()
+    from jaxnav.serve.server import PolicyServer
+
+    server = PolicyServer(config)
+
+    async def run() -> None:
+        loop = asyncio.get_running_loop()
+        stop = loop.create_future()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, lambda: stop.done() or stop.set_result(None))
+
+        def ready(port: int) -> None:
+            where = f"ws://{config.host}:{port}"
+            print(f"jaxnav serve: listening on {where} ({server.scene_name}, {config.run})", flush=True)
+
+        await server.serve(ready, stop)
+
+    asyncio.run(run())
     return 0
 
 
@@ -507,8 +560,16 @@ def main(argv: list[str] | None = None) -> int:
         "--pictures", help="folder for the decision and trajectory pictures (default <run>/pictures/<scene>)"
     )
     ev.add_argument("--no-pictures", action="store_true", help="skip the pictures (they replay one episode a template)")
+    ev.add_argument("--server", help="ws://HOST:PORT of a `jaxnav serve`: its policy drives the simulator")
+    ev.add_argument("--token-file", help="the server's shared secret (with --server)")
     add_logger(ev, help="log the report to the run's TensorBoard folder or W&B run (default: the run's --logger)")
     ev.set_defaults(func=_eval)
+
+    serve = sub.add_parser("serve", help="a trained run's policy over websockets, for robots and the simulator")
+    from jaxnav.serve.config import ServeConfig
+
+    config_flags(serve, ServeConfig, required=("run",))
+    serve.set_defaults(func=_serve)
 
     view = sub.add_parser("view", help="a dataset's or an evaluation's episodes as a Rerun recording (.rrd)")
     view.add_argument("source", help="a dataset folder, or the .episodes.jsonl `jaxnav eval --out` writes")

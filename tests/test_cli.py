@@ -225,8 +225,8 @@ def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
             params = params[k]
         return params
 
-    assert float(abs(pick(agent.encoder.params) - pick(initial.params)).max()) > 1e-5  # the fine-tuned weights
-    assert agent.encoder.module.dtype == jnp.bfloat16  # computed as in training (fp32 loses up to 0.31)
+    assert float(abs(pick(agent.policy.encoder.params) - pick(initial.params)).max()) > 1e-5  # the fine-tuned weights
+    assert agent.policy.encoder.module.dtype == jnp.bfloat16  # computed as in training (fp32 loses up to 0.31)
 
 
 @pytest.mark.slow

@@ -48,6 +48,8 @@ class EvalConfig:
     encoder: str | None = None  # load the run's encoder from here instead (its fingerprint must match)
     progress: bool = True
     logger: str | None = None  # log the report to the run's tracker: None = the run's own --logger
+    server: str | None = None  # ws://HOST:PORT: the policy agent asks a `jaxnav serve` instead of loading --run
+    token_file: str | None = None  # the server's shared secret, when it asks for one
 
 
 class PolicyAgent:
@@ -56,42 +58,19 @@ class PolicyAgent:
     name = "policy"
 
     def __init__(self, run_dir: str, which: str = "best", encoder: str | None = None):
-        import jax.numpy as jnp
+        from jaxnav.train.trained import TrainedPolicy
 
-        from jaxnav.data.tokens import TokenStats
-        from jaxnav.encoders import load_encoder
-        from jaxnav.train.checkpoint import load_run
-
-        policy, self.variables, meta, encoder_params = load_run(run_dir, which)
-        self.config = policy.config
-        run = meta.get("run", {})
-        if "encoder" not in run:
-            raise ValueError(f"{run_dir} was not trained on demonstrations (its checkpoint names no encoder)")
-        self.encoder = load_encoder(encoder or run["encoder"], require_processor=True)
-        if self.encoder.fingerprint() != run["encoder_fingerprint"]:
-            raise ValueError(f"the encoder {encoder or run['encoder']!r} is not the one {run_dir} was trained with")
-        if run.get("finetuned"):
-            # The fingerprint above is of the weights fine-tuning started from; the tuned encoder computed
-            # its tokens in the run's dtype (a frozen one made the cached tokens in float32).
-            self.encoder = self.encoder.with_params(encoder_params, jnp.dtype(self.config.dtype))
-        self.stats = TokenStats.from_dict(run["token_stats"]) if run.get("token_stats") else None
-
-    def _embed(self, images: Sequence[np.ndarray], texts: Sequence[str]) -> np.ndarray:
-        from PIL import Image
-
-        tokens = np.asarray(self.encoder.embed([Image.fromarray(i) for i in images], list(texts)), np.float32)
-        return self.stats.apply(tokens) if self.stats is not None else tokens
+        self.policy = TrainedPolicy(run_dir, which, encoder)
+        self._embed = self.policy.embed
 
     def begin(self, env: Any, seed: int) -> None:
-        from jaxnav.policy import Decoder
-
         options = self._embed([o.image for o in env.options], [o.description for o in env.options])
         # One untimed decision first, so that compiling (a new prompt length, a new vocabulary size)
         # is not counted as decision latency.
-        warm = Decoder(self.config, self.variables, options)
+        warm = self.policy.decoder(options)
         warm.observe(self._embed([env.render()], [env.task.prompt])[0])
         warm.act(0)
-        self.decoder = Decoder(self.config, self.variables, options)
+        self.decoder = self.policy.decoder(options)
 
     def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:
         logits = np.asarray(self.decoder.observe(self._embed([obs["image"]], [obs["prompt"]])[0]), np.float64)
@@ -99,6 +78,33 @@ class PolicyAgent:
         k = int(np.argmax(logits))
         self.decoder.act(k)
         return k, (p / p.sum()).tolist()
+
+
+class RemoteAgent:
+    """The policy behind a `jaxnav serve`: the simulator stands in for a robot, one session an episode."""
+
+    name = "policy"
+
+    def __init__(self, url: str, token_file: str | None = None):
+        from jaxnav.client import PolicyClient
+        from jaxnav.serve.config import read_token
+
+        self.client = PolicyClient(url, read_token(token_file) if token_file else None)
+
+    def begin(self, env: Any, seed: int) -> None:
+        from jaxnav.client import option
+
+        if self.client.session is not None:
+            self.client.end()
+        # The server's own scene: its waypoints by name (it encoded them as this process would); any
+        # other scene's are sent whole.
+        same = self.client.metadata["scene"] == env.scene.name
+        options = [o.name if same else option(o.name, o.description, o.image) for o in env.options]
+        self.client.start(env.task.prompt, options)
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:
+        d = self.client.decide(state_image=obs["image"], pose=info["pose"])
+        return d.index, [d.probabilities[n] for n in [*self.client.options, "EOS"]]
 
 
 class RandomAgent:
@@ -133,9 +139,11 @@ def check_agents(agents: Sequence[str]) -> tuple[str, ...]:
 
 
 def make_agent(name: str, config: EvalConfig):
+    if name == "policy" and config.server is not None:
+        return RemoteAgent(config.server, config.token_file)
     if name == "policy":
         if config.run is None:
-            raise ArgumentError("--run: the policy agent needs a run folder (or --agents random,expert)")
+            raise ArgumentError("--run: the policy agent needs a run folder or --server (or --agents random,expert)")
         return PolicyAgent(config.run, config.which, config.encoder)
     if name == "random":
         return RandomAgent()
@@ -321,10 +329,22 @@ def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
             "step": checkpoint_step(config.run, config.which),
             "encoder": config.encoder or load_run_meta(config.run).get("encoder"),
         }
+    if config.server is not None:  # who answered: the server's run, checkpoint and encoder
+        hello = server_metadata(config.server, config.token_file)
+        report["server"] = {"url": config.server, **{k: hello[k] for k in ("run", "which", "encoder", "protocol")}}
     for a in config.agents:
         report[a] = summarize_agent(records[a], records["expert"])
     report["records"] = {a: records[a] for a in config.agents}
     return report
+
+
+def server_metadata(url: str, token_file: str | None = None) -> dict[str, Any]:
+    """The hello of a `jaxnav serve`: its protocol, run, encoder, scene and waypoints."""
+    from jaxnav.client import PolicyClient
+    from jaxnav.serve.config import read_token
+
+    with PolicyClient(url, read_token(token_file) if token_file else None) as client:
+        return client.metadata
 
 
 def training_seed_overlap(run_dir: str, scene: str, seeds: Sequence[int]) -> list[int]:

@@ -60,25 +60,37 @@ class Decoder:
     """
 
     def __init__(self, config: PolicyConfig, variables: Any, options: Any, option_mask: Any | None = None):
+        self.config = config
+        self.variables = variables
+        self._keys_fn, self._observe_fn, self._act_fn = _compiled(self.config)
+        self.options: jax.Array | None = None
+        self._awaiting_action = False
+        self.set_options(options, option_mask)
+        self._cache = new_cache(self.config, variables=variables)
+        self.step = 0  # the timestep of the next state
+        self.done = False
+
+    def set_options(self, options: Any, option_mask: Any | None = None) -> None:
+        """Take the next decisions over another vocabulary (options [K', D]), keeping the history.
+
+        The cache holds the states and the tokens of the options taken, never the vocabulary itself, so
+        a waypoint added, removed or renamed between two decisions changes only the keys scored against."""
+        if self._awaiting_action:
+            raise RuntimeError("set_options() between observe() and act(); change the options between decisions")
         options = jnp.asarray(options)
         if options.ndim != 2:
             raise ValueError(f"Decoder takes one episode's options [K, D], got shape {options.shape}")
-        self.config = config
-        self.variables = variables
-        self.options = options
+        if self.options is not None and options.shape[1] != self.options.shape[1]:
+            raise ValueError(f"options must be {self.options.shape[1]} wide, got shape {options.shape}")
         k = options.shape[0]
         mask = np.ones(k, bool) if option_mask is None else np.asarray(option_mask, bool)
         if mask.shape != (k,):
             raise ValueError(f"option_mask must have shape ({k},), got {mask.shape}")
+        self.options = options
         self._mask = mask
         self._options = np.asarray(options)  # host copies: indexing them compiles nothing
         self.option_mask = jnp.asarray(mask)[None]
-        self._keys_fn, self._observe_fn, self._act_fn = _compiled(self.config)
-        self._keys = self._keys_fn(variables, options[None])
-        self._cache = new_cache(self.config, variables=variables)
-        self.step = 0  # the timestep of the next state
-        self.done = False
-        self._awaiting_action = False
+        self._keys = self._keys_fn(self.variables, options[None])
 
     @property
     def num_options(self) -> int:

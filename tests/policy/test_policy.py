@@ -113,6 +113,37 @@ def test_decoder_reproduces_apply_step_by_step(model):
     assert dec.step == T
 
 
+def test_decoder_options_changed_between_decisions_match_the_full_forward_over_the_new_set(model):
+    """Adding, removing and renaming waypoints mid-episode: each decision equals the uncached forward of
+    the whole history (states and the tokens of the options taken) scored against that moment's set."""
+    import dataclasses
+
+    policy, v = model
+    s, _, o, *_ = make_inputs(seed=3, k=7)
+    pool = o[0]  # [7, D]: the vocabulary's sets below are drawn from these tokens
+    sets = [[0, 1, 2], [0, 1, 2, 5], [5, 2, 0], [2, 6], [2, 6, 3, 4, 1]]  # add, reorder, remove, add
+    # Its own compiled steps (no dropout at decoding), so the other tests' compile counts stand.
+    dec = Decoder(dataclasses.replace(policy.config, dropout=0.25), v, pool[sets[0]])
+    taken = []  # [t] tokens of the options taken
+    for t, chosen in enumerate(sets):
+        if t:
+            dec.set_options(pool[chosen])
+        logits = np.asarray(dec.observe(s[0, t]))
+        k = t % len(chosen)
+        taken.append(pool[chosen[k]])
+        actions = np.stack(taken)[None]  # [1, t + 1, D]; the last action is never read for step t
+        options = pool[chosen][None]
+        masks = np.ones((1, len(chosen)), bool), np.ones((1, t + 1), bool)
+        full = policy.apply(v, s[:1, : t + 1], actions, options, *masks)
+        np.testing.assert_allclose(logits, np.asarray(full)[0, t], atol=1e-5)
+        dec.act(k)
+    with pytest.raises(ValueError, match="wide"):
+        dec.set_options(pool[:, :-1])
+    dec.observe(s[0, len(sets)])
+    with pytest.raises(RuntimeError, match="between decisions"):
+        dec.set_options(pool[:2])
+
+
 def test_decoder_compiles_once_however_long_the_history(model):
     policy, v = model
     s, _, o, *_ = make_inputs()
