@@ -20,9 +20,16 @@ install-hf: $(BIN)/python
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[hf]'
 
-install-dev: $(BIN)/python
+install-dev: $(BIN)/python $(CLIENT_VENV)/bin/python
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[hf,dev]'
+
+# What a robot's computer holds to talk to `jaxnav serve`: the client's three packages and nothing else
+# (tests/client checks that jaxnav.client runs there, without JAX).
+CLIENT_VENV ?= .venv-client
+$(CLIENT_VENV)/bin/python:
+	$(PY) -m venv $(CLIENT_VENV)
+	$(CLIENT_VENV)/bin/pip install -q numpy 'websockets>=13' 'msgpack>=1.0'
 
 demo: install-hf
 	$(BIN)/jaxnav demo

@@ -20,6 +20,7 @@ import sys  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "encoders"))
 
 import pytest  # noqa: E402
+from served import Served  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -39,3 +40,25 @@ def virtual_dataset_folder(tmp_path_factory):
     folder = str(tmp_path_factory.mktemp("data") / "virtual")
     collect("office-virtual", 6, folder, seed=0, progress=False)
     return folder
+
+
+@pytest.fixture(scope="session")
+def served_run(tmp_path_factory, virtual_dataset_folder, tiny_encoder_folder):
+    """A small policy trained until it takes several waypoints before EOS (not a near-random one, whose
+    choices would all be EOS)."""
+    from jaxnav.cli import main
+
+    run = str(tmp_path_factory.mktemp("served") / "run")
+    small = ["--epochs", "30", "--warmup", "2", "--layers", "1", "--d-model", "16", "--heads", "2"]
+    assert (
+        main(["train", "--data", virtual_dataset_folder, "--encoder", tiny_encoder_folder, "--out", run, *small]) == 0
+    )
+    return run
+
+
+@pytest.fixture(scope="session")
+def server(served_run):
+    served = Served(served_run)
+    yield served
+    served.stop()
+    assert served.process.returncode == 0, "".join(served.stderr)[-2000:]  # SIGTERM: a clean stop

@@ -15,6 +15,7 @@ session request carries a sequence number the server remembers.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import itertools
 from collections.abc import Sequence
 from typing import Any
@@ -26,6 +27,8 @@ from websockets.sync.client import connect
 from jaxnav.client.protocol import PROTOCOL_VERSION, ProtocolError, pack, unpack
 
 EOS = "EOS"
+# websockets 17 warns unless a connection kept open outside a `with` says so; 13 to 16 know no flag.
+LEGACY = {"legacy": True} if "legacy" in inspect.signature(connect).parameters else {}
 
 
 class ServerError(RuntimeError):
@@ -46,6 +49,19 @@ class Decision:
     @property
     def done(self) -> bool:
         return self.choice == EOS
+
+
+def open_connection(url: str, token: str | None = None, timeout_s: float = 60.0, max_size: int = 2**26) -> Any:
+    """A websocket to a policy server, held open until closed; the token goes as "Authorization: Bearer"."""
+    headers = {"Authorization": f"Bearer {token}"} if token else None
+    return connect(
+        url,
+        additional_headers=headers,
+        open_timeout=timeout_s,
+        max_size=max_size,
+        compression=None,  # images do not compress, and deflate costs milliseconds a frame
+        **LEGACY,
+    )
 
 
 def as_float(values: Any) -> np.ndarray:
@@ -73,14 +89,7 @@ class PolicyClient:
 
     # -- connection ----------------------------------------------------------------------------------------
     def _connect(self) -> dict[str, Any]:
-        headers = {"Authorization": f"Bearer {self.token}"} if self.token else None
-        self._ws = connect(
-            self.url,
-            additional_headers=headers,
-            open_timeout=self.timeout_s,
-            max_size=self.max_size,
-            compression=None,  # images do not compress, and deflate costs milliseconds a frame
-        )
+        self._ws = open_connection(self.url, self.token, self.timeout_s, self.max_size)
         hello = unpack(self._ws.recv(timeout=self.timeout_s))
         if not isinstance(hello, dict) or hello.get("type") != "hello":
             raise ProtocolError(f"{self.url} did not greet with a hello: {str(hello)[:200]}")
@@ -93,7 +102,9 @@ class PolicyClient:
         self._ws.send(pack(message))
         while True:
             reply = unpack(self._ws.recv(timeout=self.timeout_s))
-            if reply.get("id") == message["id"]:
+            # One request is out at a time; a reply without an id answers a frame the server could not
+            # read (over its size limit, not msgpack).
+            if reply.get("id") in (message["id"], None):
                 break
         if reply.get("type") == "error":
             raise ServerError(reply.get("error", "the server refused the request"))
@@ -110,7 +121,8 @@ class PolicyClient:
                 self._exchange({"type": "resume", "session": self.session})
             return self._exchange(message)
 
-    def _session_request(self, message: dict[str, Any]) -> dict[str, Any]:
+    def session_request(self, message: dict[str, Any]) -> dict[str, Any]:
+        """A message about the open session, numbered so that a retry is answered, not taken, again."""
         if self.session is None:
             raise RuntimeError("no session: call start() first")
         self._seq += 1
@@ -151,24 +163,24 @@ class PolicyClient:
             message["angles"] = as_float(angles)
         if pose is not None:
             message["pose"] = [float(v) for v in pose]
-        r = self._session_request(message)
+        r = self.session_request(message)
         return Decision(r["choice"], int(r["index"]), dict(r["probabilities"]), float(r["latency_ms"]), int(r["step"]))
 
     def add_option(self, name: str, sentence: str | None = None, image: np.ndarray | None = None) -> list[str]:
         """Add a scene waypoint (name only) or a new place (name, sentence, image) from the next decision."""
         entry = {"waypoint": name} if sentence is None and image is None else option(name, sentence or "", image)
-        return self._session_request({"type": "options.add", "options": [entry]})["options"]
+        return self.session_request({"type": "options.add", "options": [entry]})["options"]
 
     def remove_option(self, name: str) -> list[str]:
-        return self._session_request({"type": "options.remove", "names": [name]})["options"]
+        return self.session_request({"type": "options.remove", "names": [name]})["options"]
 
     def rename_option(self, old: str, new: str) -> list[str]:
-        return self._session_request({"type": "options.rename", "from": old, "to": new})["options"]
+        return self.session_request({"type": "options.rename", "from": old, "to": new})["options"]
 
     def end(self) -> None:
         """Close the session (the connection stays open for the next start)."""
         if self.session is not None:
-            self._session_request({"type": "end"})
+            self.session_request({"type": "end"})
             self.session, self.options = None, []
 
     def close(self) -> None:

@@ -28,8 +28,10 @@ class ProtocolError(ValueError):
 
 def _encode(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
-        if obj.dtype.str not in ARRAY_DTYPES:
+        native = obj.dtype.newbyteorder("=")
+        if native.str not in ARRAY_DTYPES:
             raise ProtocolError(f"arrays of dtype {obj.dtype} cannot be sent (plain numbers and bool only)")
+        obj = obj.astype(native, order="C", copy=False)  # a view or another byte order travels as its values
         return {"__ndarray__": True, "dtype": obj.dtype.str, "shape": list(obj.shape), "data": obj.tobytes()}
     if isinstance(obj, np.generic):
         return obj.item()

@@ -4,12 +4,10 @@ import threading
 
 import numpy as np
 import pytest
-from websockets.sync.client import connect
 
-from jaxnav.client import EOS, PROTOCOL_VERSION, PolicyClient, ServerError, option, pack, unpack
+from jaxnav.client import EOS, PROTOCOL_VERSION, PolicyClient, option, pack, unpack
+from jaxnav.client.client import open_connection
 from jaxnav.data.episodes import read_dataset
-
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +163,7 @@ def test_sixteen_concurrent_sessions_each_equal_their_own_in_process_run(server,
 
 
 def raw(url):
-    ws = connect(url, compression=None)
+    ws = open_connection(url)
     assert unpack(ws.recv(timeout=60))["type"] == "hello"
     return ws
 
