@@ -2,10 +2,11 @@
 parameters (<= 1e-5) on 1 device, on 3 or 4 forced CPU devices, over micro-batches, and over two
 processes of two devices each (jax.distributed on localhost), for frozen-token and fine-tuned runs.
 
-One parameter is left out of the comparisons: the key bias of the attention-score head. It adds q.b to
-every option's logit of a query, which the softmax ignores, so its gradient is zero in exact arithmetic;
-Adam divides that gradient's float noise by its own tiny magnitude and moves the bias by up to the
-learning rate in a direction set by the rounding. The losses, which it cannot change, are compared.
+Key biases are left out of the comparisons: the attention-score head's and those of the fine-tuned
+encoder's self-attention layers. A key bias adds q.b to every logit of a query, which the softmax
+ignores, so its gradient is zero in exact arithmetic; Adam divides that gradient's float noise by its own
+tiny magnitude and moves the bias by up to the learning rate in a direction set by the rounding. The
+losses, which they cannot change, are compared.
 """
 
 import os
@@ -20,7 +21,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import distributed_fit  # noqa: E402
 
-NOISE_ONLY = ("head/key/bias",)  # see the module docstring
+NOISE_ONLY = ("head/key/bias", "attention/attention/key/bias")  # see the module docstring
 FROZEN, FINETUNE = "frozen-d1-b8-a1", "finetune-d1-b4-a1"
 
 
