@@ -11,7 +11,7 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-.PHONY: install install-hf install-dev demo test test-fast lint docs
+.PHONY: install install-hf install-dev install-ros demo test test-fast lint docs
 install: $(BIN)/python
 	$(BIN)/pip install -q -e .
 
@@ -20,7 +20,7 @@ install-hf: $(BIN)/python
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[hf]'
 
-install-dev: $(BIN)/python $(CLIENT_VENV)/bin/python
+install-dev: $(BIN)/python $(CLIENT_VENV)/bin/python $(ROBOT_VENV)/bin/python
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[hf,dev]'
 
@@ -30,6 +30,21 @@ CLIENT_VENV ?= .venv-client
 $(CLIENT_VENV)/bin/python:
 	$(PY) -m venv $(CLIENT_VENV)
 	$(CLIENT_VENV)/bin/pip install -q numpy 'websockets>=13' 'msgpack>=1.0'
+
+# A robot's Python for the live ROS test (tests/serve/test_ros_bridge.py): Debian's ROS 1 (a real master,
+# rospy and the message packages, for the system Python) and a venv over it holding the client's packages.
+ROBOT_VENV ?= .venv-robot
+ROS_PACKAGES := ros-core python3-rospy python3-std-msgs python3-sensor-msgs python3-geometry-msgs \
+	python3-nav-msgs python3-move-base-msgs python3-venv
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+install-ros:
+	@dpkg -s $(ROS_PACKAGES) >/dev/null 2>&1 || { $(SUDO) apt-get update -q && \
+		DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q $(ROS_PACKAGES); }
+
+$(ROBOT_VENV)/bin/python:
+	$(MAKE) install-ros
+	/usr/bin/python3 -m venv --system-site-packages $(ROBOT_VENV)
+	$(ROBOT_VENV)/bin/pip install -q numpy 'websockets>=13' 'msgpack>=1.0'
 
 demo: install-hf
 	$(BIN)/jaxnav demo

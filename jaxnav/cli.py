@@ -345,6 +345,12 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ros_bridge(args: argparse.Namespace) -> int:
+    from jaxnav.serve.ros_bridge import run
+
+    return run(args)
+
+
 def at_least(low: int):
     """An argparse type: an integer >= low, refused at parse time (argparse names the flag, exit 2)."""
 
@@ -570,6 +576,12 @@ def main(argv: list[str] | None = None) -> int:
 
     config_flags(serve, ServeConfig, required=("run",))
     serve.set_defaults(func=_serve)
+
+    bridge = sub.add_parser("ros-bridge", help="a ROS 1 node: the server's decisions as move_base goals (robot side)")
+    from jaxnav.serve.ros_bridge import add_arguments
+
+    add_arguments(bridge)
+    bridge.set_defaults(func=_ros_bridge)
 
     view = sub.add_parser("view", help="a dataset's or an evaluation's episodes as a Rerun recording (.rrd)")
     view.add_argument("source", help="a dataset folder, or the .episodes.jsonl `jaxnav eval --out` writes")

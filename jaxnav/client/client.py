@@ -38,13 +38,15 @@ class ServerError(RuntimeError):
 @dataclasses.dataclass(frozen=True)
 class Decision:
     """One decision: the option's name (or "EOS"), its index in the session's options (len = EOS), the
-    probabilities over the options and EOS by name, the server's time on it and the decision's step."""
+    probabilities over the options and EOS by name, the server's time on it, the decision's step and the
+    chosen option's map pose (None for EOS or a place added without one)."""
 
     choice: str
     index: int
     probabilities: dict[str, float]
     latency_ms: float
     step: int
+    pose: tuple[float, float, float] | None = None
 
     @property
     def done(self) -> bool:
@@ -69,9 +71,13 @@ def as_float(values: Any) -> np.ndarray:
     return a if a.dtype.kind == "f" else a.astype(np.float32)
 
 
-def option(name: str, sentence: str, image: np.ndarray) -> dict[str, Any]:
-    """An option the scene file does not annotate: a name, a sentence and a state image [H, W, 3] uint8."""
-    return {"name": name, "sentence": sentence, "image": np.asarray(image, np.uint8)}
+def option(name: str, sentence: str, image: np.ndarray, pose: Sequence[float] | None = None) -> dict[str, Any]:
+    """An option the scene file does not annotate: a name, a sentence, the state image [224, 224, 3] uint8
+    taken there and, for a robot to drive to it, its map pose (x, y, yaw)."""
+    entry = {"name": name, "sentence": sentence, "image": np.asarray(image, np.uint8)}
+    if pose is not None:
+        entry["pose"] = [float(v) for v in pose]
+    return entry
 
 
 class PolicyClient:
@@ -164,11 +170,20 @@ class PolicyClient:
         if pose is not None:
             message["pose"] = [float(v) for v in pose]
         r = self.session_request(message)
-        return Decision(r["choice"], int(r["index"]), dict(r["probabilities"]), float(r["latency_ms"]), int(r["step"]))
+        pose = None if r.get("pose") is None else tuple(r["pose"])
+        return Decision(
+            r["choice"], int(r["index"]), dict(r["probabilities"]), float(r["latency_ms"]), int(r["step"]), pose
+        )
 
-    def add_option(self, name: str, sentence: str | None = None, image: np.ndarray | None = None) -> list[str]:
-        """Add a scene waypoint (name only) or a new place (name, sentence, image) from the next decision."""
-        entry = {"waypoint": name} if sentence is None and image is None else option(name, sentence or "", image)
+    def add_option(
+        self,
+        name: str,
+        sentence: str | None = None,
+        image: np.ndarray | None = None,
+        pose: Sequence[float] | None = None,
+    ) -> list[str]:
+        """Add a scene waypoint (name only) or a new place (name, sentence, image, pose) from the next decision."""
+        entry = {"waypoint": name} if sentence is None else option(name, sentence, image, pose)
         return self.session_request({"type": "options.add", "options": [entry]})["options"]
 
     def remove_option(self, name: str) -> list[str]:

@@ -115,18 +115,16 @@ def option_specs(message: dict[str, Any], kind: str, waypoints: dict[str, Any], 
                 raise RequestError(f"{kind}: options[{i}]: the scene has no waypoint {name!r} (it has {known})")
             out.append({"name": name, "waypoint": name})
             continue
-        unknown = sorted(set(spec) - {"name", "sentence", "image"})
+        unknown = sorted(set(spec) - {"name", "sentence", "image", "pose"})
         if unknown:
             raise RequestError(f"{kind}: options[{i}] has unknown fields {unknown}")
         name = option_name(spec.get("name"), kind)
         sentence = text(spec, "sentence", f"{kind}: options[{i}]", MAX_PROMPT_CHARS)
-        out.append(
-            {
-                "name": name,
-                "sentence": sentence,
-                "image": image(spec.get("image"), kind, f"options[{i}].image", STATE_IMAGE),
-            }
-        )
+        picture = image(spec.get("image"), kind, f"options[{i}].image", STATE_IMAGE)
+        entry = {"name": name, "sentence": sentence, "image": picture}
+        if "pose" in spec:
+            entry["pose"] = pose(spec, f"{kind}: options[{i}]")
+        out.append(entry)
     names = [o["name"] for o in out]
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:

@@ -50,7 +50,10 @@ class PolicyServer:
         self.grid = self._map_grid(env.scene.grid)
         # Scene waypoints are encoded once; sessions that name them share the tokens.
         tokens = self.policy.embed([o.image for o in env.options], [o.description for o in env.options])
-        self.waypoints = {o.name: Option(o.name, o.description, t) for o, t in zip(env.options, tokens, strict=True)}
+        self.waypoints = {
+            o.name: Option(o.name, o.description, t, tuple(float(v) for v in o.pose))
+            for o, t in zip(env.options, tokens, strict=True)
+        }
         self.device = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jaxnav-device")
         self.batcher = EncodeBatcher(self.policy.embed, self.device, config.max_batch)
         self.sessions: dict[str, Session] = {}
@@ -82,6 +85,7 @@ class PolicyServer:
             "encoder": self.policy.encoder_name,
             "scene": self.scene_name,
             "waypoints": {n: o.sentence for n, o in self.waypoints.items()},
+            "waypoint_poses": {n: list(o.pose) for n, o in self.waypoints.items()},
             "state_image": list(rq.STATE_IMAGE),
             "option_image": list(rq.STATE_IMAGE),
             "max_steps": self.policy.config.max_steps,
@@ -217,8 +221,8 @@ class PolicyServer:
         if new:
             tokens = await self._device(self.policy.embed, [s["image"] for s in new], [s["sentence"] for s in new])
         fresh = iter(tokens)
-        return [self.waypoints[s["waypoint"]] if "waypoint" in s else Option(s["name"], s["sentence"], next(fresh))
-                for s in specs]  # fmt: skip
+        return [self.waypoints[s["waypoint"]] if "waypoint" in s
+                else Option(s["name"], s["sentence"], next(fresh), s.get("pose")) for s in specs]  # fmt: skip
 
     async def _start(self, message: dict[str, Any], connection: int) -> dict[str, Any]:
         prompt = rq.text(message, "prompt", "start", rq.MAX_PROMPT_CHARS)

@@ -17,6 +17,7 @@ class Option:
     name: str
     sentence: str
     token: np.ndarray  # [D], normalized as in training
+    pose: tuple[float, float, float] | None = None  # where it is on the map, when known (a robot drives there)
 
 
 @dataclasses.dataclass
@@ -53,10 +54,12 @@ class Session:
         p = np.exp(logits - logits.max())
         p /= p.sum()
         names = [*self.names, EOS]
+        pose = self.options[k].pose if k < len(self.options) else None
         return {
             "type": "decision",
             "choice": names[k],
             "index": k,
+            "pose": None if pose is None else list(pose),
             "probabilities": {n: float(v) for n, v in zip(names, p, strict=True)},
             "step": step,
         }
