@@ -34,6 +34,7 @@ nav:
       - A robot's recordings to a policy: guides/robot-recordings.md
       - Training at scale (fine-tuning, devices, bf16, memory): guides/training-at-scale.md
       - Around a run (trackers, Rerun, the GPU check): guides/around-a-run.md
+      - Driving a real robot (the server, the client, the ROS bridge): guides/serving.md
       - When something goes wrong: errors.md
   - The paper's tables: paper-tables.md
   - Results:

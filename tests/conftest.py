@@ -20,7 +20,8 @@ import sys  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "encoders"))
 
 import pytest  # noqa: E402
-from served import Served  # noqa: E402
+
+from jaxnav.serve.process import ServerProcess  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -58,7 +59,6 @@ def served_run(tmp_path_factory, virtual_dataset_folder, tiny_encoder_folder):
 
 @pytest.fixture(scope="session")
 def server(served_run):
-    served = Served(served_run)
+    served = ServerProcess(served_run)
     yield served
-    served.stop()
-    assert served.process.returncode == 0, "".join(served.stderr)[-2000:]  # SIGTERM: a clean stop
+    assert served.stop() == 0, served.errors()  # SIGTERM: a clean stop

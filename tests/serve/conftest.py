@@ -4,7 +4,8 @@ server are tests/conftest.py's)."""
 import os
 
 import pytest
-from served import Served
+
+from jaxnav.serve.process import ServerProcess
 
 
 @pytest.fixture(scope="module")
@@ -15,7 +16,7 @@ def strict_server(served_run, tmp_path_factory):
     os.chmod(token, 0o600)
     flags = ["--token-file", str(token), "--session-timeout-s", "3", "--reconnect-grace-s", "1.5",
              "--max-sessions", "3", "--max-message-mb", "2", "--max-batch", "1", "--max-options", "9"]  # fmt: skip
-    served = Served(served_run, *flags)
+    served = ServerProcess(served_run, *flags)
     served.token = "s3cret-token-for-the-tests"
     yield served
     served.stop()
