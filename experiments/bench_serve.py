@@ -112,7 +112,12 @@ def robots(server, names, jobs, wants):
     threads = [threading.Thread(target=robot, args=(i,)) for i in range(len(jobs))]
     for t in threads:
         t.start()
-    barrier.wait()
+    try:
+        barrier.wait()
+    except threading.BrokenBarrierError:
+        for t in threads:
+            t.join()
+        raise errors[0] from None
     t0 = time.perf_counter()
     for t in threads:
         t.join()

@@ -338,6 +338,28 @@ def test_view_and_demo_refuse(capsys, world, argv, code, named):
     assert not os.path.exists(world["root"] / "v.rrd") and not os.path.exists(world["root"] / "demo")
 
 
+@pytest.mark.parametrize(
+    "flags, code, named",
+    [
+        (["--run", "{root}/nowhere"], 1, ["nowhere"]),
+        (["--run", "{run}", "--port", "70000"], 2, ["--port"]),
+        (["--run", "{run}", "--port", "-1"], 2, ["--port"]),
+        (["--run", "{run}", "--max-batch", "0"], 2, ["--max-batch"]),
+        (["--run", "{run}", "--max-message-mb", "nan"], 2, ["--max-message-mb"]),
+        (["--run", "{run}", "--session-timeout-s", "0"], 2, ["--session-timeout-s"]),
+        (["--run", "{run}", "--which", "first"], 2, ["--which"]),
+        (["--run", "{run}", "--host", "10.0.0.2"], 2, ["--host 10.0.0.2", "--token-file"]),
+        (["--run", "{run}", "--token-file", "{root}/no-token"], 1, ["--token-file", "no-token"]),
+        (["--run", "{run}", "--token-file", "{root}/short-token"], 1, ["--token-file", "at least 16 characters"]),
+        (["--run", "{data}"], 1, ["no last/ checkpoints in {data}"]),
+    ],
+)
+def test_serve_refuses_before_listening(capsys, world, flags, code, named):
+    (world["root"] / "short-token").write_text("secret\n")
+    refuse(capsys, ["serve", *[f.format(**world) for f in flags]], code, *[n.format(**world) for n in named],
+           kept=[world["run"]])  # fmt: skip
+
+
 # --- damaged files the commands read ---------------------------------------------------------------
 
 

@@ -139,7 +139,10 @@ class PolicyClient:
 
     # -- the session ---------------------------------------------------------------------------------------
     def start(self, prompt: str, options: Sequence[str | dict[str, Any]]) -> str:
-        """Open a session for one task; options are scene waypoint names or `option(...)` dicts."""
+        """Open a session for one task (ending the one open); options are scene waypoint names or
+        `option(...)` dicts."""
+        if self.session is not None:
+            self.end()
         wire = [{"waypoint": o} if isinstance(o, str) else o for o in options]
         reply = self.request({"type": "start", "prompt": prompt, "options": wire})
         self.session, self.options, self._seq = reply["session"], list(reply["options"]), 0

@@ -94,8 +94,6 @@ class RemoteAgent:
     def begin(self, env: Any, seed: int) -> None:
         from jaxnav.client import option
 
-        if self.client.session is not None:
-            self.client.end()
         # The server's own scene: its waypoints by name (it encoded them as this process would); any
         # other scene's are sent whole.
         same = self.client.metadata["scene"] == env.scene.name

@@ -135,9 +135,7 @@ class Bridge:
         kind, value = event
         seen = dict(self.received)
         try:
-            if kind == "task":
-                if self.client.session is not None:
-                    self.client.end()
+            if kind == "task":  # a new task replaces the one under way
                 self.client.start(value, list(self.poses))
                 self.decide(seen, log)
             elif kind == "arrived" and value == self.goal:  # once per goal, whichever word came first

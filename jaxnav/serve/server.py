@@ -184,18 +184,19 @@ class PolicyServer:
         """A session's request, answered once per seq: a retry of the last one gets the same reply."""
         sid, seq = rq.session_seq(message, kind)
         session = self._session(sid, kind)
-        if seq == session.seq and session.last_reply is not None:
-            return session.last_reply
-        if seq != session.seq + 1:
-            raise rq.RequestError(f"{kind}: seq {seq} is out of order (the session expects {session.seq + 1})")
-        session.connection = connection
-        try:
-            reply = await self.handlers[kind](message, session)
-        except rq.RequestError as e:
-            reply = {"type": "error", "error": str(e)}
-        session.seq, session.last_reply = seq, reply
-        session.deadline = time.monotonic() + self.config.session_timeout_s
-        return reply
+        async with session.lock:
+            if seq == session.seq and session.last_reply is not None:
+                return session.last_reply
+            if seq != session.seq + 1:
+                raise rq.RequestError(f"{kind}: seq {seq} is out of order (the session expects {session.seq + 1})")
+            session.connection = connection
+            try:
+                reply = await self.handlers[kind](message, session)
+            except rq.RequestError as e:
+                reply = {"type": "error", "error": str(e)}
+            session.seq, session.last_reply = seq, reply
+            session.deadline = time.monotonic() + self.config.session_timeout_s
+            return reply
 
     def _session(self, sid: str, kind: str) -> Session:
         session = self.sessions.get(sid)

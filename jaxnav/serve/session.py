@@ -4,6 +4,7 @@ Decoder step however long the episode has run."""
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 from typing import Any
 
@@ -30,6 +31,9 @@ class Session:
     connection: int | None = None  # id() of the connection that holds it; None while the client is away
     seq: int = 0  # the last request number answered
     last_reply: dict[str, Any] | None = None  # answered again when that request is retried
+    # One request at a time, even from two connections (a client that redialled while its old
+    # connection still had a request in flight).
+    lock: asyncio.Lock = dataclasses.field(default_factory=asyncio.Lock)
 
     @property
     def names(self) -> list[str]:
