@@ -270,8 +270,7 @@ class PolicyServer:
         session.check_can_decide(self.policy.config.max_steps)
         if "pose" in message:
             rq.pose(message, "decide")  # a NaN pose is refused even beside a whole state image
-        token = await self.batcher.embed(self.state_image(message), session.prompt)
-        reply = await self._device(session.decide, token)
+        reply = await self.batcher.run_on_token(self.state_image(message), session.prompt, session.decide)
         self.decisions += 1
         return reply
 
