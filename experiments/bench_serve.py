@@ -127,6 +127,31 @@ def robots(server, names, jobs, wants):
     return len(latencies) / wall, latencies
 
 
+def encoder_ceiling(policy, bank, n, repeats=5):
+    """The encoder alone, n states at batch n against one at a time (interleaved): the most batching can
+    gain on this machine."""
+    states = [s for _, ss in bank for s in ss][:n]
+    prompts = [p for p, ss in bank for _ in ss][:n]
+    policy.embed(states, prompts), [policy.embed([s], [p]) for s, p in zip(states, prompts, strict=True)]
+    together, apart = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        policy.embed(states, prompts)
+        together.append(1e3 * (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        for s, p in zip(states, prompts, strict=True):
+            policy.embed([s], [p])
+        apart.append(1e3 * (time.perf_counter() - t0))
+    return {"batch_ms": stats(together), "one_by_one_ms": stats(apart),
+            "ceiling": float(np.median(apart) / np.median(together))}  # fmt: skip
+
+
+def server_batches(url):
+    with PolicyClient(url) as c:
+        s = c.request({"type": "stats"})
+    return s["batches"], s["mean_batch"] * s["batches"], s["largest_batch"]
+
+
 def stats(ms: list[float]) -> dict:
     return {"n": len(ms), "min": float(np.min(ms)), "median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
 
@@ -160,13 +185,17 @@ def main(argv=None):
             jobs = [bank[i % len(bank)] for i in range(n_robots)]
             wants = [in_process(policy, names, option_tokens, *job)[0] for job in jobs]
             robots(batched, names, jobs, wants), robots(single, names, jobs, wants)  # warm both
+            before = server_batches(batched.url)
             many = {"batched": [], "single": []}
             for _ in range(rounds):  # interleaved rounds
                 for name, server in (("batched", batched), ("single", single)):
                     many[name].append(robots(server, names, jobs, wants))
-            with PolicyClient(batched.url) as c:
-                batches = c.request({"type": "stats"})
+            after = server_batches(batched.url)
+            batches = {"batches": after[0] - before[0], "mean_batch": (after[1] - before[1]) / (after[0] - before[0]),
+                       "largest_batch": after[2]}  # fmt: skip
+        ceiling = encoder_ceiling(policy, bank, n_robots)
     report = summarize(encoder, local, remote, many, batches, n_robots)
+    report["encoder_alone"] = ceiling
     write(report, "bench_serve_quick" if args.quick else "bench_serve")
     return report
 
@@ -183,7 +212,7 @@ def summarize(encoder, local, remote, many, batches, n_robots):
         "many": {k: {"decisions_per_s": {"min": min(rates[k]), "median": float(np.median(rates[k]))},
                      "latency_ms": stats(lat[k])} for k in many},  # fmt: skip
         "batching_speedup_median": float(np.median(rates["batched"]) / np.median(rates["single"])),
-        "server_batches": {k: batches[k] for k in ("batches", "mean_batch", "largest_batch")},
+        "server_batches": batches,  # of the batched server, in the measured rounds
     }
 
 
@@ -204,9 +233,14 @@ def write(report, name):
         *[f"| {k} | {m[k]['decisions_per_s']['min']:.1f}, {m[k]['decisions_per_s']['median']:.1f} | "
           f"{m[k]['latency_ms']['median']:.1f} | {m[k]['latency_ms']['p99']:.1f} |" for k in ("batched", "single")],
         "",
-        f"Batching: {report['batching_speedup_median']:.2f}x the decisions per second (medians); the batched "
-        f"server's mean batch {report['server_batches']['mean_batch']:.1f}, largest "
-        f"{report['server_batches']['largest_batch']}.",
+        f"Batching: {report['batching_speedup_median']:.2f}x the decisions per second (medians); in the measured "
+        f"rounds the batched server encoded {report['server_batches']['mean_batch']:.1f} decisions a call on "
+        f"average (largest {report['server_batches']['largest_batch']}).",
+        "",
+        f"The encoder alone, {report['robots']} states: at batch {report['robots']} "
+        f"{report['encoder_alone']['batch_ms']['median']:.0f} ms, one at a time "
+        f"{report['encoder_alone']['one_by_one_ms']['median']:.0f} ms (medians): batching can gain at most "
+        f"{report['encoder_alone']['ceiling']:.2f}x on this machine.",
     ]  # fmt: skip
     save_table(name, lines)
     save_json(name, report)

@@ -29,7 +29,6 @@ from jaxnav.serve.session import Option, Session
 
 log = logging.getLogger("jaxnav.serve")
 
-WARM_WORDS = 48
 SESSION_KINDS = ("decide", "options.add", "options.remove", "options.rename", "end")
 
 
@@ -119,13 +118,28 @@ class PolicyServer:
         self.device.shutdown(wait=True)
 
     def _warm_up(self) -> None:
-        """Compile, before the first client, the encoder at batch 1 for prompts of up to WARM_WORDS words
-        (each text bucket its own program) and a Decoder over the scene's waypoints."""
+        """Compile, before the first client, what a decision runs: the encoder at every batch size the
+        batcher pads to for prompts of the first two text buckets (16 and 32 tokens: most tasks), at
+        batch 1 for 64, and a Decoder over the scene's waypoints. A robot's first
+        decisions then take as long as its later ones."""
+        from jaxnav.serve.batching import bucket
+
         blank = np.zeros(rq.STATE_IMAGE, np.uint8)
-        for words in (1, 12, 24, WARM_WORDS):  # within the first text buckets (16, 32, 64 tokens)
-            token = self.policy.embed([blank], [" ".join(["go"] * words)])[0]
+        sizes = sorted({bucket(n, self.config.max_batch) for n in range(1, self.config.max_batch + 1)})
+        for tokens_long, batches in ((14, sizes), (30, sizes), (62, [1])):  # text buckets 16, 32, 64
+            text = self._text_of(tokens_long)
+            for n in batches:
+                tokens = self.policy.embed([blank] * n, [text] * n)
         decoder = self.policy.decoder(np.stack([o.token for o in self.waypoints.values()]))
-        decoder.observe(token)
+        decoder.observe(tokens[0])
+
+    def _text_of(self, n: int) -> str:
+        """A prompt the encoder's tokenizer makes about n tokens of (its vocabulary decides how many a word is)."""
+        tokenizer = self.policy.encoder.processor.tokenizer
+        text = "go"
+        while len(tokenizer(text + " go")["input_ids"]) <= n:
+            text += " go"
+        return text
 
     def _check_token(self, connection: Any, request: Any) -> Any:
         sent = request.headers.get("Authorization", "")
