@@ -45,6 +45,7 @@ class PolicyServer:
         self.policy = policy or TrainedPolicy(config.run, config.which, config.encoder)
         scene, _ = eval_targets(config.run, config.scene, None, config.which)
         env = make_env(scene)
+        self.scene = env.scene
         self.scene_name = env.scene.name
         self.grid = self._map_grid(env.scene.grid)
         # Scene waypoints are encoded once; sessions that name them share the tokens.
@@ -119,27 +120,29 @@ class PolicyServer:
 
     def _warm_up(self) -> None:
         """Compile, before the first client, what a decision runs: the encoder at every batch size the
-        batcher pads to for prompts of the first two text buckets (16 and 32 tokens: most tasks), at
-        batch 1 for 64, and a Decoder over the scene's waypoints. A robot's first
-        decisions then take as long as its later ones."""
+        batcher pads to, for each text length the scene's tasks are padded to, and a Decoder over the
+        scene's waypoints. A robot's first decisions then take as long as its later ones (a prompt
+        longer than the scene's compiles on first use)."""
         from jaxnav.serve.batching import bucket
 
         blank = np.zeros(rq.STATE_IMAGE, np.uint8)
         sizes = sorted({bucket(n, self.config.max_batch) for n in range(1, self.config.max_batch + 1)})
-        for tokens_long, batches in ((14, sizes), (30, sizes), (62, [1])):  # text buckets 16, 32, 64
-            text = self._text_of(tokens_long)
-            for n in batches:
+        for text in self._prompt_per_text_bucket(blank):
+            for n in sizes:
                 tokens = self.policy.embed([blank] * n, [text] * n)
         decoder = self.policy.decoder(np.stack([o.token for o in self.waypoints.values()]))
         decoder.observe(tokens[0])
 
-    def _text_of(self, n: int) -> str:
-        """A prompt the encoder's tokenizer makes about n tokens of (its vocabulary decides how many a word is)."""
-        tokenizer = self.policy.encoder.processor.tokenizer
-        text = "go"
-        while len(tokenizer(text + " go")["input_ids"]) <= n:
-            text += " go"
-        return text
+    def _prompt_per_text_bucket(self, image: np.ndarray) -> list[str]:
+        """One of the scene's prompts for each text length the encoder pads them to."""
+        from PIL import Image
+
+        from jaxnav.sim.tasks import scene_tasks
+
+        picture, found = Image.fromarray(image), {}
+        for prompt in ["Go.", *(t.prompt for t in scene_tasks(self.scene))]:
+            found.setdefault(self.policy.encoder.preprocess([picture], [prompt])["input_ids"].shape[1], prompt)
+        return list(found.values())
 
     def _check_token(self, connection: Any, request: Any) -> Any:
         sent = request.headers.get("Authorization", "")
