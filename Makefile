@@ -3,6 +3,9 @@
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# What a robot's computer holds (the client's packages only), and a robot's Python over Debian's ROS 1.
+CLIENT_VENV ?= .venv-client
+ROBOT_VENV ?= .venv-robot
 # Test processes (pytest-xdist): two keep both cores of a 2-core machine busy through the suite's many
 # single-threaded stretches (simulation, planning, compiling); `make test TEST_WORKERS=0` runs it in one.
 TEST_WORKERS ?= 2
@@ -26,14 +29,12 @@ install-dev: $(BIN)/python $(CLIENT_VENV)/bin/python $(ROBOT_VENV)/bin/python
 
 # What a robot's computer holds to talk to `jaxnav serve`: the client's three packages and nothing else
 # (tests/client checks that jaxnav.client runs there, without JAX).
-CLIENT_VENV ?= .venv-client
 $(CLIENT_VENV)/bin/python:
 	$(PY) -m venv $(CLIENT_VENV)
 	$(CLIENT_VENV)/bin/pip install -q numpy 'websockets>=13' 'msgpack>=1.0'
 
 # A robot's Python for the live ROS test (tests/serve/test_ros_bridge.py): Debian's ROS 1 (a real master,
 # rospy and the message packages, for the system Python) and a venv over it holding the client's packages.
-ROBOT_VENV ?= .venv-robot
 ROS_PACKAGES := ros-core python3-rospy python3-std-msgs python3-sensor-msgs python3-geometry-msgs \
 	python3-nav-msgs python3-move-base-msgs python3-venv
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)

@@ -53,6 +53,20 @@ class Decision:
         return self.choice == EOS
 
 
+def read_token(path: str) -> str:
+    """The shared secret in a token file (surrounding whitespace dropped), refused when empty or short."""
+    from jaxnav.errors import FileError
+
+    try:
+        with open(path) as f:
+            token = f.read().strip()
+    except OSError as e:
+        raise FileError(f"--token-file {path}: {e.strerror}") from e
+    if len(token) < 16:
+        raise FileError(f"--token-file {path}: the token must be at least 16 characters, got {len(token)}")
+    return token
+
+
 def open_connection(url: str, token: str | None = None, timeout_s: float = 60.0, max_size: int = 2**26) -> Any:
     """A websocket to a policy server, held open until closed; the token goes as "Authorization: Bearer"."""
     headers = {"Authorization": f"Bearer {token}"} if token else None

@@ -86,8 +86,7 @@ class RemoteAgent:
     name = "policy"
 
     def __init__(self, url: str, token_file: str | None = None):
-        from jaxnav.client import PolicyClient
-        from jaxnav.serve.config import read_token
+        from jaxnav.client import PolicyClient, read_token
 
         self.client = PolicyClient(url, read_token(token_file) if token_file else None)
 
@@ -338,8 +337,7 @@ def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
 
 def server_metadata(url: str, token_file: str | None = None) -> dict[str, Any]:
     """The hello of a `jaxnav serve`: its protocol, run, encoder, scene and waypoints."""
-    from jaxnav.client import PolicyClient
-    from jaxnav.serve.config import read_token
+    from jaxnav.client import PolicyClient, read_token
 
     with PolicyClient(url, read_token(token_file) if token_file else None) as client:
         return client.metadata
@@ -423,15 +421,9 @@ def eval_targets(run: str | None, scene: str | None, out: str | None, which: str
     The scene defaults to the one the run trained on (office-real without a run, or when the run's data
     came from several scenes, which must then be named); the report to <run>/eval/<scene>-<which>.json."""
     from jaxnav.errors import ArgumentError
+    from jaxnav.train.checkpoint import run_scene
 
-    if scene is None and run is not None:
-        from jaxnav.train.checkpoint import load_run_meta
-
-        scenes = sorted({d["scene"] for d in load_run_meta(run).get("data", []) if "scene" in d})
-        if len(scenes) > 1:
-            raise ArgumentError(f"--scene: {run} trained on several scenes ({', '.join(scenes)}); name one")
-        scene = scenes[0] if scenes else None
-    scene = scene or "office-real"
+    scene = run_scene(run, scene)
     if out is None and run is not None:
         out = os.path.join(run, "eval", f"{scene_label(scene)}-{which}.json")
     if out is not None:

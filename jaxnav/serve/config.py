@@ -58,20 +58,6 @@ def is_loopback(host: str) -> bool:
         return False  # a host name: it may resolve to anything
 
 
-def read_token(path: str) -> str:
-    """The secret in a --token-file (surrounding whitespace dropped), refused when empty or short."""
-    from jaxnav.errors import FileError
-
-    try:
-        with open(path) as f:
-            token = f.read().strip()
-    except OSError as e:
-        raise FileError(f"--token-file {path}: {e.strerror}") from e
-    if len(token) < 16:
-        raise FileError(f"--token-file {path}: the token must be at least 16 characters, got {len(token)}")
-    return token
-
-
 def require_serving_extra(command: str = "jaxnav serve") -> None:
     """A JaxnavError naming the extra when websockets or msgpack is missing (before importing the server)."""
     from jaxnav.errors import JaxnavError

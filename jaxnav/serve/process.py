@@ -1,7 +1,7 @@
 """`jaxnav serve` in a child process, for scripts, notebooks and tests that need a real server beside them.
 
-    with ServerProcess("checkpoints/real", "--max-batch", "1") as server:
-        PolicyClient(server.url).start(...)
+with ServerProcess("checkpoints/real", "--max-batch", "1") as server:
+    PolicyClient(server.url).start(...)
 """
 
 from __future__ import annotations

@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from jaxnav.client.client import read_token
 from jaxnav.client.protocol import PROTOCOL_VERSION, ProtocolError, pack, unpack
 from jaxnav.serve import requests as rq
 from jaxnav.serve.batching import EncodeBatcher
-from jaxnav.serve.config import ServeConfig, read_token
+from jaxnav.serve.config import ServeConfig
 from jaxnav.serve.session import Option, Session
 
 log = logging.getLogger("jaxnav.serve")
@@ -36,15 +37,14 @@ class PolicyServer:
     """server = PolicyServer(ServeConfig(run="checkpoints/real")); asyncio.run(server.serve())"""
 
     def __init__(self, config: ServeConfig, policy: Any = None):
-        from jaxnav.eval.closed_loop import eval_targets
         from jaxnav.sim import make_env
+        from jaxnav.train.checkpoint import run_scene
         from jaxnav.train.trained import TrainedPolicy
 
         self.config = config
         self.token = read_token(config.token_file) if config.token_file else None
         self.policy = policy or TrainedPolicy(config.run, config.which, config.encoder)
-        scene, _ = eval_targets(config.run, config.scene, None, config.which)
-        env = make_env(scene)
+        env = make_env(run_scene(config.run, config.scene))
         self.scene = env.scene
         self.scene_name = env.scene.name
         self.grid = self._map_grid(env.scene.grid)

@@ -171,6 +171,17 @@ def load_run_meta(run_dir: str) -> dict[str, Any]:
         return json.load(f).get("run", {})
 
 
+def run_scene(run_dir: str | None, scene: str | None = None) -> str:
+    """The scene a command works in: `scene` when named, else the one the run trained on (office-real
+    without a run); an ArgumentError naming --scene when the run's data came from several."""
+    if scene is None and run_dir is not None:
+        scenes = sorted({d["scene"] for d in load_run_meta(run_dir).get("data", []) if "scene" in d})
+        if len(scenes) > 1:
+            raise ArgumentError(f"--scene: {run_dir} trained on several scenes ({', '.join(scenes)}); name one")
+        scene = scenes[0] if scenes else None
+    return scene or "office-real"
+
+
 def _restore_params(run_dir: str, which: str, step: int | None) -> tuple[Any, dict]:
     """(params, meta) of a checkpoint, read straight from its folder (a read-only orbax manager would
     print three warnings a load)."""
