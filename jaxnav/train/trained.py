@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxnav.errors import ArgumentError
+from jaxnav.errors import JaxnavError
 
 
 class TrainedPolicy:
@@ -27,11 +27,12 @@ class TrainedPolicy:
         self.run_dir, self.which = run_dir, which
         self.run = meta.get("run", {})
         if "encoder" not in self.run:
-            raise ArgumentError(f"--run {run_dir} was not trained on demonstrations (its checkpoint names no encoder)")
+            raise JaxnavError(f"--run {run_dir} was not trained on demonstrations (its checkpoint names no encoder)")
         self.encoder_name = encoder or self.run["encoder"]
         self.encoder = load_encoder(self.encoder_name, require_processor=True)
         if self.encoder.fingerprint() != self.run["encoder_fingerprint"]:
-            raise ArgumentError(f"--encoder {self.encoder_name!r} is not the one {run_dir} was trained with")
+            # Exit 1, not 2: the flag is well formed, the weights it names are another encoder's.
+            raise JaxnavError(f"--encoder {self.encoder_name!r} is not the one {run_dir} was trained with")
         if self.run.get("finetuned"):
             # The fingerprint above is of the weights fine-tuning started from; the tuned encoder computed
             # its tokens in the run's dtype (a frozen one made the cached tokens in float32).
