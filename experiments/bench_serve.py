@@ -174,11 +174,10 @@ def main(argv=None):
         policy = TrainedPolicy(run, "last")
         with ServerProcess(run) as batched, ServerProcess(run, "--max-batch", "1") as single:
             with PolicyClient(batched.url) as c:
-                names, sentences = list(c.metadata["waypoints"]), c.metadata["waypoints"]
+                names = list(c.metadata["waypoints"])
             from jaxnav.sim import make_env
 
-            env = make_env("office-virtual")
-            option_tokens = policy.embed([o.image for o in env.options], [sentences[o.name] for o in env.options])
+            option_tokens = policy.embed_options(make_env("office-virtual").options)
             # Untimed first passes: every prompt's text bucket compiled, in this process and in the servers.
             round_trip(batched, policy, names, option_tokens, bank, len(bank))
             local, remote = round_trip(batched, policy, names, option_tokens, bank, repeats)
@@ -226,14 +225,16 @@ def write(report, name):
         *[f"| {label} | {s['min']:.1f} | {s['median']:.1f} | {s['p99']:.1f} |"
           for label, s in (("in-process", rt["in_process_ms"]), ("through the server", rt["server_ms"]))],
         "",
-        f"Round trip over in-process (medians): {rt['overhead_median_ms']:+.1f} ms.",
+        f"Round trip over in-process (medians): {rt['overhead_median_ms']:+.1f} ms (target: within 5 ms; "
+        f"{'met' if rt['overhead_median_ms'] <= 5 else 'missed'}).",
         "",
         f"| {report['robots']} robots at once | decisions/s (min, median) | latency median (ms) | p99 (ms) |",
         "|---|---|---|---|",
         *[f"| {k} | {m[k]['decisions_per_s']['min']:.1f}, {m[k]['decisions_per_s']['median']:.1f} | "
           f"{m[k]['latency_ms']['median']:.1f} | {m[k]['latency_ms']['p99']:.1f} |" for k in ("batched", "single")],
         "",
-        f"Batching: {report['batching_speedup_median']:.2f}x the decisions per second (medians); in the measured "
+        f"Batching: {report['batching_speedup_median']:.2f}x the decisions per second (medians; target: at least "
+        f"2x, {'met' if report['batching_speedup_median'] >= 2 else 'missed'}); in the measured "
         f"rounds the batched server encoded {report['server_batches']['mean_batch']:.1f} decisions a call on "
         f"average (largest {report['server_batches']['largest_batch']}).",
         "",

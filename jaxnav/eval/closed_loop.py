@@ -61,19 +61,18 @@ class PolicyAgent:
         from jaxnav.train.trained import TrainedPolicy
 
         self.policy = TrainedPolicy(run_dir, which, encoder)
-        self._embed = self.policy.embed
 
     def begin(self, env: Any, seed: int) -> None:
-        options = self._embed([o.image for o in env.options], [o.description for o in env.options])
+        options = self.policy.embed_options(env.options)
         # One untimed decision first, so that compiling (a new prompt length, a new vocabulary size)
         # is not counted as decision latency.
         warm = self.policy.decoder(options)
-        warm.observe(self._embed([env.render()], [env.task.prompt])[0])
+        warm.observe(self.policy.embed([env.render()], [env.task.prompt])[0])
         warm.act(0)
         self.decoder = self.policy.decoder(options)
 
     def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:
-        logits = np.asarray(self.decoder.observe(self._embed([obs["image"]], [obs["prompt"]])[0]), np.float64)
+        logits = np.asarray(self.decoder.observe(self.policy.embed([obs["image"]], [obs["prompt"]])[0]), np.float64)
         p = np.exp(logits - logits.max())
         k = int(np.argmax(logits))
         self.decoder.act(k)

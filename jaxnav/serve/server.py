@@ -49,7 +49,7 @@ class PolicyServer:
         self.scene_name = env.scene.name
         self.grid = self._map_grid(env.scene.grid)
         # Scene waypoints are encoded once; sessions that name them share the tokens.
-        tokens = self.policy.embed([o.image for o in env.options], [o.description for o in env.options])
+        tokens = self.policy.embed_options(env.options)
         self.waypoints = {
             o.name: Option(o.name, o.description, t, tuple(float(v) for v in o.pose))
             for o, t in zip(env.options, tokens, strict=True)
@@ -275,6 +275,8 @@ class PolicyServer:
             extra = sorted({"camera", "scan", "angles"} & set(message))
             if extra:
                 raise rq.RequestError(f"decide: send state_image or camera + scan + pose, not both (got {extra} too)")
+            if "pose" in message:
+                rq.pose(message, "decide")  # not needed for a whole state image, but a NaN pose is refused
             return rq.image(message["state_image"], "decide", "state_image", rq.STATE_IMAGE)
         if "camera" not in message or "scan" not in message:
             raise rq.RequestError("decide: needs state_image, or camera + scan + pose")
@@ -285,8 +287,6 @@ class PolicyServer:
 
     async def _decide(self, message: dict[str, Any], session: Session) -> dict[str, Any]:
         session.check_can_decide(self.policy.config.max_steps)
-        if "pose" in message:
-            rq.pose(message, "decide")  # a NaN pose is refused even beside a whole state image
         reply = await self.batcher.run_on_token(self.state_image(message), session.prompt, session.decide)
         self.decisions += 1
         return reply

@@ -46,6 +46,10 @@ class TrainedPolicy:
         tokens = np.asarray(self.encoder.embed([Image.fromarray(i) for i in images], list(texts)), np.float32)
         return self.stats.apply(tokens) if self.stats is not None else tokens
 
+    def embed_options(self, options: Sequence[Any]) -> np.ndarray:
+        """The tokens [K, D] of a scene's options (each with .image and .description), one batch."""
+        return self.embed([o.image for o in options], [o.description for o in options])
+
     def decoder(self, options: np.ndarray) -> Any:
         """A fresh episode's Decoder over option tokens [K, D]."""
         from jaxnav.policy import Decoder

@@ -33,7 +33,7 @@ def reference_episode(run, seed):
     env = make_env("office-virtual")
     env.reset(seed=seed)
     names = [o.name for o in env.options]
-    decoder = policy.decoder(policy.embed([o.image for o in env.options], [o.description for o in env.options]))
+    decoder = policy.decoder(policy.embed_options(env.options))
     angle_min, increment = np.float32(-math.pi), np.float32(2 * math.pi / 360)
     cameras, scans, poses, chosen = [], [], [], []
     for t in range(8):

@@ -115,12 +115,11 @@ def test_options_added_removed_and_renamed_between_decisions_match_the_in_proces
     prompt, states = max(scripts, key=lambda s: len(s[1]))
     states = (states * 3)[:6]  # the history grows however the policy ends
     pantry = ("pantry", "The pantry beside the kitchen, shelves of tins.", states[-1])
-    first, second = options[0][0], options[1][0]
+    first = options[0][0]
     added = [*options, pantry]
     removed = [o for o in added if o[0] != first]
     renamed = [(("store" if o[0] == "pantry" else o[0]), *o[1:]) for o in removed]
     want = reference(policy, prompt, states, options, {1: added, 2: removed, 3: renamed})
-    del second
     with PolicyClient(server.url) as client:
         client.start(prompt, [o[0] for o in options])
         edits = {
