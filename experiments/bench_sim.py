@@ -19,8 +19,8 @@ from jaxnav.nav import OccupancyGrid
 from jaxnav.nav.maps import random_blocks
 from jaxnav.sim import lidar_scan, load_scene, make_env
 from jaxnav.sim.lidar import Raycaster, beam_angles
-from jaxnav.sim.plot import trajectory_image
 from jaxnav.sim.world import World, sample_hidden
+from jaxnav.viz.pictures import trajectory_image
 
 
 def python_scan(grid, pose, n_beams=360, max_range=8.0):

@@ -13,9 +13,9 @@ import shutil
 from typing import Any
 
 from jaxnav.data.synthetic import synthetic_episodes
-from jaxnav.eval.teacher_forced import evaluate
 from jaxnav.policy import PolicyConfig
 from jaxnav.train import OptimizerConfig, ScheduleConfig, TrainConfig, fit
+from jaxnav.train.teacher_forced import evaluate
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

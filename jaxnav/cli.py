@@ -269,14 +269,14 @@ def _scene_init(args: argparse.Namespace) -> int:
 
 def _scene_check(args: argparse.Namespace) -> int:
     from jaxnav.sim.authoring import check_scene
+    from jaxnav.viz.pictures import plot_scene_check
 
-    report = check_scene(args.scene, args.picture)
+    report = check_scene(args.scene)
+    picture = plot_scene_check(report, args.picture) if report.scene is not None else None
     for problem in report.problems:
         print(f"problem: {problem}")
-    print(
-        f"{'ready' if report.ok else f'{len(report.problems)} problems'}"
-        + (f"; picture {report.picture}" if report.picture else "")
-    )
+    verdict = "ready" if report.ok else f"{len(report.problems)} problems"
+    print(verdict + (f"; picture {picture}" if picture else ""))
     return 0 if report.ok else 1
 
 

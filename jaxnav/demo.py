@@ -18,7 +18,14 @@ import time
 from typing import Any
 
 from jaxnav.atomic import write_json, write_text
+from jaxnav.data.episodes import collect, read_dataset
+from jaxnav.data.pretrain_corpus import pretrain_pairs
+from jaxnav.encoders import load_encoder
+from jaxnav.encoders.pretrain import PretrainConfig
+from jaxnav.encoders.pretrain_run import corpus_key, finished_with, pretrain_encoder
 from jaxnav.errors import positive_int
+from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
+from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,10 +63,6 @@ class DemoConfig:
 def pretrained_encoder(cfg: DemoConfig, data: list[str]) -> str:
     """cfg.encoder pretrained in-domain on the collected datasets' pairs, in <out>/encoder-pretrained;
     a folder an earlier demo pretrained with the same settings and data is reused."""
-    from jaxnav.data.episodes import read_dataset
-    from jaxnav.data.pretrain_corpus import pretrain_pairs
-    from jaxnav.encoders.pretrain import PretrainConfig
-    from jaxnav.encoders.pretrain_run import corpus_key, finished_with, pretrain_encoder
 
     folder = os.path.join(cfg.out, "encoder-pretrained")
     pairs = pretrain_pairs([read_dataset(d) for d in data])
@@ -83,8 +86,6 @@ def train_and_evaluate(
 ) -> tuple[dict[str, Any], str]:
     """One scene's policy on one encoder (named `encoder`; `loaded`, when given, is it already loaded),
     trained and evaluated: (report without records, table)."""
-    from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
 
     name = scene + ("-pretrained" if suffix else "")
     start = time.perf_counter()
@@ -122,8 +123,6 @@ def train_and_evaluate(
 def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
     """Runs the whole loop; prints the tables and returns the per-scene reports (with pretraining on, a
     second report per scene, "<scene> (in-domain pretrained)")."""
-    from jaxnav.data.episodes import collect
-    from jaxnav.encoders import load_encoder
 
     cfg = cfg.sized()
     loaded = load_encoder(cfg.encoder, require_processor=True)  # a bad --encoder fails before collecting

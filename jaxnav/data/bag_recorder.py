@@ -163,50 +163,42 @@ def _open_writer(path: str, storage: str) -> Any:
     return Writer(path, version=9, storage_plugin=plugin)
 
 
-def _record_episode(
-    env: Any,
-    m: _Messages,
-    write: Callable[[str, float, Any], None],
-    seed: int,
-    t: float,
-    image: str,
-    pose_source: str,
-    camera_size: tuple[int, int],
-    topics: BagTopics,
-) -> tuple[RecordedEpisode, float]:
-    """Publish one episode from time t on; returns it and the time it ended."""
-    rng = np.random.default_rng(seed)
-    _, info = env.reset(seed=seed)
-    world = env.world
-    dt = 1.0 / env.navigator.config.dwa.controller_frequency
+class _Publisher:
+    """One episode's messages: poses (AMCL's, or odometry with a drifting map -> odom TF), camera and scan."""
 
+    def __init__(self, env: Any, m: _Messages, write: Callable[[str, float, Any], None], seed: int, t: float,
+                 image: str, pose_source: str, camera_size: tuple[int, int], topics: BagTopics):  # fmt: skip
+        self.env, self.m, self.write, self.topics = env, m, write, topics
+        self.image, self.pose_source, self.camera_size = image, pose_source, camera_size
+        self.rng = np.random.default_rng(seed)
+        # AMCL corrects map -> odom a few times a second, odometry comes with every pose: an importer has
+        # to interpolate the correction between its samples.
+        self.next_tf = t
+
+    @staticmethod
     def map_to_odom(time: float) -> np.ndarray:
         return np.array([0.5 + 1e-3 * time, -0.3, 0.2 + 5e-4 * time])  # a slowly drifting localisation
 
-    # AMCL corrects map -> odom a few times a second, odometry comes with every pose: an importer has
-    # to interpolate the correction between its samples.
-    next_tf = [t]
+    def tf(self, time: float) -> None:
+        m = self.m
+        tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(time, "map", "odom", self.map_to_odom(time))])
+        self.write(self.topics.tf, time, tf)
+        self.next_tf = time + TF_PERIOD
 
-    def publish_tf(time: float) -> None:
-        tf = m.t["tf2_msgs/msg/TFMessage"](transforms=[m.transform(time, "map", "odom", map_to_odom(time))])
-        write(topics.tf, time, tf)
-        next_tf[0] = time + TF_PERIOD
-
-    def publish_pose(time: float, pose: np.ndarray) -> None:
-        if pose_source == "amcl":
+    def pose(self, time: float, pose: np.ndarray) -> None:
+        m = self.m
+        if self.pose_source == "amcl":
             cov = m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(pose), covariance=np.zeros(36))
-            write(topics.pose, time, m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(time, "map"), cov))
+            msg = m.t["geometry_msgs/msg/PoseWithCovarianceStamped"](m.header(time, "map"), cov)
+            self.write(self.topics.pose, time, msg)
             return
-        odom_pose = compose_2d(_inverse(map_to_odom(time)), pose)
-        if time >= next_tf[0]:
-            publish_tf(time)
+        odom_pose = compose_2d(_inverse(self.map_to_odom(time)), pose)
+        if time >= self.next_tf:
+            self.tf(time)
         zero = np.zeros(36)
+        still = m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
         twist = m.t["geometry_msgs/msg/TwistWithCovariance"](
-            twist=m.t["geometry_msgs/msg/Twist"](
-                linear=m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-                angular=m.t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-            ),
-            covariance=zero,
+            twist=m.t["geometry_msgs/msg/Twist"](linear=still, angular=still), covariance=zero
         )
         odom = m.t["nav_msgs/msg/Odometry"](
             header=m.header(time, "odom"),
@@ -214,18 +206,19 @@ def _record_episode(
             pose=m.t["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(odom_pose), covariance=zero),
             twist=twist,
         )
-        write(topics.pose, time, odom)
+        self.write(self.topics.pose, time, odom)
 
-    def publish_sensors(time: float, pose: np.ndarray) -> np.ndarray:
+    def sensors(self, time: float, pose: np.ndarray) -> np.ndarray:
         """Camera frame and scan at pose; returns the simulator's state image of that moment."""
-        frame = world.camera_image(pose, rng)
+        world, m = self.env.world, self.m
+        frame = world.camera_image(pose, self.rng)
         ranges = world.scan(pose)
         published = (
             frame
-            if camera_size == frame.shape[1::-1]
-            else np.asarray(Image.fromarray(frame).resize(camera_size, Image.BILINEAR))
+            if self.camera_size == frame.shape[1::-1]
+            else np.asarray(Image.fromarray(frame).resize(self.camera_size, Image.BILINEAR))
         )
-        write(topics.image, time, _image_msg(m, time, published, image))
+        self.write(self.topics.image, time, _image_msg(m, time, published, self.image))
         n = len(ranges)
         scan = m.t["sensor_msgs/msg/LaserScan"](
             header=m.header(time + 0.01, "base_laser"),
@@ -239,15 +232,31 @@ def _record_episode(
             ranges=ranges.astype(np.float32),
             intensities=np.zeros(0, np.float32),
         )
-        write(topics.scan, time + 0.01, scan)
-        return stack_state_image(frame, lidar_panel(env.scene.grid, pose, ranges))
+        self.write(self.topics.scan, time + 0.01, scan)
+        return stack_state_image(frame, lidar_panel(self.env.scene.grid, pose, ranges))
 
+
+def _record_episode(
+    env: Any,
+    m: _Messages,
+    write: Callable[[str, float, Any], None],
+    seed: int,
+    t: float,
+    image: str,
+    pose_source: str,
+    camera_size: tuple[int, int],
+    topics: BagTopics,
+) -> tuple[RecordedEpisode, float]:
+    """Publish one episode from time t on; returns it and the time it ended."""
+    _, info = env.reset(seed=seed)
+    dt = 1.0 / env.navigator.config.dwa.controller_frequency
+    out = _Publisher(env, m, write, seed, t, image, pose_source, camera_size, topics)
     write(topics.task, t, m.t["std_msgs/msg/String"](data=env.task.prompt))
     actions, poses, images = [], [], []
     while True:
         pose = info["pose"].copy()
-        publish_pose(t + 0.01, pose)
-        images.append(publish_sensors(t + 0.02, pose))
+        out.pose(t + 0.01, pose)
+        images.append(out.sensors(t + 0.02, pose))
         poses.append(pose.tolist())
         action = int(info["expert_action"])
         actions.append(action)
@@ -255,19 +264,19 @@ def _record_episode(
             break
         goal = env.scene.waypoints[action].pose
         write(topics.goal, t + 0.05, m.t["geometry_msgs/msg/PoseStamped"](m.header(t + 0.05, "map"), m.pose(goal)))
-        publish_pose(t + 0.05, pose)  # still there when the goal is sent; it moves from the next tick on
+        out.pose(t + 0.05, pose)  # still there when the goal is sent; it moves from the next tick on
         _, _, _, truncated, info = env.step(action)
         trajectory = info["nav"]["trajectory"]
         for i, p in enumerate(trajectory):
             time = t + 0.05 + (i + 1) * dt
-            publish_pose(time, p)
+            out.pose(time, p)
             if i % 10 == 5:  # the camera and the laser keep streaming while the robot drives
-                publish_sensors(time, p)
+                out.sensors(time, p)
         t = t + 0.05 + len(trajectory) * dt + 0.2
         if truncated:
             raise RuntimeError(f"episode seed {seed}: the expert ran past the step limit")
     if pose_source == "odom":
-        publish_tf(t + 0.1)  # a correction after the last frame, so no frame's pose is extrapolated
+        out.tf(t + 0.1)  # a correction after the last frame, so no frame's pose is extrapolated
     return RecordedEpisode(env.task.prompt, actions, poses, images), t + 0.2
 
 

@@ -28,6 +28,9 @@ from tqdm.auto import tqdm
 
 from jaxnav.atomic import write_json
 from jaxnav.errors import FileError, positive_int
+from jaxnav.sim.authoring import scene_problems
+from jaxnav.sim.env import make_env
+from jaxnav.workers import die_with_parent
 
 FORMAT, VERSION = "jaxnav-episodes", 1
 
@@ -138,7 +141,6 @@ def write_episode(root: str, record: dict[str, Any], images: Sequence[np.ndarray
 def refuse_unready_scene(scene: Any) -> None:
     """A DatasetError naming what `jaxnav scene check` finds wrong, before any episode is collected: a
     goal in an obstacle or out of reach would be moved or missed, and the episode still stored."""
-    from jaxnav.sim.authoring import scene_problems
 
     problems = scene_problems(scene)
     if problems:
@@ -152,7 +154,6 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
     """Run the expert in closed loop for `episodes` episodes (episode i has seed seed + i), in `workers`
     processes; resumes an interrupted collection (after driving its first stored episode again to check
     that this version collects the same data). The dataset is the same for any number of workers."""
-    from jaxnav.sim.env import make_env
 
     positive_int("--episodes", episodes)
     positive_int("--workers", workers)
@@ -299,8 +300,6 @@ _COLLECTOR: dict[str, Any] = {}
 
 
 def _init_collector(scene: str) -> None:
-    from jaxnav.sim.env import make_env
-    from jaxnav.workers import die_with_parent
 
     die_with_parent()  # a killed collection must not leave workers writing into its folder
 

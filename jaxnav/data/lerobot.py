@@ -23,6 +23,7 @@ import io
 import json
 import os
 import shutil
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -53,7 +54,6 @@ def _stats(values: np.ndarray, axis: tuple[int, ...], keepdims: bool = False) ->
 
 def export_lerobot(data: str, out: str, fps: int = 1, robot_type: str = "differential_drive") -> str:
     """Write the dataset at `data` to a new folder `out` (built beside it, renamed when complete)."""
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
     positive_int("--fps", fps)
@@ -65,8 +65,45 @@ def export_lerobot(data: str, out: str, fps: int = 1, robot_type: str = "differe
     os.makedirs(os.path.join(tmp, "meta", "options"))
     tasks = list(dict.fromkeys(ep.prompt for ep in dataset.episodes))
     task_index = {t: i for i, t in enumerate(tasks)}
+    schema = _schema()
+    episodes_meta, stats_lines, index = [], [], 0
+    for e, ep in enumerate(dataset.episodes):
+        table, stats = _episode_table(ep, e, index, task_index[ep.prompt], fps, schema)
+        path = os.path.join(tmp, "data", f"chunk-{e // CHUNK:03d}", f"episode_{e:06d}.parquet")
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        pq.write_table(table, path)
+        episodes_meta.append({"episode_index": e, "tasks": [ep.prompt], "length": table.num_rows})
+        stats_lines.append({"episode_index": e, "stats": stats})
+        index += table.num_rows
+
+    options = []
+    for k, o in enumerate(dataset.options):
+        name = f"option_{k:02d}.png"
+        o.image().save(os.path.join(tmp, "meta", "options", name))
+        options.append({"index": k, "name": o.name, "description": o.description, "pose": list(o.pose),
+                        "image": f"options/{name}"})  # fmt: skip
+    write_json(os.path.join(tmp, "meta", "options.json"), {"options": options, "eos": len(options)})
+    jsonl = {
+        "tasks.jsonl": [{"task_index": i, "task": t} for i, t in enumerate(tasks)],
+        "episodes.jsonl": episodes_meta,
+        "episodes_stats.jsonl": stats_lines,
+    }
+    for name, rows in jsonl.items():
+        write_text(os.path.join(tmp, "meta", name), "".join(json.dumps(r) + "\n" for r in rows))
+    info = _info(len(dataset.episodes), index, len(tasks), fps, robot_type)
+    info["source"] = {"dataset": os.path.abspath(data), "scene": dataset.scene}
+    write_json(os.path.join(tmp, "meta", "info.json"), info)
+    os.replace(tmp, out)
+    return out
+
+
+def _schema():
+    """The parquet schema of an episode file, with the metadata Hugging Face `datasets` decodes the
+    columns by (the image struct as an Image feature)."""
+    import pyarrow as pa
+
     image_type = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
-    schema = pa.schema(
+    return pa.schema(
         [
             ("observation.image", image_type),
             ("observation.state", pa.list_(pa.float32(), 3)),
@@ -78,7 +115,6 @@ def export_lerobot(data: str, out: str, fps: int = 1, robot_type: str = "differe
             ("task_index", pa.int64()),
             ("next.done", pa.bool_()),
         ],
-        # How Hugging Face `datasets` decodes the columns (the image struct as an Image feature).
         metadata={
             "huggingface": json.dumps(
                 {
@@ -98,89 +134,70 @@ def export_lerobot(data: str, out: str, fps: int = 1, robot_type: str = "differe
             )
         },
     )  # fmt: skip
-    episodes_meta, stats_lines, index = [], [], 0
-    for e, ep in enumerate(dataset.episodes):
-        images = ep.images()
-        n = len(images)
-        pixels = np.stack([np.asarray(im) for im in images]).astype(np.float32) / 255.0  # [T, H, W, 3]
-        columns = {
-            "observation.image": [{"bytes": _png(im), "path": None} for im in images],
-            "observation.state": ep.poses.astype(np.float32).tolist(),
-            "action": [[int(a)] for a in ep.actions],
-            "timestamp": (np.arange(n) / fps).astype(np.float32),
-            "frame_index": np.arange(n),
-            "episode_index": np.full(n, e),
-            "index": index + np.arange(n),
-            "task_index": np.full(n, task_index[ep.prompt]),
-            "next.done": np.arange(n) == n - 1,
-        }
-        path = os.path.join(tmp, "data", f"chunk-{e // CHUNK:03d}", f"episode_{e:06d}.parquet")
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        pq.write_table(pa.table(columns, schema=schema), path)
-        episodes_meta.append({"episode_index": e, "tasks": [ep.prompt], "length": n})
-        image_stats = _stats(np.moveaxis(pixels, -1, 1), axis=(0, 2, 3), keepdims=True)  # [3, 1, 1] per channel
-        image_stats = {k: (v[0] if k != "count" else v) for k, v in image_stats.items()}
-        frame = np.arange(n)[:, None]
-        stats = {
-            "observation.image": image_stats,
-            "observation.state": _stats(ep.poses, axis=(0,)),
-            "action": _stats(np.asarray(ep.actions)[:, None], axis=(0,)),
-            "timestamp": _stats(frame / fps, axis=(0,)),
-            "frame_index": _stats(frame, axis=(0,)),
-            "episode_index": _stats(np.full((n, 1), e), axis=(0,)),
-            "index": _stats(index + frame, axis=(0,)),
-            "task_index": _stats(np.full((n, 1), task_index[ep.prompt]), axis=(0,)),
-        }
-        stats_lines.append({"episode_index": e, "stats": stats})
-        index += n
 
-    options = []
-    for k, o in enumerate(dataset.options):
-        name = f"option_{k:02d}.png"
-        o.image().save(os.path.join(tmp, "meta", "options", name))
-        options.append({"index": k, "name": o.name, "description": o.description, "pose": list(o.pose),
-                        "image": f"options/{name}"})  # fmt: skip
-    write_json(os.path.join(tmp, "meta", "options.json"), {"options": options, "eos": len(options)})
-    jsonl = {
-        "tasks.jsonl": [{"task_index": i, "task": t} for i, t in enumerate(tasks)],
-        "episodes.jsonl": episodes_meta,
-        "episodes_stats.jsonl": stats_lines,
+
+def _episode_table(ep: Any, e: int, index: int, task: int, fps: int, schema: Any) -> tuple[Any, dict[str, Any]]:
+    """Episode `e`'s rows (frames numbered from the dataset-wide `index`) and LeRobot's per-episode stats."""
+    import pyarrow as pa
+
+    images = ep.images()
+    n = len(images)
+    pixels = np.stack([np.asarray(im) for im in images]).astype(np.float32) / 255.0  # [T, H, W, 3]
+    columns = {
+        "observation.image": [{"bytes": _png(im), "path": None} for im in images],
+        "observation.state": ep.poses.astype(np.float32).tolist(),
+        "action": [[int(a)] for a in ep.actions],
+        "timestamp": (np.arange(n) / fps).astype(np.float32),
+        "frame_index": np.arange(n),
+        "episode_index": np.full(n, e),
+        "index": index + np.arange(n),
+        "task_index": np.full(n, task),
+        "next.done": np.arange(n) == n - 1,
     }
-    for name, rows in jsonl.items():
-        write_text(os.path.join(tmp, "meta", name), "".join(json.dumps(r) + "\n" for r in rows))
-    n_episodes = len(dataset.episodes)
-    write_json(
-        os.path.join(tmp, "meta", "info.json"),
-        {
-            "codebase_version": "v2.1",
-            "robot_type": robot_type,
-            "total_episodes": n_episodes,
-            "total_frames": index,
-            "total_tasks": len(tasks),
-            "total_videos": 0,
-            "total_chunks": (n_episodes + CHUNK - 1) // CHUNK,
-            "chunks_size": CHUNK,
-            "fps": fps,
-            "splits": {"train": f"0:{n_episodes}"},
-            "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
-            "video_path": None,
-            "features": {
-                "observation.image": {
-                    "dtype": "image",
-                    "shape": [224, 224, 3],
-                    "names": ["height", "width", "channel"],
-                },
-                "observation.state": {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]},
-                "action": {"dtype": "int64", "shape": [1], "names": ["option"]},
-                "timestamp": {"dtype": "float32", "shape": [1], "names": None},
-                "frame_index": {"dtype": "int64", "shape": [1], "names": None},
-                "episode_index": {"dtype": "int64", "shape": [1], "names": None},
-                "index": {"dtype": "int64", "shape": [1], "names": None},
-                "task_index": {"dtype": "int64", "shape": [1], "names": None},
-                "next.done": {"dtype": "bool", "shape": [1], "names": None},
+    image_stats = _stats(np.moveaxis(pixels, -1, 1), axis=(0, 2, 3), keepdims=True)  # [3, 1, 1] per channel
+    image_stats = {k: (v[0] if k != "count" else v) for k, v in image_stats.items()}
+    frame = np.arange(n)[:, None]
+    stats = {
+        "observation.image": image_stats,
+        "observation.state": _stats(ep.poses, axis=(0,)),
+        "action": _stats(np.asarray(ep.actions)[:, None], axis=(0,)),
+        "timestamp": _stats(frame / fps, axis=(0,)),
+        "frame_index": _stats(frame, axis=(0,)),
+        "episode_index": _stats(np.full((n, 1), e), axis=(0,)),
+        "index": _stats(index + frame, axis=(0,)),
+        "task_index": _stats(np.full((n, 1), task), axis=(0,)),
+    }
+    return pa.table(columns, schema=schema), stats
+
+
+def _info(n_episodes: int, frames: int, tasks: int, fps: int, robot_type: str) -> dict[str, Any]:
+    """meta/info.json of LeRobot's v2.1 layout (the source added by the caller)."""
+    return {
+        "codebase_version": "v2.1",
+        "robot_type": robot_type,
+        "total_episodes": n_episodes,
+        "total_frames": frames,
+        "total_tasks": tasks,
+        "total_videos": 0,
+        "total_chunks": (n_episodes + CHUNK - 1) // CHUNK,
+        "chunks_size": CHUNK,
+        "fps": fps,
+        "splits": {"train": f"0:{n_episodes}"},
+        "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+        "video_path": None,
+        "features": {
+            "observation.image": {
+                "dtype": "image",
+                "shape": [224, 224, 3],
+                "names": ["height", "width", "channel"],
             },
-            "source": {"dataset": os.path.abspath(data), "scene": dataset.scene},
+            "observation.state": {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]},
+            "action": {"dtype": "int64", "shape": [1], "names": ["option"]},
+            "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+            "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+            "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+            "index": {"dtype": "int64", "shape": [1], "names": None},
+            "task_index": {"dtype": "int64", "shape": [1], "names": None},
+            "next.done": {"dtype": "bool", "shape": [1], "names": None},
         },
-    )
-    os.replace(tmp, out)
-    return out
+    }

@@ -15,12 +15,12 @@ import numpy as np
 from PIL import Image
 
 from jaxnav.data.episodes import Dataset, DatasetError
+from jaxnav.sim.scene import BUILTIN, load_scene
+from jaxnav.sim.tasks import scene_tasks
 
 
 def scene_prompts(scene: str) -> list[str]:
     """Every prompt of a built-in scene's tasks, or [] when `scene` names none (an imported bag)."""
-    from jaxnav.sim.scene import BUILTIN, load_scene
-    from jaxnav.sim.tasks import scene_tasks
 
     if not os.path.isdir(os.path.join(BUILTIN, scene)):
         return []

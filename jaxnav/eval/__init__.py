@@ -5,6 +5,6 @@ report = evaluate_closed_loop(EvalConfig(run="runs/real", scene="office-real")) 
 """
 
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
-from jaxnav.eval.teacher_forced import evaluate, evaluate_policy
+from jaxnav.train.teacher_forced import evaluate, evaluate_policy
 
 __all__ = ["EvalConfig", "evaluate", "evaluate_closed_loop", "evaluate_policy"]

@@ -26,7 +26,16 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from jaxnav.atomic import write_json, write_text
 from jaxnav.errors import ArgumentError, positive_int
+from jaxnav.sim import make_env
+from jaxnav.sim.scene import load_scene
+from jaxnav.tracking import check_logger, open_eval_tracker
+from jaxnav.train.checkpoint import checkpoint_steps, load_run_meta, run_scene
+from jaxnav.train.memory import host_available_bytes
+from jaxnav.train.trained import TrainedPolicy
+from jaxnav.viz.pictures import plot_decisions, plot_trajectory
+from jaxnav.workers import die_with_parent
 
 AGENTS = ("policy", "random", "expert")
 
@@ -58,7 +67,6 @@ class PolicyAgent:
     name = "policy"
 
     def __init__(self, run_dir: str, which: str = "best", encoder: str | None = None):
-        from jaxnav.train.trained import TrainedPolicy
 
         self.policy = TrainedPolicy(run_dir, which, encoder)
 
@@ -193,8 +201,6 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(config: EvalConfig) -> None:
-    from jaxnav.sim import make_env
-    from jaxnav.workers import die_with_parent
 
     die_with_parent()
 
@@ -285,7 +291,6 @@ RECORD_BYTES = 4096
 def refuse_unfit_evaluation(config: EvalConfig) -> None:
     """An ArgumentError naming --episodes when the report's records (kept until the report is written)
     would not fit in the host's available memory, before any episode is driven."""
-    from jaxnav.train.memory import host_available_bytes
 
     need = config.episodes * len({"expert", *config.agents}) * RECORD_BYTES
     if need > host_available_bytes():
@@ -317,7 +322,6 @@ def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
     records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)
     report: dict[str, Any] = {"scene": config.scene, "episodes": config.episodes, "seed": config.seed}
     if config.run is not None:  # what was evaluated: the run, its checkpoint and its encoder
-        from jaxnav.train.checkpoint import load_run_meta
 
         report["run"] = {
             "folder": os.path.abspath(config.run),
@@ -344,8 +348,6 @@ def server_metadata(url: str, token_file: str | None = None) -> dict[str, Any]:
 
 def training_seed_overlap(run_dir: str, scene: str, seeds: Sequence[int]) -> list[int]:
     """The evaluation seeds that also seeded the run's training episodes of this scene."""
-    from jaxnav.sim.scene import load_scene
-    from jaxnav.train.checkpoint import load_run_meta
 
     name = load_scene(scene).name
     used = {s for d in load_run_meta(run_dir).get("data", []) if d.get("scene") == name for s in d["seeds"]}
@@ -378,7 +380,6 @@ def format_report(report: dict[str, Any]) -> str:
 
 def save_report(report: dict[str, Any], path: str) -> None:
     """The summary as JSON at path, and one JSON line per (agent, episode) beside it (.episodes.jsonl)."""
-    from jaxnav.atomic import write_json, write_text
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     write_json(path, {k: v for k, v in report.items() if k != "records"})
@@ -409,7 +410,6 @@ def scene_label(scene: str) -> str:
 
 def checkpoint_step(run: str, which: str) -> int | None:
     """The step of the newest checkpoint in <run>/<which>/ (None when there is none)."""
-    from jaxnav.train.checkpoint import checkpoint_steps
 
     return max(checkpoint_steps(os.path.join(run, which)), default=None)
 
@@ -419,8 +419,6 @@ def eval_targets(run: str | None, scene: str | None, out: str | None, which: str
 
     The scene defaults to the one the run trained on (office-real without a run, or when the run's data
     came from several scenes, which must then be named); the report to <run>/eval/<scene>-<which>.json."""
-    from jaxnav.errors import ArgumentError
-    from jaxnav.train.checkpoint import run_scene
 
     scene = run_scene(run, scene)
     if out is None and run is not None:
@@ -442,7 +440,6 @@ def eval_targets(run: str | None, scene: str | None, out: str | None, which: str
 def track_report(report: dict[str, Any], config: EvalConfig) -> str:
     """Log the report to config.run's tracker (config.logger, else the one the run trained with), at the
     step of the checkpoint evaluated. Returns the logger used ("none": nothing logged)."""
-    from jaxnav.tracking import check_logger, open_eval_tracker
 
     with open(os.path.join(config.run, "config.json")) as f:
         stored = json.load(f)
@@ -459,8 +456,6 @@ def track_report(report: dict[str, Any], config: EvalConfig) -> str:
 def draw_episodes(config: EvalConfig, report: dict[str, Any], folder: str, agent: str = "policy") -> list[str]:
     """For the first episode of each task template: the decisions (state image beside the softmax)
     and the trajectory on the map, replayed from its seed (episodes are deterministic). Returns paths."""
-    from jaxnav.eval.pictures import plot_decisions, plot_trajectory
-    from jaxnav.sim import make_env
 
     os.makedirs(folder, exist_ok=True)
     env, actor = make_env(config.scene), make_agent(agent, config)

@@ -23,10 +23,16 @@ import numpy as np
 
 from jaxnav.client.client import read_token
 from jaxnav.client.protocol import PROTOCOL_VERSION, ProtocolError, pack, unpack
+from jaxnav.nav.grid import OccupancyGrid
 from jaxnav.serve import requests as rq
 from jaxnav.serve.batching import EncodeBatcher
 from jaxnav.serve.config import ServeConfig
 from jaxnav.serve.session import Option, Session
+from jaxnav.sim import make_env
+from jaxnav.sim.tasks import scene_tasks
+from jaxnav.sim.world import lidar_panel, stack_state_image
+from jaxnav.train.checkpoint import run_scene
+from jaxnav.train.trained import TrainedPolicy
 
 log = logging.getLogger("jaxnav.serve")
 
@@ -37,9 +43,6 @@ class PolicyServer:
     """server = PolicyServer(ServeConfig(run="checkpoints/real")); asyncio.run(server.serve())"""
 
     def __init__(self, config: ServeConfig, policy: Any = None):
-        from jaxnav.sim import make_env
-        from jaxnav.train.checkpoint import run_scene
-        from jaxnav.train.trained import TrainedPolicy
 
         self.config = config
         self.token = read_token(config.token_file) if config.token_file else None
@@ -68,7 +71,6 @@ class PolicyServer:
     def _map_grid(self, scene_grid: Any) -> Any:
         if self.config.map is None:
             return scene_grid
-        from jaxnav.nav.grid import OccupancyGrid
 
         return OccupancyGrid.from_yaml(self.config.map)
 
@@ -137,7 +139,6 @@ class PolicyServer:
         """One of the scene's prompts for each text length the encoder pads them to."""
         from PIL import Image
 
-        from jaxnav.sim.tasks import scene_tasks
 
         picture, found = Image.fromarray(image), {}
         for prompt in ["Go.", *(t.prompt for t in scene_tasks(self.scene))]:
@@ -269,7 +270,6 @@ class PolicyServer:
 
     def state_image(self, message: dict[str, Any]) -> np.ndarray:
         """The state image a decide names: sent whole, or composed from camera, scan and pose on the map."""
-        from jaxnav.sim.world import lidar_panel, stack_state_image
 
         if "state_image" in message:
             extra = sorted({"camera", "scan", "angles"} & set(message))

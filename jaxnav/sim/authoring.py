@@ -86,15 +86,17 @@ def init_scene(map_yaml: str, out: str, name: str | None = None) -> str:
 @dataclasses.dataclass
 class SceneCheck:
     problems: list[str]  # empty when the scene is ready to collect in
-    picture: str  # the map with waypoints and objects drawn
+    scene: Scene | None  # None while the file has no waypoints yet
+    path: str  # the scene.yaml checked
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
 
-def check_scene(folder: str, picture: str | None = None) -> SceneCheck:
-    """Everything that would make collection in this scene wrong, each named; and a picture of it."""
+def check_scene(folder: str) -> SceneCheck:
+    """Everything that would make collection in this scene wrong, each named (`jaxnav.viz.plot_scene_check`
+    draws it)."""
     path = os.path.join(folder, "scene.yaml") if os.path.isdir(folder) else folder
     if not os.path.isfile(path):
         raise MapFileError(f"scene file not found: {path}")
@@ -104,16 +106,9 @@ def check_scene(folder: str, picture: str | None = None) -> SceneCheck:
         except yaml.YAMLError as e:
             raise MapFileError(f"{path}: not valid YAML: {one_line(e)}") from e
     if isinstance(doc, dict) and not doc.get("waypoints"):
-        return SceneCheck([f"{path}: no waypoints yet: add at least one (name, description, pose)"], "")
+        return SceneCheck([f"{path}: no waypoints yet: add at least one (name, description, pose)"], None, path)
     scene = Scene.from_yaml(path)
-    problems = scene_problems(scene)
-    picture = picture or os.path.join(os.path.dirname(os.path.abspath(path)), "check.png")
-    from jaxnav.eval.pictures import plot_trajectory
-
-    grid = rasterize(scene.grid, [o for o in scene.objects if not o.static])
-    title = f"{scene.name}: {len(problems)} problems" if problems else f"{scene.name}: ready"
-    plot_trajectory(scene, grid, np.asarray([scene.start]), title, picture)
-    return SceneCheck(problems, picture)
+    return SceneCheck(scene_problems(scene), scene, path)
 
 
 def scene_problems(scene: Scene) -> list[str]:

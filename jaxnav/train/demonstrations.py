@@ -22,6 +22,7 @@ from jaxnav.atomic import write_json
 from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
+from jaxnav.encoders import load_encoder
 from jaxnav.errors import ArgumentError, FileError, finite_number, one_line, positive_int
 from jaxnav.policy import PolicyConfig
 from jaxnav.policy.heads import HEADS
@@ -31,6 +32,7 @@ from jaxnav.train.memory import format_memory, refuse_unfit_step, step_memory
 from jaxnav.train.optim import OptimizerConfig
 from jaxnav.train.schedule import ScheduleConfig
 from jaxnav.train.sharding import data_mesh
+from jaxnav.viz.pictures import plot_curves
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,31 +215,9 @@ def _command(cfg: DemoTrainConfig) -> dict[str, Any]:
 
 def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTrainResult:
     """Encode every dataset (cached), split, standardize and fit; the run folder is cfg.out."""
-    from jaxnav.encoders import load_encoder
 
     encoder = encoder or load_encoder(cfg.encoder, require_processor=True)
-    splits, data_meta, excluded = [], [], 0
-    for i, path in enumerate(cfg.data):
-        tokens = encode_dataset(read_dataset(path), encoder, cfg.cache, progress=cfg.progress)
-        usable = tokens.episodes[: cfg.max_episodes]
-        ok = [j for j, e in enumerate(usable) if e.success]
-        excluded += len(usable) - len(ok)
-        if not ok:
-            raise ValueError(f"{path}: no episode the expert finished; nothing to train on")
-        train_idx, val_idx = split_episodes(len(ok), cfg.val_fraction, cfg.seed + i)
-        train_ids, val_ids = [ok[j] for j in train_idx], [ok[j] for j in val_idx]
-        splits.append((tokens, train_ids, val_ids))
-        data_meta.append(
-            {
-                "path": os.path.abspath(path),
-                "scene": tokens.dataset.scene,
-                "token_cache": tokens.cache_dir,
-                "seeds": sorted({e.seed for e in tokens.episodes}),
-                "train": train_ids,
-                "val": val_ids,
-                "excluded": len(usable) - len(ok),
-            }
-        )
+    splits, data_meta, excluded = _encode_and_split(cfg, encoder)
     train_raw = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids)]
     stats = TokenStats.of(train_raw) if cfg.standardize else None
     train = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids, stats)]
@@ -293,10 +273,36 @@ def train_on_demonstrations(cfg: DemoTrainConfig, encoder: Any = None) -> DemoTr
         path_fields=COMMAND_PATHS,
     )
     if primary:
-        from jaxnav.eval.pictures import plot_curves
-
         plot_curves(result.history, os.path.join(cfg.out, "curves.png"))
     return DemoTrainResult(result, len(train), len(val), excluded)
+
+
+def _encode_and_split(cfg: DemoTrainConfig, encoder: Any) -> tuple[list[Any], list[dict[str, Any]], int]:
+    """Each dataset encoded (cached) and split: [(tokens, train ids, val ids)], what the run records of
+    each, and how many unsuccessful expert episodes were left out."""
+    splits, data_meta, excluded = [], [], 0
+    for i, path in enumerate(cfg.data):
+        tokens = encode_dataset(read_dataset(path), encoder, cfg.cache, progress=cfg.progress)
+        usable = tokens.episodes[: cfg.max_episodes]
+        ok = [j for j, e in enumerate(usable) if e.success]
+        excluded += len(usable) - len(ok)
+        if not ok:
+            raise ValueError(f"{path}: no episode the expert finished; nothing to train on")
+        train_idx, val_idx = split_episodes(len(ok), cfg.val_fraction, cfg.seed + i)
+        train_ids, val_ids = [ok[j] for j in train_idx], [ok[j] for j in val_idx]
+        splits.append((tokens, train_ids, val_ids))
+        data_meta.append(
+            {
+                "path": os.path.abspath(path),
+                "scene": tokens.dataset.scene,
+                "token_cache": tokens.cache_dir,
+                "seeds": sorted({e.seed for e in tokens.episodes}),
+                "train": train_ids,
+                "val": val_ids,
+                "excluded": len(usable) - len(ok),
+            }
+        )
+    return splits, data_meta, excluded
 
 
 def training_memory(cfg: DemoTrainConfig, encoder: Any = None) -> dict[str, Any]:
@@ -311,7 +317,6 @@ def step_inputs(cfg: DemoTrainConfig, encoder: Any = None) -> tuple[Any, list[An
     The episodes are the cfg.batch_size longest of the datasets; frozen runs get zero tokens of the
     encoder's width (the step's shapes and cost do not depend on their values), fine-tuned runs those
     episodes' images and text."""
-    from jaxnav.encoders import load_encoder
 
     encoder = encoder or load_encoder(cfg.encoder, require_processor=cfg.finetune)
     datasets = [read_dataset(path) for path in cfg.data]

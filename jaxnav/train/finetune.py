@@ -27,6 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from jaxnav.encoders.encoder import KINDS
+from jaxnav.errors import ArgumentError
 from jaxnav.policy import Policy, PolicyConfig
 
 ENCODER, POLICY = "encoder", "policy"
@@ -59,7 +61,6 @@ class EncoderPolicy(nn.Module):
     dtype: Any = jnp.float32
 
     def setup(self):
-        from jaxnav.encoders.encoder import KINDS
 
         self.spec = KINDS[self.kind]
         self.encoder = self.spec.module(self.encoder_config, dtype=self.dtype, name=ENCODER)
@@ -191,7 +192,6 @@ def prepare_inputs(
 def refuse_unfit_inputs(encoder: Any, image: Any, text: str, text_length: int, count: int) -> None:
     """An ArgumentError naming --finetune when the encoder inputs of `count` images (held in host memory
     for the whole run) would not fit in what the host has available, before any is loaded."""
-    from jaxnav.errors import ArgumentError
     from jaxnav.train.memory import host_available_bytes
 
     one = sum(v.nbytes for v in encoder.preprocess([image()], [text], (text_length,)).values())

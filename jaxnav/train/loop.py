@@ -36,6 +36,7 @@ from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
 from jaxnav.train.sharding import data_mesh, local_rows, replicate, round_to_devices, shard_batch
 from jaxnav.train.steps import TokenPolicy, TrainState, summarize, train_step
+from jaxnav.train.teacher_forced import evaluate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,52 +101,21 @@ def fit(
 ) -> FitResult:
     """Behaviour cloning of the policy on episodes; resumes from run_dir/last when it can.
 
-    `model` is what the steps train (default `TokenPolicy`: the policy on TokenEpisodes; see
-    `jaxnav.train.finetune` for the encoder and policy together); `initial_params` start it from trained
-    parameters of the same shapes (pretraining) instead of an init. `run_meta` (JSON: the data, token
-    statistics, ...) is stored with every checkpoint and compared, with the configs, against the stored
-    run on resume: a mismatch is refused, naming the fields (a field the stored run predates is
-    accepted at its default: the configs' defaults, and `run_meta_defaults` for run_meta; the
-    `path_fields` of run_meta are compared as absolute paths)."""
-    from jaxnav.eval.teacher_forced import evaluate  # eval builds on train's steps: import it late
-
-    if not train:
-        raise ValueError("fit needs at least one training episode")
-    too_long = [(i, e.num_steps) for i, e in enumerate([*train, *val]) if e.num_steps > policy_config.max_steps]
-    if too_long:
-        raise ValueError(
-            f"episodes longer than PolicyConfig.max_steps={policy_config.max_steps} (index, steps): {too_long[:5]}"
-        )
-    if config.grad_accum < 1 or config.batch_size % config.grad_accum:
-        raise ValueError(
-            f"batch_size {config.batch_size} must be a positive multiple of grad_accum {config.grad_accum}"
-        )
+    `model` is what the steps train (default `TokenPolicy`, the policy on TokenEpisodes; `jaxnav.train.finetune`
+    trains the encoder too); `initial_params` replace the init (same shapes). `run_meta` (JSON: the data, token
+    statistics, ...) is stored with every checkpoint and compared with the configs on resume, as
+    `check_resumable` does (`run_meta_defaults` for fields a stored run predates, `path_fields` as paths)."""
+    _check_fit_inputs(policy_config, config, train, val)
     model = model or TokenPolicy(Policy(policy_config))
     mesh = data_mesh(config.devices)
     step_buckets = capped_buckets(config.step_buckets, policy_config.max_steps)
     buckets = (step_buckets, config.option_buckets)
     os.makedirs(run_dir, exist_ok=True)
     steps_per_epoch = num_batches(len(train), config.batch_size)
-    total_steps = config.total_epochs * steps_per_epoch
-    if config.max_train_steps is not None:
-        total_steps = min(total_steps, config.max_train_steps)
+    total_steps = min(config.total_epochs * steps_per_epoch, config.max_train_steps or math.inf)
 
     init_key, dropout_key = jax.random.split(jax.random.key(config.seed))
-    first_batch = train[: config.batch_size]
-    example = model.pad(first_batch, config.batch_size, *batch_shape(first_batch, *buckets))
-    params = model.init(example, init_key)
-    if initial_params is not None:
-        check_same_shapes(initial_params, params)
-        params = initial_params
-    tx = make_optimizer(config.optimizer, params, steps_per_epoch)
-    state = TrainState.create(
-        apply_fn=model,
-        params=params,
-        tx=tx,
-        model_state=model.init_state(params),
-        loss_average=config.loss_average,
-        frozen=config.optimizer.frozen,
-    )
+    state = _initial_state(model, config, train, buckets, initial_params, steps_per_epoch, init_key)
     schedule = lr_schedule(config.optimizer.schedule, steps_per_epoch)
 
     check_run_folder(run_dir, policy_config, config, run_meta, resume, run_meta_defaults, path_fields)
@@ -181,13 +151,10 @@ def fit(
         if step % steps_per_epoch:  # stopped inside an epoch (max_train_steps): no epoch row yet
             ckpt.save(state, {**meta, "epoch_sums": _host_sums(sums)}, step, force=True)
             break
-        record: dict[str, Any] = {"epoch": epoch, "step": step, "lr": float(schedule(step - 1))}
-        # Pulls the metrics to the host: the epoch's steps are done.
-        record["train"] = summarize(sums, config.loss_average)
         # The first epoch of a process includes compiling the step.
-        record["system"] = system_stats((time.perf_counter() - started) / max(step - first_step, 1))
-        if val and (epoch + 1) % config.eval_every == 0:
-            record["val"] = evaluate(state, val, config.batch_size, *buckets)
+        seconds = (time.perf_counter() - started) / max(step - first_step, 1)
+        record = _epoch_record(state, sums, val, config, buckets, epoch, step, float(schedule(step - 1)), seconds)
+        if "val" in record:
             ckpt.save_best(state, meta, record["val"]["loss"], step)
         bar.set_postfix(loss=f"{record['train']['loss']:.3f}", acc=f"{record['train']['step_accuracy']:.3f}")
         log.append(record)  # before the checkpoint: a row whose checkpoint is lost is dropped on resume
@@ -197,6 +164,69 @@ def fit(
     ckpt.close()
     tracker.close()
     return FitResult(state, log.rows, run_dir)
+
+
+def _epoch_record(
+    state: TrainState,
+    sums: list[dict[str, Any]],
+    val: Sequence[Any],
+    config: TrainConfig,
+    buckets: tuple[tuple[int, ...], tuple[int, ...]],
+    epoch: int,
+    step: int,
+    lr: float,
+    step_seconds: float,
+) -> dict[str, Any]:
+    """The metrics.jsonl row of a finished epoch (pulls the metrics to the host: its steps are done)."""
+    record: dict[str, Any] = {"epoch": epoch, "step": step, "lr": lr}
+    record["train"] = summarize(sums, config.loss_average)
+    record["system"] = system_stats(step_seconds)
+    if val and (epoch + 1) % config.eval_every == 0:
+        record["val"] = evaluate(state, val, config.batch_size, *buckets)
+    return record
+
+
+def _check_fit_inputs(
+    policy_config: PolicyConfig, config: TrainConfig, train: Sequence[Any], val: Sequence[Any]
+) -> None:
+    if not train:
+        raise ValueError("fit needs at least one training episode")
+    too_long = [(i, e.num_steps) for i, e in enumerate([*train, *val]) if e.num_steps > policy_config.max_steps]
+    if too_long:
+        raise ValueError(
+            f"episodes longer than PolicyConfig.max_steps={policy_config.max_steps} (index, steps): {too_long[:5]}"
+        )
+    if config.grad_accum < 1 or config.batch_size % config.grad_accum:
+        raise ValueError(
+            f"batch_size {config.batch_size} must be a positive multiple of grad_accum {config.grad_accum}"
+        )
+
+
+def _initial_state(
+    model: Any,
+    config: TrainConfig,
+    train: Sequence[Any],
+    buckets: tuple[tuple[int, ...], tuple[int, ...]],
+    initial_params: Any,
+    steps_per_epoch: int,
+    init_key: jax.Array,
+) -> TrainState:
+    """A fresh TrainState: the model initialised on the first batch's shape (or `initial_params`)."""
+    first_batch = train[: config.batch_size]
+    example = model.pad(first_batch, config.batch_size, *batch_shape(first_batch, *buckets))
+    params = model.init(example, init_key)
+    if initial_params is not None:
+        check_same_shapes(initial_params, params)
+        params = initial_params
+    tx = make_optimizer(config.optimizer, params, steps_per_epoch)
+    return TrainState.create(
+        apply_fn=model,
+        params=params,
+        tx=tx,
+        model_state=model.init_state(params),
+        loss_average=config.loss_average,
+        frozen=config.optimizer.frozen,
+    )
 
 
 def step_batches(

@@ -8,7 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from jaxnav.data.tokens import TokenStats
+from jaxnav.encoders import load_encoder
 from jaxnav.errors import JaxnavError
+from jaxnav.policy import Decoder
 
 
 class TrainedPolicy:
@@ -18,8 +21,6 @@ class TrainedPolicy:
     def __init__(self, run_dir: str, which: str = "last", encoder: str | None = None):
         import jax.numpy as jnp
 
-        from jaxnav.data.tokens import TokenStats
-        from jaxnav.encoders import load_encoder
         from jaxnav.train.checkpoint import load_run
 
         policy, self.variables, meta, encoder_params = load_run(run_dir, which)
@@ -52,6 +53,5 @@ class TrainedPolicy:
 
     def decoder(self, options: np.ndarray) -> Any:
         """A fresh episode's Decoder over option tokens [K, D]."""
-        from jaxnav.policy import Decoder
 
         return Decoder(self.config, self.variables, options)

@@ -38,8 +38,12 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from jaxnav.data.episodes import read_dataset
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.nav.grid import OccupancyGrid
+from jaxnav.sim import make_env
+from jaxnav.sim.lidar import beam_angles
+from jaxnav.sim.scene import load_scene
 
 PANEL_ROWS = 112  # the state image: camera rows [0, 112), LIDAR panel rows [112, 224)
 
@@ -112,7 +116,6 @@ def dataset_decisions(dataset: Any, grid: OccupancyGrid) -> Iterator[tuple[str, 
 
 def replay_decisions(env: Any, record: dict[str, Any]) -> list[Decision]:
     """An evaluation episode's decisions, replayed in env from its seed with its recorded choices."""
-    from jaxnav.sim.lidar import beam_angles
 
     obs, info = env.reset(seed=int(record["seed"]))
     if env.task.prompt != record["prompt"]:
@@ -276,13 +279,11 @@ def view(
     """`jaxnav view`: a dataset folder, or an evaluation's .episodes.jsonl, as the recording `out`.
 
     The map is --map's, else --scene's, else the dataset's (or the evaluation report's) scene."""
-    from jaxnav.sim.scene import load_scene
 
     if max_episodes is not None and max_episodes < 1:
         raise ArgumentError(f"--episodes must be a positive integer, got {max_episodes}")
     check_recording(out)  # before any episode is read or replayed
     if os.path.isdir(source):
-        from jaxnav.data.episodes import read_dataset
 
         dataset = read_dataset(source)
         dataset.episodes = dataset.episodes[:max_episodes]
@@ -293,7 +294,6 @@ def view(
         raise ViewError(f"{source}: no such dataset folder or evaluation file")
     if not source.endswith(".jsonl"):
         raise ViewError(f"{source}: expected a dataset folder or an evaluation's .episodes.jsonl")
-    from jaxnav.sim import make_env
 
     records = read_eval_episodes(source, agent)[:max_episodes]
     name = scene or eval_scene(source)
@@ -310,7 +310,6 @@ def view(
 
 
 def _grid(map_yaml: str | None, scene: str, source: str) -> OccupancyGrid:
-    from jaxnav.sim.scene import load_scene
 
     if map_yaml:
         return OccupancyGrid.from_yaml(map_yaml)

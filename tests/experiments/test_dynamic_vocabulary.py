@@ -46,4 +46,4 @@ def test_the_new_places_are_free_and_reachable(tmp_path):
     scene = load_scene("office-real")
     waypoints, tasks = variants(scene)["distractors +3"]  # the twin, the desk and the shelf
     folder = write_variant(scene, "all", waypoints, tasks, str(tmp_path / "all"))
-    assert check_scene(folder, str(tmp_path / "check.png")).problems == []
+    assert check_scene(folder).problems == []

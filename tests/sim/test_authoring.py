@@ -9,6 +9,7 @@ from jaxnav.data.episodes import collect
 from jaxnav.nav import OccupancyGrid, inflate
 from jaxnav.nav.costmap import INSCRIBED
 from jaxnav.sim.authoring import check_scene, init_scene
+from jaxnav.viz.pictures import plot_scene_check
 
 HOUSE = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "maps", "aws_small_house", "map.yaml")
 
@@ -68,7 +69,8 @@ def test_check_names_every_bad_waypoint_and_task(house):
     assert "waypoint 'far' at [500.0, 500.0] is outside the map" in text
     assert "no waypoint 'moon'" in text
     assert "waypoint 'b'" not in text  # reachable and free
-    assert os.path.isfile(report.picture)
+    picture = plot_scene_check(report)
+    assert picture == os.path.join(house, "check.png") and os.path.getsize(picture) > 0
     assert main(["scene", "check", house]) == 1
 
 

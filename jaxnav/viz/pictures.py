@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import io
+import os
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from jaxnav.atomic import atomic_write
+from jaxnav.nav.grid import OccupancyGrid
+from jaxnav.sim.authoring import SceneCheck
+from jaxnav.sim.scene import Scene, rasterize
 
 
 def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (8, 4)):
@@ -68,10 +72,8 @@ def plot_decisions(
     _save(plt, fig, path)
 
 
-def plot_trajectory(scene: Any, grid: Any, trajectory: np.ndarray, title: str, path: str) -> None:
+def plot_trajectory(scene: Scene, grid: OccupancyGrid, trajectory: np.ndarray, title: str, path: str) -> None:
     """The driven path on the episode's map, the waypoints labelled."""
-    from jaxnav.sim.plot import trajectory_image
-
     plt, fig, axes = _figure(1, 1, (7, 5))
     ax = axes[0, 0]
     image = trajectory_image(scene, grid, trajectory, scale=1)
@@ -83,3 +85,37 @@ def plot_trajectory(scene: Any, grid: Any, trajectory: np.ndarray, title: str, p
     ax.set_title(title, fontsize=9, wrap=True)
     ax.set_axis_off()
     _save(plt, fig, path)
+
+
+def plot_scene_check(check: SceneCheck, picture: str | None = None) -> str:
+    """Draw a checked scene (the map with every dynamic object present, the waypoints, the start) to
+    `picture` (default: check.png beside its scene.yaml); returns the path."""
+    if check.scene is None:
+        raise ValueError(f"{check.path}: no waypoints yet, nothing to draw")
+    scene = check.scene
+    picture = picture or os.path.join(os.path.dirname(os.path.abspath(check.path)), "check.png")
+    grid = rasterize(scene.grid, [o for o in scene.objects if not o.static])
+    title = f"{scene.name}: {len(check.problems)} problems" if check.problems else f"{scene.name}: ready"
+    plot_trajectory(scene, grid, np.asarray([scene.start]), title, picture)
+    return picture
+
+
+def trajectory_image(scene: Scene, grid: OccupancyGrid, trajectory: np.ndarray, scale: int = 3) -> np.ndarray:
+    """uint8 [H*scale, W*scale, 3]: the episode's occupancy (walls black, objects grey), waypoints (blue),
+    the driven path (red, darker early, brighter late), north up."""
+    img = np.full((*grid.shape, 3), 255, np.uint8)
+    img[grid.occupied] = (150, 150, 150)
+    img[scene.grid.occupied] = (0, 0, 0)
+
+    def cells(xy):
+        rc = grid.world_to_cell(np.asarray(xy)[..., :2])
+        ok = grid.contains(rc)
+        return rc[ok]
+
+    for w in scene.waypoints:
+        r, c = grid.world_to_cell(w.pose[:2])
+        img[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3] = (40, 90, 230)
+    path = cells(trajectory)
+    shade = np.linspace(120, 255, max(len(path), 1)).astype(np.uint8)
+    img[path[:, 0], path[:, 1]] = np.stack([shade, np.zeros_like(shade), np.zeros_like(shade)], -1)
+    return np.kron(np.flipud(img), np.ones((scale, scale, 1), np.uint8))
