@@ -73,11 +73,12 @@ def save_figure(fig, path: str) -> None:
 
 
 def train_fresh(run: str, **fields):
-    """train_on_demonstrations(DemoTrainConfig(out=run, **fields)) in a new run folder (an old one removed)."""
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+    """train_on_demonstrations(RunConfig.of(out=run, **fields)) in a new run folder (an old one removed)."""
+    from jaxnav.train.config import RunConfig
+    from jaxnav.train.demonstrations import train_on_demonstrations
 
     shutil.rmtree(run, ignore_errors=True)
-    return train_on_demonstrations(DemoTrainConfig(out=run, progress=False, **fields))
+    return train_on_demonstrations(RunConfig.of(out=run, progress=False, **fields))
 
 
 def drive(run: str, scene: str, episodes: int, workers: int, agents: tuple[str, ...] = ("policy",)) -> dict:

@@ -21,7 +21,8 @@ from common import save_json, save_table
 
 from jaxnav.data.episodes import collect
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+from jaxnav.train.config import RunConfig
+from jaxnav.train.demonstrations import train_on_demonstrations
 
 
 def main() -> None:
@@ -48,7 +49,7 @@ def main() -> None:
     for n in sizes:
         run = os.path.join(args.out, f"run-{n}")
         shutil.rmtree(run, ignore_errors=True)
-        cfg = DemoTrainConfig(
+        cfg = RunConfig.of(
             data=(data,), encoder=encoder, out=run, epochs=epochs, max_episodes=n, progress=False, **small
         )
         trained = train_on_demonstrations(cfg)

@@ -217,8 +217,8 @@ def step_row(cfg, repeats: int) -> dict:
     from jaxnav.train.steps import TokenPolicy
 
     model, episodes = step_inputs(cfg)
-    episodes = [episodes[i % len(episodes)] for i in range(cfg.batch_size)]  # real rows, not padding
-    policy_config, train_config = cfg.policy_config(), cfg.train_config()
+    episodes = [episodes[i % len(episodes)] for i in range(cfg.train.batch_size)]  # real rows, not padding
+    policy_config, train_config = cfg.policy, cfg.fit_config()
     model = model or TokenPolicy(Policy(policy_config))
     batch = largest_batch(model, policy_config, train_config, episodes)
     state = replicate(initial_state(model, train_config, batch), data_mesh(train_config.devices))
@@ -243,13 +243,13 @@ def step_row(cfg, repeats: int) -> dict:
 
 
 def train_step_section(size: Size, data: str) -> dict:
-    from jaxnav.train.demonstrations import DemoTrainConfig
+    from jaxnav.train.config import RunConfig
 
     rows = []
     for name, encoder, d, layers, heads in size.policies:
         for finetune in (False, True):
             for dtype in ("float32", "bfloat16"):
-                cfg = DemoTrainConfig(
+                cfg = RunConfig.of(
                     data=(data,), encoder=encoder, d_model=d, layers=layers, heads=heads, batch_size=size.batch,
                     finetune=finetune, dtype=dtype, progress=False,
                 )  # fmt: skip
@@ -262,7 +262,7 @@ def train_step_section(size: Size, data: str) -> dict:
     encoder, d, layers, heads = size.table3
     table3 = []
     for finetune in (False, True):
-        cfg = DemoTrainConfig(
+        cfg = RunConfig.of(
             data=(data,), encoder=encoder, d_model=d, layers=layers, heads=heads, batch_size=1, finetune=finetune,
             progress=False,
         )  # fmt: skip
@@ -286,9 +286,10 @@ def finetune_settings(size: Size, data: str, out: str) -> dict:
 
 
 def finetune_losses(settings: dict) -> list[dict]:
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+    from jaxnav.train.config import RunConfig
+    from jaxnav.train.demonstrations import train_on_demonstrations
 
-    cfg = DemoTrainConfig(**{**settings, "data": tuple(settings["data"])})
+    cfg = RunConfig.of(**{**settings, "data": tuple(settings["data"])})
     history = train_on_demonstrations(cfg).fit.history
     return [{"epoch": r["epoch"], "train_loss": r["train"]["loss"], "val_loss": r["val"]["loss"]} for r in history]
 

@@ -21,7 +21,8 @@ import jax
 from common import save_json, save_table
 
 from jaxnav.data.episodes import collect
-from jaxnav.train.demonstrations import DemoTrainConfig, training_memory
+from jaxnav.train.config import RunConfig
+from jaxnav.train.demonstrations import training_memory
 
 PAPER = "the paper: every setting trains at batch size 1 on one 8 GB GPU"
 GIB = 2**30
@@ -52,7 +53,7 @@ def main() -> None:
         for n_layers in layers:
             for finetune in (False, True):
                 for dtype in dtypes:
-                    cfg = DemoTrainConfig(
+                    cfg = RunConfig.of(
                         data=(data,),
                         encoder=encoder,
                         layers=n_layers,

@@ -92,62 +92,27 @@ def _encode(args: argparse.Namespace) -> int:
     return 0
 
 
-# `jaxnav train` flags: the DemoTrainConfig fields they set (the defaults come from the dataclass).
-TRAIN_FLAGS = {
-    "epochs": int,
-    "warmup": int,
-    "layers": int,
-    "heads": int,
-    "d_model": int,
-    "head": str,
-    "fixed_classes": int,
-    "max_steps": int,
-    "dropout": float,
-    "batch_size": int,
-    "lr": float,
-    "weight_decay": float,
-    "loss_average": str,
-    "val_fraction": float,
-    "max_episodes": int,
-    "seed": int,
-    "checkpoint_every": int,
-    "max_train_steps": int,
-    "cache": str,
-    "encoder_lr": float,
-    "reencode_options": int,
-    "grad_accum": int,
-    "devices": int,
-    "dtype": str,
-    "init_from": str,
-}
-
-
 def _train(args: argparse.Namespace) -> int:
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
+    from jaxnav.errors import ArgumentError
+    from jaxnav.settings import ConfigError, build, flag_names, given
+    from jaxnav.train.config import RunConfig
+    from jaxnav.train.demonstrations import train_on_demonstrations, training_memory
     from jaxnav.train.sharding import initialize_distributed
 
     initialize_distributed()  # a multi-host launch sets JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID
 
-    given = {k: getattr(args, k) for k in TRAIN_FLAGS if getattr(args, k) is not None}
-    given.update(out=args.out, resume=args.resume)
-    if args.data:
-        given["data"] = tuple(args.data.split(","))
-    if args.encoder:
-        given["encoder"] = args.encoder
-    if args.no_standardize:
-        given["standardize"] = False
-    if args.finetune:
-        given["finetune"] = True
-    if args.logger:
-        given["logger"] = args.logger
-    cfg = DemoTrainConfig.from_file(args.config, **given) if args.config else DemoTrainConfig(**given)
+    values = given(args, args.config_leaves)
+    try:
+        cfg = RunConfig.from_file(args.config, **values) if args.config else build(RunConfig, values)
+    except ConfigError as e:  # named as the flags that set it
+        raise ArgumentError(e.render(flag_names(RunConfig))) from None
     if args.memory:
         from jaxnav.train.memory import format_memory, free_memory
         from jaxnav.train.sharding import data_mesh
 
         figures = training_memory(cfg)
-        free, what = free_memory(list(data_mesh(cfg.devices).devices.flat))
-        print(f"training step memory (XLA's analysis, per device) of {cfg.encoder}, {cfg.layers} layers:")
+        free, what = free_memory(list(data_mesh(cfg.train.devices).devices.flat))
+        print(f"training step memory (XLA's analysis, per device) of {cfg.encoder}, {cfg.policy.n_layers} layers:")
         print(format_memory(figures))
         fits = "fits" if figures["total"] <= free else "does NOT fit"
         print(f"{fits}: {free / 2**20:.1f} MiB available a device ({what})")
@@ -290,10 +255,14 @@ def _view(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     from jaxnav.demo import DemoConfig, run_demo
+    from jaxnav.errors import ArgumentError
+    from jaxnav.settings import ConfigError, build_from_file, flag_names, given
 
-    cfg = DemoConfig(
-        out=args.out, encoder=args.encoder, workers=args.workers, quick=args.quick, pretrain_steps=args.pretrain_steps
-    )
+    values = given(args, args.config_leaves)
+    try:
+        cfg = build_from_file(DemoConfig, args.config, values) if args.config else DemoConfig.load(args.quick, **values)
+    except ConfigError as e:
+        raise ArgumentError(e.render(flag_names(DemoConfig))) from None
     run_demo(cfg)
     return 0
 
@@ -417,22 +386,18 @@ def add_logger(parser: argparse.ArgumentParser, default: str | None = None, help
 
 
 def main(argv: list[str] | None = None) -> int:
+    from jaxnav.settings import add_flags
+
     parser = argparse.ArgumentParser(prog="jaxnav", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error (or JAXNAV_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", help="the whole loop: collect, build an encoder, encode, train, evaluate")
-    demo.add_argument("--out", default="checkpoints/demo")
-    demo.add_argument("--encoder", default="random:vilt-small", help="random:<preset>, a folder or a hub id")
-    demo.add_argument("--workers", type=at_least(1), default=2)
-    demo.add_argument("--quick", action="store_true", help="a tiny setting (a minute), for a smoke test")
-    demo.add_argument(
-        "--pretrain-steps",
-        type=at_least(0),
-        default=0,
-        help="pretrain the encoder in-domain first, this many steps (0: off)",
-    )
-    demo.set_defaults(func=_demo)
+    from jaxnav.demo import DemoConfig
+
+    demo.add_argument("--quick", action="store_true", help="the smoke-test sizes (jaxnav/configs/demo_quick.yaml)")
+    demo.add_argument("--config", help="a YAML/JSON file of DemoConfig settings (default jaxnav/configs/demo.yaml)")
+    demo.set_defaults(func=_demo, config_leaves=add_flags(demo, DemoConfig))
 
     collect = sub.add_parser("collect", help="collect expert demonstrations in closed loop (resumable)")
     collect.add_argument("--scene", default="office-real")
@@ -535,19 +500,18 @@ def main(argv: list[str] | None = None) -> int:
     encode.add_argument("--batch-size", type=at_least(1), default=16)
     encode.set_defaults(func=_encode)
 
-    from jaxnav.train.demonstrations import DemoTrainConfig
+    from jaxnav.train.config import RunConfig
 
-    train = sub.add_parser("train", help="train the policy on demonstrations (behaviour cloning)")
-    train.add_argument("--data", help="dataset folder(s), comma-separated")
-    train.add_argument("--encoder", help=f"default {DemoTrainConfig.encoder}")
-    train.add_argument("--out", required=True)
-    train.add_argument("--config", help="a JSON/YAML file of DemoTrainConfig fields; flags override it")
-    train.add_argument("--resume", action="store_true", help="continue the run in --out")
-    train.add_argument("--no-standardize", action="store_true", help="feed raw encoder tokens")
-    train.add_argument("--finetune", action="store_true", help="train the encoder with the policy (images and text)")
+    train = sub.add_parser(
+        "train",
+        help="train the policy on demonstrations (behaviour cloning)",
+        description="Every RunConfig field is a flag: sections by their dotted path (--policy.n_layers), "
+        "with the short names kept as aliases (--layers).",
+    )
+    train.add_argument("--config", help="a YAML/JSON file of RunConfig settings (nested, dotted or short names); "
+                       "flags override it")  # fmt: skip
     train.add_argument("--memory", action="store_true", help="print XLA's memory analysis of the step; no training")
-    add_logger(train)
-    _add(train, TRAIN_FLAGS, DemoTrainConfig(data=("x",)))
+    train.set_defaults(config_leaves=add_flags(train, RunConfig, required=("out",)))
     train.set_defaults(func=_train)
 
     ev = sub.add_parser("eval", help="closed-loop evaluation of a run beside a random policy and the expert")

@@ -23,41 +23,47 @@ from jaxnav.data.pretrain_corpus import pretrain_pairs
 from jaxnav.encoders import load_encoder
 from jaxnav.encoders.pretrain import PretrainConfig
 from jaxnav.encoders.pretrain_run import corpus_key, finished_with, pretrain_encoder
-from jaxnav.errors import positive_int
 from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+from jaxnav.settings import build_from_file, check_int, config_file, refuse
+from jaxnav.train.config import RunConfig
+from jaxnav.train.demonstrations import train_on_demonstrations
 
 
 @dataclasses.dataclass(frozen=True)
 class DemoConfig:
-    out: str = "checkpoints/demo"
-    encoder: str = "random:vilt-small"
-    workers: int = 2
-    quick: bool = False
-    train_episodes: tuple[tuple[str, int], ...] = (("office-virtual", 100), ("office-real", 600))
-    eval_episodes: tuple[tuple[str, int], ...] = (("office-virtual", 20), ("office-real", 40))
-    eval_seed: int = 10_000  # collection uses seeds 0..N-1: these are held out
-    epochs: int = 120
-    pretrain_steps: int = 0  # in-domain pretraining of a ViLT encoder on both scenes' pairs first (0: off)
+    """`jaxnav demo`'s settings. The demo's own values are jaxnav/configs/demo.yaml (and demo_quick.yaml
+    for --quick): `DemoConfig.load()` reads them."""
+
+    out: str  # where the demo writes its data, runs, reports and pictures
+    encoder: str  # random:<preset>, a folder or a hub id
+    workers: int  # processes that collect and evaluate episodes
+    train_episodes: dict[str, int]  # per scene: expert demonstrations collected (seeds 0..N-1)
+    eval_episodes: dict[str, int]  # per scene: closed-loop episodes on held-out seeds
+    eval_seed: int  # the first held-out seed (collection uses seeds 0..N-1)
+    pretrain_steps: int = 0  # pretrain the encoder in-domain first, this many steps (0: off)
+    run: dict[str, Any] = dataclasses.field(default_factory=dict)  # each scene's RunConfig settings
 
     def __post_init__(self) -> None:
-        positive_int("--workers", self.workers)
-        positive_int("--pretrain-steps", self.pretrain_steps, low=0)
-        positive_int("--epochs", self.epochs)
+        check_int(self, "workers")
+        check_int(self, "pretrain_steps", low=0)
+        check_int(self, "eval_seed", low=0)
+        for name in ("train_episodes", "eval_episodes"):
+            for scene, n in getattr(self, name).items():
+                if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                    refuse(self, f"{{{name}}} {scene}: {n!r} is not a positive number of episodes", name)
+        missing = sorted(set(self.train_episodes) - set(self.eval_episodes))
+        if missing:
+            refuse(self, f"{{eval_episodes}} names no number for {missing}", "eval_episodes")
+        self.run_config(data="data")  # the run settings are checked now, not after collecting
 
-    def sized(self) -> DemoConfig:
-        """The --quick setting: a tiny encoder, few episodes and epochs (a smoke test, not a result)."""
-        if not self.quick:
-            return self
-        encoder = "random:vilt-tiny" if self.encoder == DemoConfig.encoder else self.encoder
-        return dataclasses.replace(
-            self,
-            encoder=encoder,
-            train_episodes=(("office-virtual", 8), ("office-real", 12)),
-            eval_episodes=(("office-virtual", 3), ("office-real", 4)),
-            epochs=10,
-            pretrain_steps=min(self.pretrain_steps, 4),
-        )
+    @classmethod
+    def load(cls, quick: bool = False, **overrides: Any) -> DemoConfig:
+        """The demo's settings (--quick: the smoke-test sizes), `overrides` on top."""
+        return build_from_file(cls, config_file("demo_quick" if quick else "demo"), overrides)
+
+    def run_config(self, data: str, encoder: str | None = None, out: str = "run") -> RunConfig:
+        """One scene's training run."""
+        return RunConfig.of(**{**self.run, "data": (data,), "encoder": encoder or self.encoder, "out": out})
 
 
 def pretrained_encoder(cfg: DemoConfig, data: list[str]) -> str:
@@ -91,12 +97,12 @@ def train_and_evaluate(
     start = time.perf_counter()
     run_dir = os.path.join(cfg.out, f"run-{name}")
     shutil.rmtree(run_dir, ignore_errors=True)  # the data and its token cache are kept and reused
-    train_cfg = DemoTrainConfig(data=(data,), encoder=encoder, out=run_dir, epochs=cfg.epochs)
+    train_cfg = cfg.run_config(data, encoder, run_dir)
     trained = train_on_demonstrations(train_cfg, loaded)
     timings["encode_and_train_s"] += time.perf_counter() - start
 
     start = time.perf_counter()
-    ev = EvalConfig(run=run_dir, scene=scene, episodes=dict(cfg.eval_episodes)[scene], seed=cfg.eval_seed,
+    ev = EvalConfig(run=run_dir, scene=scene, episodes=cfg.eval_episodes[scene], seed=cfg.eval_seed,
                     workers=cfg.workers)  # fmt: skip
     report = evaluate_closed_loop(ev)
     save_report(report, os.path.join(cfg.out, f"eval_{name}.json"))
@@ -114,17 +120,16 @@ def train_and_evaluate(
     }
     table = (
         f"{scene}{suffix}: policy trained on {trained.train_episodes} episodes ({trained.val_episodes} validation), "
-        f"{cfg.epochs} epochs, step accuracy {train_acc:.3f} train, "
+        f"{train_cfg.train.epochs} epochs, step accuracy {train_acc:.3f} train, "
         f"{float('nan') if val_acc is None else val_acc:.3f} validation\n" + format_report(report)
     )
     return summary, table
 
 
-def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
-    """Runs the whole loop; prints the tables and returns the per-scene reports (with pretraining on, a
-    second report per scene, "<scene> (in-domain pretrained)")."""
-
-    cfg = cfg.sized()
+def run_demo(cfg: DemoConfig | None = None) -> dict[str, Any]:
+    """Runs the whole loop (default: `DemoConfig.load()`); prints the tables and returns the per-scene
+    reports (with pretraining on, a second report per scene, "<scene> (in-domain pretrained)")."""
+    cfg = cfg or DemoConfig.load()
     loaded = load_encoder(cfg.encoder, require_processor=True)  # a bad --encoder fails before collecting
     if cfg.encoder.startswith("random:"):
         print(
@@ -134,7 +139,7 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
         )
     timings = {"collect_s": 0.0, "pretrain_s": 0.0, "encode_and_train_s": 0.0, "evaluate_s": 0.0}
     data = {}
-    for scene, n in cfg.train_episodes:
+    for scene, n in cfg.train_episodes.items():
         start = time.perf_counter()
         data[scene] = os.path.join(cfg.out, "data", scene)
         collect(scene, n, data[scene], seed=0, workers=cfg.workers)
@@ -145,7 +150,7 @@ def run_demo(cfg: DemoConfig = DemoConfig()) -> dict[str, Any]:
         arms.append((" (in-domain pretrained)", pretrained_encoder(cfg, list(data.values()))))
         timings["pretrain_s"] += time.perf_counter() - start
     reports, tables = {}, []
-    for scene, _ in cfg.train_episodes:
+    for scene in cfg.train_episodes:
         for suffix, encoder in arms:
             given = loaded if encoder == cfg.encoder else None  # the one loaded above, not loaded again
             reports[scene + suffix], table = train_and_evaluate(

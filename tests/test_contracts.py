@@ -79,10 +79,11 @@ def test_token_statistics_come_from_the_training_split_only(virtual_dataset_fold
     from jaxnav.data.episodes import read_dataset
     from jaxnav.data.tokens import encode_dataset
     from jaxnav.encoders import load_encoder
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+    from jaxnav.train.config import RunConfig
+    from jaxnav.train.demonstrations import train_on_demonstrations
 
     monkeypatch.setenv("JAXNAV_CACHE", str(tmp_path / "cache"))
-    cfg = DemoTrainConfig(
+    cfg = RunConfig.of(
         data=(virtual_dataset_folder,), encoder="random:vilt-tiny", out=str(tmp_path / "run"), epochs=2, warmup=1,
         layers=1, heads=2, d_model=16, batch_size=2, max_train_steps=1, progress=False, val_fraction=0.34,
         cache=str(tmp_path / "tokens"),

@@ -6,7 +6,8 @@ import os
 import pytest
 
 from jaxnav.errors import ArgumentError, FileError, JaxnavError, exit_code, finite_number, one_line, positive_int
-from jaxnav.train.demonstrations import DemoTrainConfig
+from jaxnav.settings import ConfigError, flag_names
+from jaxnav.train.config import RunConfig
 
 
 def test_the_hierarchy_and_what_the_command_exits_with():
@@ -57,8 +58,14 @@ def test_the_hierarchy_and_what_the_command_exits_with():
     ],
 )
 def test_every_training_number_out_of_range_names_its_flag(field, value, flag):
-    with pytest.raises(ArgumentError, match=f"^{flag}"):
-        DemoTrainConfig(data=("d",), **{field: value})
+    """In Python the error names the field's path in the tree; `jaxnav train` renders the same error
+    with the flag (the short name users type, then the path)."""
+    with pytest.raises(ConfigError) as caught:
+        RunConfig.of(data=("d",), **{field: value})
+    path = RunConfig.ALIASES.get(field, field)
+    assert str(caught.value).startswith(f"RunConfig.{path} "), str(caught.value)
+    shown = caught.value.render(flag_names(RunConfig))
+    assert shown.startswith(flag if "." not in path else f"{flag} ({path}) "), shown
 
 
 def test_the_checks_themselves():

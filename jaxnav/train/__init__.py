@@ -2,7 +2,8 @@
 fine-tuning the encoder with the policy, data parallelism and XLA's memory analysis of a step."""
 
 from jaxnav.train.checkpoint import Checkpointer, load_encoder_params, load_policy, load_run, load_run_meta
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
+from jaxnav.train.config import RunConfig
+from jaxnav.train.demonstrations import RunResult, train_on_demonstrations, training_memory
 from jaxnav.train.finetune import EncoderPolicy, FinetuneModel, finetune_model
 from jaxnav.train.loop import FitResult, TrainConfig, fit
 from jaxnav.train.memory import format_memory, step_memory
@@ -21,11 +22,12 @@ from jaxnav.train.steps import (
 
 __all__ = [
     "Checkpointer",
-    "DemoTrainConfig",
     "EncoderPolicy",
     "FinetuneModel",
     "FitResult",
     "OptimizerConfig",
+    "RunConfig",
+    "RunResult",
     "ScheduleConfig",
     "TokenPolicy",
     "TrainConfig",

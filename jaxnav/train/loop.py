@@ -30,7 +30,8 @@ from jaxnav.data.batching import (
 )
 from jaxnav.errors import ResumeError
 from jaxnav.policy import Policy, PolicyConfig
-from jaxnav.tracking import Tracker, check_logger, open_tracker, system_stats
+from jaxnav.settings import check_choice, check_int, refuse
+from jaxnav.tracking import LOGGERS, Tracker, open_tracker, system_stats
 from jaxnav.train.checkpoint import Checkpointer, checkpoint_steps, stored_run_record
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
@@ -44,21 +45,47 @@ class TrainConfig:
     batch_size: int = 32  # episodes per optimizer step (the global batch, over all micro-batches and devices)
     grad_accum: int = 1  # micro-batches the global batch is split into; their gradients are summed
     devices: int | None = None  # data-parallel over the first N visible devices (default: all)
-    epochs: int | None = None  # None: as long as the schedule (warmup + cosine, every round)
+    epochs: int | None = None  # epochs to train; None: as long as the schedule (warmup + cosine, every round)
     max_train_steps: int | None = None  # stop early at this global step (the run stays resumable)
-    seed: int = 0
+    seed: int | None = 0  # the policy's init, dropout and data order (and a RunConfig's split)
     optimizer: OptimizerConfig = OptimizerConfig()
-    loss_average: str = "episode"  # or "step"; see TrainState
-    checkpoint_every: int = 500  # steps
-    keep_checkpoints: int = 3
-    eval_every: int = 1  # epochs
-    step_buckets: tuple[int, ...] = DEFAULT_STEP_BUCKETS
-    option_buckets: tuple[int, ...] = DEFAULT_OPTION_BUCKETS
-    progress: bool = True
+    loss_average: str = "episode"  # "episode" or "step": what the loss averages over; see TrainState
+    checkpoint_every: int = 500  # steps between checkpoints (and one at the end of every epoch)
+    keep_checkpoints: int = 3  # the newest checkpoints kept
+    eval_every: int = 1  # epochs between validation passes
+    step_buckets: tuple[int, ...] = DEFAULT_STEP_BUCKETS  # episode lengths batches are padded to
+    option_buckets: tuple[int, ...] = DEFAULT_OPTION_BUCKETS  # option counts batches are padded to
+    progress: bool = True  # show a progress bar
     logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
 
     def __post_init__(self) -> None:
-        check_logger(self.logger)
+        for name in ("batch_size", "grad_accum", "checkpoint_every", "keep_checkpoints", "eval_every"):
+            check_int(self, name)
+        for name in ("devices", "epochs", "max_train_steps"):
+            check_int(self, name, optional=True)
+        check_int(self, "seed", low=0, optional=True)  # None: batches in their order (memory analysis)
+        check_choice(self, "loss_average", ("episode", "step"))
+        check_choice(self, "logger", LOGGERS)
+        if self.batch_size % self.grad_accum:
+            why = "(each optimizer step splits its batch into that many micro-batches)"
+            text = f"{{batch_size}} {self.batch_size} must be a multiple of {{grad_accum}} {self.grad_accum} {why}"
+            refuse(self, text, "batch_size", "grad_accum")
+        if self.devices is not None and self.devices > jax.device_count():
+            refuse(self, f"{{devices}} {self.devices}: only {jax.device_count()} devices are visible", "devices")
+        warmup, cosine = self.optimizer.schedule.warmup, self.optimizer.schedule.cosine
+        if cosine is None and self.epochs is not None and self.epochs <= warmup:  # the cosine would be empty
+            text = f"{{epochs}} ({self.epochs}) must exceed {{optimizer.schedule.warmup}} ({warmup})"
+            refuse(self, text, "epochs", "optimizer.schedule.warmup")
+        if self.epochs is None and cosine is None:
+            text = "{optimizer.schedule.cosine} None (the rest of the run) needs {epochs}"
+            refuse(self, text, "optimizer.schedule.cosine", "epochs")
+
+    def resolved(self) -> TrainConfig:
+        """The schedule's cosine None made the rest of the run: what fit trains with and records."""
+        schedule = self.optimizer.schedule.resolved(self.epochs)
+        if schedule is self.optimizer.schedule:
+            return self
+        return dataclasses.replace(self, optimizer=dataclasses.replace(self.optimizer, schedule=schedule))
 
     @property
     def total_epochs(self) -> int:
@@ -105,6 +132,7 @@ def fit(
     trains the encoder too); `initial_params` replace the init (same shapes). `run_meta` (JSON: the data, token
     statistics, ...) is stored with every checkpoint and compared with the configs on resume, as
     `check_resumable` does (`run_meta_defaults` for fields a stored run predates, `path_fields` as paths)."""
+    config = config.resolved()
     _check_fit_inputs(policy_config, config, train, val)
     model = model or TokenPolicy(Policy(policy_config))
     mesh = data_mesh(config.devices)
@@ -341,6 +369,8 @@ def check_resumable(
     def same(k: str) -> bool:
         if k not in stored and k in default:
             return new.get(k) == default[k]
+        if k not in new and k not in default:  # a field jaxnav records no more (compared where it moved)
+            return True
         return stored.get(k) == new.get(k)
 
     differ = sorted(k for k in set(stored) | set(new) if not same(k) and k not in RESUMABLE_CHANGES)

@@ -3,27 +3,39 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import optax
 from flax import traverse_util
 
+from jaxnav.settings import check_number, refuse
 from jaxnav.train.schedule import ScheduleConfig, lr_schedule
 
 
 @dataclasses.dataclass(frozen=True)
 class OptimizerConfig:
     schedule: ScheduleConfig = ScheduleConfig()
-    weight_decay: float = 0.01
-    clip_norm: float | None = 1.0
-    b1: float = 0.9
-    b2: float = 0.999
+    weight_decay: float = 0.01  # AdamW's decoupled weight decay
+    clip_norm: float | None = 1.0  # clip the gradient's global norm to this (None: no clipping)
+    b1: float = 0.9  # Adam's first-moment decay
+    b2: float = 0.999  # Adam's second-moment decay
     # Top-level parameter names (or "/"-joined path prefixes) that are not trained, e.g. ("encoder",):
     # the train step computes no gradient for them and the optimizer keeps no moments.
     frozen: tuple[str, ...] = ()
     # (prefix, peak learning rate) pairs: parameters under a prefix follow the same schedule shape at
     # their own peak, e.g. (("encoder", 1e-4),) beside a policy at schedule.peak_lr.
     group_lr: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        check_number(self, "weight_decay", 0.0)
+        if self.clip_norm is not None:
+            check_number(self, "clip_norm", above=0.0)
+        for name in ("b1", "b2"):
+            check_number(self, name, 0.0, 1.0)
+        for prefix, lr in self.group_lr:
+            if not (isinstance(lr, int | float) and math.isfinite(lr) and lr > 0):
+                refuse(self, f"{{group_lr}} {prefix!r}: the learning rate must be above 0, got {lr!r}", "group_lr")
 
 
 def _matches(key: str, prefix: str) -> bool:

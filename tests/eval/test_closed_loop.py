@@ -66,11 +66,12 @@ def test_bad_configs_are_refused():
 def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     """Collect (fixture), encode, train, evaluate on held-out seeds: far above the random policy."""
     from jaxnav.data.episodes import collect
-    from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations
+    from jaxnav.train.config import RunConfig
+    from jaxnav.train.demonstrations import train_on_demonstrations
 
     data = str(tmp_path / "virtual")
     collect("office-virtual", 80, data, seed=0, progress=False)
-    cfg = DemoTrainConfig(
+    cfg = RunConfig.of(
         data=(data,), encoder=tiny_encoder_folder, out=str(tmp_path / "run"), epochs=40, progress=False
     )
     result = train_on_demonstrations(cfg)

@@ -7,49 +7,58 @@ import pytest
 
 from jaxnav.encoders import load_encoder
 from jaxnav.encoders.encoder import IMAGE_PROCESSOR_FILES
-from jaxnav.train.demonstrations import DemoTrainConfig, train_on_demonstrations, training_memory
+from jaxnav.settings import leaves
+from jaxnav.train.config import RunConfig
+from jaxnav.train.demonstrations import train_on_demonstrations, training_memory
 
 
 @pytest.mark.parametrize("suffix", [".json", ".yaml", ".yml"])
 def test_a_config_file_then_the_command_line(tmp_path, suffix):
-    """`jaxnav train --config F`: the file's fields, the command line's on top, one dataset as a string."""
+    """`jaxnav train --config F`: the file's settings (short names, dotted or nested), the command line's
+    on top, one dataset as a string."""
     path = tmp_path / f"train{suffix}"
-    fields = {"data": "data/real", "epochs": 7, "head": "cosine"}
-    path.write_text(json.dumps(fields) if suffix == ".json" else "data: data/real\nepochs: 7\nhead: cosine\n")
-    cfg = DemoTrainConfig.from_file(str(path), epochs=9)
-    assert cfg.data == ("data/real",) and cfg.epochs == 9 and cfg.head == "cosine"
-    assert cfg.layers == DemoTrainConfig(data=("d",)).layers  # absent fields keep their defaults
+    fields = {"data": "data/real", "epochs": 7, "policy": {"head": "cosine"}, "train.optimizer.schedule.peak_lr": 0.01}
+    yaml_text = "data: data/real\nepochs: 7\npolicy:\n  head: cosine\ntrain.optimizer.schedule.peak_lr: 0.01\n"
+    path.write_text(json.dumps(fields) if suffix == ".json" else yaml_text)
+    cfg = RunConfig.from_file(str(path), epochs=9)
+    assert cfg.data == ("data/real",) and cfg.train.epochs == 9 and cfg.policy.head == "cosine"
+    assert cfg.train.optimizer.schedule.peak_lr == 0.01
+    assert cfg.policy.n_layers == RunConfig(data=("d",)).policy.n_layers  # absent fields keep their defaults
     empty = tmp_path / f"empty{suffix}"
     empty.write_text("{}" if suffix == ".json" else "")
-    assert DemoTrainConfig.from_file(str(empty), data=("d",)) == DemoTrainConfig(data=("d",))
+    assert RunConfig.from_file(str(empty), data=("d",)) == RunConfig(data=("d",))
     with pytest.raises(ValueError, match="names no dataset"):
-        DemoTrainConfig.from_file(str(empty))
+        RunConfig.from_file(str(empty))
     path.write_text(json.dumps({"epoch": 3}) if suffix == ".json" else "epoch: 3\n")
     with pytest.raises(ValueError, match=r"unknown fields \['epoch'\]"):
-        DemoTrainConfig.from_file(str(path))
+        RunConfig.from_file(str(path))
+    path.write_text(json.dumps({"policy": {"layers": 3}}) if suffix == ".json" else "policy:\n  layers: 3\n")
+    with pytest.raises(ValueError, match=r"unknown fields \['policy.layers'\]"):
+        RunConfig.from_file(str(path))
 
 
 def test_the_command_reaches_the_policy_and_the_trainer():
-    """Every field `jaxnav train` passes on arrives, each set away from its default."""
-    cfg = DemoTrainConfig(
+    """Every short name `jaxnav train` has kept arrives where it belongs, each set away from its default."""
+    cfg = RunConfig.of(
         data=("d",), d_model=48, layers=2, heads=3, max_steps=9, head="cosine", cosine_learned_temperature=False,
         dropout=0.1, dtype="bfloat16", batch_size=6, epochs=11, warmup=3, lr=1e-3, weight_decay=0.2,
         max_train_steps=17, seed=5, grad_accum=2, devices=1, loss_average="step", checkpoint_every=7,
         progress=False, finetune=True, encoder_lr=1e-5,
     )  # fmt: skip
-    policy = cfg.policy_config()
+    policy = cfg.policy
     assert (policy.d_model, policy.n_layers, policy.n_heads, policy.max_steps) == (48, 2, 3, 9)
     assert (policy.head, policy.cosine_learned_temperature, policy.dropout, policy.dtype) == (
         "cosine", False, 0.1, "bfloat16")  # fmt: skip
-    assert DemoTrainConfig(data=("d",), head="fixed", fixed_classes=4).policy_config().fixed_classes == 4
-    train = cfg.train_config()
+    assert RunConfig.of(data=("d",), head="fixed", fixed_classes=4).policy.fixed_classes == 4
+    train = cfg.fit_config()
     assert (train.batch_size, train.epochs, train.max_train_steps, train.seed) == (6, 11, 17, 5)
     assert (train.grad_accum, train.devices, train.loss_average, train.checkpoint_every) == (2, 1, "step", 7)
     assert train.progress is False and train.optimizer.weight_decay == 0.2
     schedule = train.optimizer.schedule
-    assert (schedule.peak_lr, schedule.warmup, schedule.cosine) == (1e-3, 3, 8)
+    assert (schedule.peak_lr, schedule.warmup, schedule.cosine) == (1e-3, 3, 8)  # the cosine: the rest of the run
     assert train.optimizer.group_lr == (("encoder", 1e-5),)
-    assert DemoTrainConfig(data=("d",)).train_config().optimizer.group_lr == ()
+    assert RunConfig(data=("d",)).fit_config().optimizer.group_lr == ()
+    assert set(RunConfig.ALIASES.values()) <= {leaf.path for leaf in leaves(RunConfig)}  # every alias lands
 
 
 def test_training_refuses_an_encoder_folder_without_its_processor(tiny_encoder_folder, tmp_path):
@@ -58,14 +67,14 @@ def test_training_refuses_an_encoder_folder_without_its_processor(tiny_encoder_f
     for name in IMAGE_PROCESSOR_FILES:
         if os.path.exists(weights_only / name):
             os.remove(weights_only / name)
-    cfg = DemoTrainConfig(data=(str(tmp_path / "no-data"),), encoder=str(weights_only), out=str(tmp_path / "run"))
+    cfg = RunConfig.of(data=(str(tmp_path / "no-data"),), encoder=str(weights_only), out=str(tmp_path / "run"))
     with pytest.raises(FileNotFoundError, match="no image processor"):
         train_on_demonstrations(cfg)
     assert not os.path.exists(tmp_path / "run")
 
 
 def _small(folder, encoder, tmp_path, **kw):
-    return DemoTrainConfig(
+    return RunConfig.of(
         data=(folder,), encoder=encoder, out=str(tmp_path / "run"), cache=str(tmp_path / "cache"), epochs=2,
         warmup=1, layers=1, heads=2, d_model=16, batch_size=2, max_train_steps=1, progress=False, **kw,
     )  # fmt: skip

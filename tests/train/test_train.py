@@ -274,10 +274,10 @@ def test_fit_starts_from_given_parameters_and_refuses_other_shapes(tmp_path):
 
 
 def test_init_from_and_finetune_are_refused_together():
-    from jaxnav.train import DemoTrainConfig
+    from jaxnav.train import RunConfig
 
     with pytest.raises(ValueError, match="--init-from .* not with --finetune"):
-        DemoTrainConfig(data=("d",), init_from="runs/virtual", finetune=True)
+        RunConfig.of(data=("d",), init_from="runs/virtual", finetune=True)
 
 
 def test_a_cut_last_line_of_metrics_does_not_block_a_resume_and_a_damaged_log_is_named(tmp_path):
