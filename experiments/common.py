@@ -1,12 +1,16 @@
-"""What the experiment scripts share: timing and writing results under experiments/results/."""
+"""What the experiment scripts share: their sizes (jaxnav/configs/experiments/<script>.yaml), timing, and
+writing results under experiments/results/."""
 
+import argparse
 import os
 import shutil
 import time
 
 import numpy as np
+import yaml
 
 from jaxnav.atomic import write_json, write_text
+from jaxnav.settings import CONFIGS, build, flatten
 
 EVAL_SEED = 10_000  # the first held-out seed of every closed-loop evaluation (collections use 0..N-1)
 
@@ -89,3 +93,25 @@ def drive(run: str, scene: str, episodes: int, workers: int, agents: tuple[str, 
         run=run, scene=scene, episodes=episodes, seed=EVAL_SEED, workers=workers, agents=agents, progress=False
     )
     return evaluate_closed_loop(config)
+
+
+def size_flags(parser: argparse.ArgumentParser, script: str) -> None:
+    """--tiny / --quick / --full ..., one flag per size the script's config file holds (its comment the help)."""
+    sizes = _size_file(script)
+    group = parser.add_mutually_exclusive_group()
+    for name, section in sizes.items():
+        if name == "default":  # the size without a flag
+            continue
+        group.add_argument(f"--{name}", dest="size", action="store_const", const=name, help=section.get("about"))
+
+
+def experiment_size(script: str, cls: type, args: argparse.Namespace, default: str = "quick"):
+    """(size name, `cls` built from that size's section of jaxnav/configs/experiments/<script>.yaml)."""
+    name = args.size or default
+    section = {k: v for k, v in _size_file(script)[name].items() if k != "about"}
+    return name, build(cls, flatten(section))
+
+
+def _size_file(script: str) -> dict:
+    with open(os.path.join(CONFIGS, "experiments", f"{script}.yaml")) as f:
+        return yaml.safe_load(f)

@@ -12,12 +12,14 @@ downloaded here), so the token carries the prompt only as well as a random ViLT 
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
 import shutil
+from typing import Any
 
-from common import save_json, save_table
+from common import experiment_size, save_json, save_table, size_flags
 
 from jaxnav.data.episodes import collect
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
@@ -25,33 +27,33 @@ from jaxnav.train.config import RunConfig
 from jaxnav.train.demonstrations import train_on_demonstrations
 
 
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/data_scaling.yaml)."""
+
+    encoder: str  # random:<preset>, a folder or a hub id
+    sizes: tuple[int, ...]  # the numbers of episodes trained on, each the first N of one collection
+    eval_episodes: int  # closed-loop episodes on held-out seeds
+    run: dict[str, Any]  # RunConfig settings of every run
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--full", action="store_true")
+    size_flags(parser, "data_scaling")
     parser.add_argument("--scene", default="office-real")
-    parser.add_argument("--encoder", default="random:vilt-small")
+    parser.add_argument("--encoder", help="overrides the size's encoder")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "data_scaling"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "tiny" if args.tiny else "quick" if args.quick else "full" if args.full else "default"
-    sizes, epochs, episodes = ((10, 20), 10, 4) if args.quick else ((75, 150, 300, 600), 120, 40)
-    if args.tiny:
-        sizes, epochs, episodes = (2, 4), 6, 1
-    if args.full:
-        sizes = (10, 30, 100, 300, 1000)
-    encoder = "random:vilt-tiny" if args.quick or args.tiny else args.encoder
+    size, sized = experiment_size("data_scaling", Size, args, default="default")
+    sizes, episodes, encoder = sized.sizes, sized.eval_episodes, args.encoder or sized.encoder
     data = os.path.join(args.out, "data", args.scene)
-    collect(args.scene, max(sizes), data, seed=0, workers=args.workers, progress=not args.tiny)
-    small = {"d_model": 32, "layers": 1, "heads": 2} if args.tiny else {}
+    collect(args.scene, max(sizes), data, seed=0, workers=args.workers, progress=size != "tiny")
     rows = []
     for n in sizes:
         run = os.path.join(args.out, f"run-{n}")
         shutil.rmtree(run, ignore_errors=True)
-        cfg = RunConfig.of(
-            data=(data,), encoder=encoder, out=run, epochs=epochs, max_episodes=n, progress=False, **small
-        )
+        cfg = RunConfig.of(data=(data,), encoder=encoder, out=run, max_episodes=n, progress=False, **sized.run)
         trained = train_on_demonstrations(cfg)
         ev = EvalConfig(run=run, scene=args.scene, episodes=episodes, seed=10_000, workers=args.workers, progress=False)
         report = evaluate_closed_loop(ev)
@@ -75,8 +77,8 @@ def main() -> None:
         "size": size,
         "scene": args.scene,
         "encoder": encoder,
-        "policy": "d 32, 1 layer, 2 heads" if args.tiny else "demo defaults (d 128, 3 layers, 4 heads)",
-        "epochs": epochs,
+        "policy": f"d {cfg.policy.d_model}, {cfg.policy.n_layers} layers, {cfg.policy.n_heads} heads",
+        "epochs": cfg.train.epochs,
         "eval_episodes": episodes,
         "eval_seed": 10_000,
         "device": f"CPU {platform.machine()}, {os.cpu_count()} cores",

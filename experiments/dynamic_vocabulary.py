@@ -24,10 +24,11 @@ import argparse
 import dataclasses
 import os
 import platform
+from typing import Any
 
 import jax
 import numpy as np
-from common import drive, save_json, save_table, train_fresh
+from common import drive, experiment_size, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 from jaxnav.sim.scene import Waypoint, load_scene
@@ -121,20 +122,30 @@ def order_invariance(run: str, data: str, encoder: str) -> float:
     return float(np.abs(permuted[..., :k] - logits[..., perm[:k]]).max())
 
 
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/dynamic_vocabulary.yaml)."""
+
+    encoder: str  # random:<preset>, a folder or a hub id
+    episodes: int  # office-real demonstrations collected
+    eval_episodes: int  # closed-loop episodes on held-out seeds, per variant
+    run: dict[str, Any]  # RunConfig settings of every head's run
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
-    parser.add_argument("--encoder", default="random:vilt-small")
-    parser.add_argument("--episodes", type=int, default=300)
-    parser.add_argument("--eval-episodes", type=int, default=30)
+    size_flags(parser, "dynamic_vocabulary")
+    parser.add_argument("--encoder", help="overrides the size's encoder")
+    parser.add_argument("--episodes", type=int, help="overrides the size's office-real episodes")
+    parser.add_argument("--eval-episodes", type=int, help="overrides the size's closed-loop episodes")
     parser.add_argument("--data", help="an office-real collection (default: collect --episodes)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "dynamic"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    epochs, d, layers = 120, 128, 3
-    if args.tiny:
-        args.encoder, args.episodes, args.eval_episodes, epochs, d, layers = "random:vilt-tiny", 6, 1, 6, 32, 1
+    size, sized = experiment_size("dynamic_vocabulary", Size, args)
+    args.encoder = args.encoder or sized.encoder
+    args.episodes = args.episodes or sized.episodes
+    args.eval_episodes = args.eval_episodes or sized.eval_episodes
     data = args.data or os.path.join(args.out, "data", "office-real")
     if not args.data:
         collect("office-real", args.episodes, data, seed=0, workers=args.workers, progress=False)
@@ -150,10 +161,8 @@ def main() -> None:
             run,
             data=(data,),
             encoder=args.encoder,
-            epochs=epochs,
             max_episodes=args.episodes,
-            d_model=d,
-            layers=layers,
+            **sized.run,
             **fields,
         )
         invariance = order_invariance(run, data, args.encoder)
@@ -178,14 +187,14 @@ def main() -> None:
         "scene": "office-real",
         "encoder": args.encoder,
         "episodes": args.episodes,
-        "epochs": epochs,
-        "policy": f"d {d}, {layers} layers, standardized tokens",
+        "epochs": sized.run["epochs"],
+        "policy": f"d {sized.run['d_model']}, {sized.run['layers']} layers, standardized tokens",
         "eval_episodes": args.eval_episodes,
         "eval_seed": 10_000,
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
         "paper": "claims the dynamic action space; measures none of these shifts",
     }
-    name = "dynamic_vocabulary" + ("_tiny" if args.tiny else "_quick" if args.quick else "")
+    name = f"dynamic_vocabulary_{size}"
     save_json(name, {"setting": setting, "rows": rows})
     save_table(name, table(rows, setting))
 

@@ -12,13 +12,15 @@ makes it look.
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
 import time
+from typing import Any
 
 import jax
-from common import RESULTS, drive, line_plot, save_json, save_table, train_fresh
+from common import RESULTS, drive, experiment_size, line_plot, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 
@@ -31,20 +33,30 @@ ARMS = {
 CONDITIONAL = ("cone", "door")
 
 
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/finetune_vs_frozen.yaml)."""
+
+    encoder: str  # random:<preset>, a folder or a hub id
+    episodes: int  # demonstrations collected, the first N of one collection
+    eval_episodes: int  # closed-loop episodes on held-out seeds
+    run: dict[str, Any]  # RunConfig settings of every arm's run
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true")
+    size_flags(parser, "finetune_vs_frozen")
     parser.add_argument("--scene", default="office-real")
-    parser.add_argument("--encoder", default="random:vilt-tiny")
-    parser.add_argument("--episodes", type=int, default=150)
-    parser.add_argument("--epochs", type=int, default=120)
-    parser.add_argument("--encoder-lr", type=float, default=3e-4)
-    parser.add_argument("--eval-episodes", type=int, default=40)
+    parser.add_argument("--encoder", help="overrides the size's encoder")
+    parser.add_argument("--episodes", type=int, help="overrides the size's episodes")
+    parser.add_argument("--eval-episodes", type=int, help="overrides the size's closed-loop episodes")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "finetune"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    if args.quick:
-        args.episodes, args.epochs, args.eval_episodes = 12, 6, 6
+    size, sized = experiment_size("finetune_vs_frozen", Size, args, default="default")
+    args.encoder = args.encoder or sized.encoder
+    args.episodes = args.episodes or sized.episodes
+    args.eval_episodes = args.eval_episodes or sized.eval_episodes
     data = os.path.join(args.out, "data", args.scene)
     collect(args.scene, args.episodes, data, seed=0, workers=args.workers, progress=False)
     rows, histories = [], {}
@@ -55,9 +67,8 @@ def main() -> None:
             run,
             data=(data,),
             encoder=args.encoder,
-            epochs=args.epochs,
             max_episodes=args.episodes,
-            encoder_lr=args.encoder_lr,
+            **sized.run,
             **changes,
         )
         train_s = time.perf_counter() - t0
@@ -88,15 +99,15 @@ def main() -> None:
         "scene": args.scene,
         "encoder": args.encoder,
         "episodes": args.episodes,
-        "epochs": args.epochs,
-        "encoder_lr": args.encoder_lr,
+        "epochs": sized.run["epochs"],
+        "encoder_lr": sized.run["encoder_lr"],
         "eval_episodes": args.eval_episodes,
         "eval_seed": 10_000,
         "policy": "demo defaults: d 128, 3 layers, 4 heads, batch 8, lr 2e-3, standardized tokens",
         "reencode_options": 0,
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
     }
-    name = "finetune_vs_frozen" + ("_quick" if args.quick else "")
+    name = "finetune_vs_frozen" + ("" if size == "default" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows, "train_loss": histories})
     line_plot(histories, "epoch", "training loss", os.path.join(RESULTS, f"{name}.png"), log_y=True)
     templates = sorted({t for r in rows for t in r["by_template"]})

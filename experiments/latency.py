@@ -15,13 +15,14 @@ is larger than the difference between 6, 7 and 8 layers.
 """
 
 import argparse
+import dataclasses
 import os
 import platform
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import RESULTS, save_figure, save_json, save_table, warm_median_ms
+from common import RESULTS, experiment_size, save_figure, save_json, save_table, size_flags, warm_median_ms
 
 from jaxnav.data.episodes import collect
 from jaxnav.encoders import load_encoder
@@ -30,20 +31,31 @@ from jaxnav.policy import Decoder, Policy, PolicyConfig
 PAPER_MS_PER_PAIR = 70.0
 
 
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/latency.yaml)."""
+
+    encoder: str  # random:<preset>, a folder or a hub id
+    layers: tuple[int, ...]  # GPT depths timed
+    d_model: int  # the policy's width
+    heads: int  # the policy's attention heads
+    histories: tuple[int, ...]  # history lengths of a compressed (cached) decision
+    full_histories: tuple[int, ...]  # (image, prompt) pairs a full multimodal decision re-encodes
+    repeats: int  # timed calls per setting (median and min)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--encoder", default="random:vilt-base")
+    size_flags(parser, "latency")
+    parser.add_argument("--encoder", help="overrides the size's encoder")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "latency"))
     parser.add_argument("--data", help="an office-real collection to take state images from")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, help="overrides the size's repeats")
     args = parser.parse_args()
-    layers, width, heads, histories, full_histories = (6, 7, 8), 768, 12, (1, 10, 50, 100), (1, 2, 5, 10)
-    repeats = args.repeats
-    encoder_name = args.encoder
-    if args.quick:
-        layers, width, heads, histories, full_histories, repeats = (1, 2), 32, 4, (1, 4), (1, 2), 2
-        encoder_name = "random:vilt-tiny"
+    size, sized = experiment_size("latency", Size, args, default="default")
+    layers, width, heads = sized.layers, sized.d_model, sized.heads
+    histories, full_histories = sized.histories, sized.full_histories
+    repeats, encoder_name = args.repeats or sized.repeats, args.encoder or sized.encoder
     data = args.data or os.path.join(args.out, "data", "office-real")
     dataset = collect("office-real", 2, data, seed=0, progress=False) if not args.data else None
     if dataset is None:
@@ -116,7 +128,7 @@ def main() -> None:
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
         "paper": "ViLT under 0.23 s a decision, FLAVA under 0.35 s (GPU); full multimodal history +0.07 s a pair",
     }
-    name = "latency" + ("_quick" if args.quick else "")
+    name = "latency" + ("" if size == "default" else f"_{size}")
     save_json(name, {"setting": setting, "encode_ms": encode_ms, "rows": rows, "full_ms_per_pair": slopes})
     _plot(rows, layers, os.path.join(RESULTS, f"{name}.png"))
     lines = ["| GPT layers | history | compressed (ms) | full multimodal (ms) |", "|---|---|---|---|"]

@@ -12,34 +12,39 @@ measures the pipeline and the trend with depth, not what pretrained weights give
 """
 
 import argparse
+import dataclasses
 import os
 import platform
+from typing import Any
 
 import jax
-from common import drive, save_json, save_table, train_fresh
+from common import drive, experiment_size, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 
-SIZES = {  # encoders, GPT layers, episodes, epochs, policy width, heads, closed-loop episodes
-    "tiny": ({"ViLT": "random:vilt-tiny"}, (1, 2), 4, 6, 32, 2, 1),
-    "quick": ({"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}, (6, 7, 8), 150, 120, 128, 4, 20),
-    "full": ({"ViLT": "dandelin/vilt-b32-mlm", "FLAVA": "facebook/flava-full"}, (6, 7, 8), 77, 120, 768, 12, 40),
-}
+
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/table1_encoders_layers.yaml)."""
+
+    encoders: dict[str, str]  # the table's name: random:<preset>, a folder or a hub id
+    depths: tuple[int, ...]  # GPT layers, one run each
+    episodes: int  # office-real episodes collected (80/20 split)
+    eval_episodes: int  # closed-loop episodes on held-out seeds
+    run: dict[str, Any]  # RunConfig settings of every run
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--full", action="store_true")
+    size_flags(parser, "table1_encoders_layers")
     parser.add_argument("--vilt")
     parser.add_argument("--flava")
     parser.add_argument("--data", help="an office-real collection (default: collect the size's episodes)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table1"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "full" if args.full else "tiny" if args.tiny else "quick"
-    encoders, depths, episodes, epochs, width, heads, eval_episodes = SIZES[size]
+    size, sized = experiment_size("table1_encoders_layers", Size, args)
+    encoders, depths, episodes, eval_episodes = sized.encoders, sized.depths, sized.episodes, sized.eval_episodes
     overrides = {"ViLT": args.vilt, "FLAVA": args.flava}
     encoders = {name: overrides[name] or weights for name, weights in encoders.items()}
     data = args.data or os.path.join(args.out, "data", "office-real")
@@ -53,11 +58,9 @@ def main() -> None:
                 run,
                 data=(data,),
                 encoder=encoder,
-                epochs=epochs,
                 max_episodes=episodes,
                 layers=layers,
-                d_model=width,
-                heads=heads,
+                **sized.run,
             )
             last = trained.fit.history[-1]
             report = drive(run, "office-real", eval_episodes, args.workers)["policy"]
@@ -78,8 +81,8 @@ def main() -> None:
         "encoders": encoders,
         "layers": list(depths),
         "episodes": episodes,
-        "epochs": epochs,
-        "policy": f"d {width}, {heads} heads, batch 8, lr 2e-3, standardized frozen tokens",
+        "epochs": sized.run["epochs"],
+        "policy": f"d {sized.run['d_model']}, {sized.run['heads']} heads, batch 8, lr 2e-3, standardized frozen tokens",
         "closed_loop_episodes": eval_episodes,
         "eval_seed": 10_000,
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",

@@ -13,35 +13,38 @@ the validation learning curves (the picture).
 """
 
 import argparse
+import dataclasses
 import os
 import platform
+from typing import Any
 
 import jax
-from common import RESULTS, drive, line_plot, save_json, save_table, train_fresh
+from common import RESULTS, drive, experiment_size, line_plot, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 
-SIZES = {  # encoder, real episodes, virtual episodes, epochs, closed-loop episodes, policy (d, layers, heads)
-    "tiny": ("random:vilt-tiny", 4, 4, 6, 1, (32, 1, 2)),
-    "quick": ("random:vilt-small", 150, 100, 60, 40, (128, 3, 4)),
-    "full": ("dandelin/vilt-b32-mlm", 77, 100, 120, 40, (128, 3, 4)),
-}
+
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/table2_sim_to_real.yaml)."""
+
+    encoder: str  # random:<preset>, a folder or a hub id
+    episodes: dict[str, int]  # collected per scene: office-real and office-virtual
+    eval_episodes: int  # closed-loop episodes on held-out office-real seeds
+    run: dict[str, Any]  # RunConfig settings of every run
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--full", action="store_true")
+    size_flags(parser, "table2_sim_to_real")
     parser.add_argument("--encoder")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table2"))
     parser.add_argument("--data", help="a folder with office-real/ and office-virtual/ collections (e.g. the demo's)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "full" if args.full else "tiny" if args.tiny else "quick"
-    encoder, n_real, n_virtual, epochs, eval_episodes, (width, layers, heads) = SIZES[size]
-    encoder = args.encoder or encoder
-    data, episodes = {}, {"office-real": n_real, "office-virtual": n_virtual}
+    size, sized = experiment_size("table2_sim_to_real", Size, args)
+    encoder, episodes, eval_episodes = args.encoder or sized.encoder, sized.episodes, sized.eval_episodes
+    data = {}
     for scene, n in episodes.items():
         data[scene] = os.path.join(args.data or os.path.join(args.out, "data"), scene)
         collect(scene, n, data[scene], seed=0, workers=args.workers, progress=False)  # resumes: no-op when there
@@ -52,12 +55,9 @@ def main() -> None:
             run,
             data=(data[scene],),
             encoder=encoder,
-            epochs=epochs,
             max_episodes=episodes[scene],
             init_from=init_from,
-            d_model=width,
-            layers=layers,
-            heads=heads,
+            **sized.run,
         )
 
     virtual_run, _ = train("virtual", "office-virtual")
@@ -83,10 +83,11 @@ def main() -> None:
     setting = {
         "size": size,
         "encoder": encoder,
-        "real_episodes": n_real,
-        "virtual_episodes": n_virtual,
-        "epochs": f"{epochs} a scene",
-        "policy": f"d {width}, {layers} layers, {heads} heads, batch 8, lr 2e-3, standardized frozen tokens",
+        "real_episodes": episodes["office-real"],
+        "virtual_episodes": episodes["office-virtual"],
+        "epochs": f"{sized.run['epochs']} a scene",
+        "policy": f"d {sized.run['d_model']}, {sized.run['layers']} layers, {sized.run['heads']} heads, batch 8, "
+        "lr 2e-3, standardized frozen tokens",
         "closed_loop_episodes": eval_episodes,
         "eval_seed": 10_000,
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",

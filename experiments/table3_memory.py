@@ -14,11 +14,12 @@ workspace), and no GPU was available to measure device memory.
 """
 
 import argparse
+import dataclasses
 import os
 import platform
 
 import jax
-from common import save_json, save_table
+from common import experiment_size, save_json, save_table, size_flags
 
 from jaxnav.data.episodes import collect
 from jaxnav.train.config import RunConfig
@@ -28,23 +29,29 @@ PAPER = "the paper: every setting trains at batch size 1 on one 8 GB GPU"
 GIB = 2**30
 
 
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/table3_memory.yaml)."""
+
+    encoders: dict[str, str]  # the table's name: random:<preset>, a folder or a hub id
+    layers: tuple[int, ...]  # GPT depths
+    d_model: int  # the policy's width
+    heads: int  # the policy's attention heads
+    dtypes: tuple[str, ...]  # compute dtypes of each step
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--tiny", action="store_true", help="ViLT only, fp32 only: the test suite's size")
-    parser.add_argument("--vilt", default="random:vilt-base")
-    parser.add_argument("--flava", default="random:flava-base")
+    size_flags(parser, "table3_memory")
+    parser.add_argument("--vilt", help="overrides the size's ViLT")
+    parser.add_argument("--flava", help="overrides the size's FLAVA")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table3"))
     parser.add_argument("--data", help="an office-real collection to shape the batch (default: collect 4 episodes)")
     args = parser.parse_args()
-    encoders = {"ViLT": args.vilt, "FLAVA": args.flava}
-    layers, width, heads = (6, 7, 8), 768, 12
-    dtypes = ("float32", "bfloat16")
-    if args.quick or args.tiny:
-        encoders = {"ViLT": "random:vilt-tiny", "FLAVA": "random:flava-tiny"}
-        layers, width, heads = (1,), 32, 4
-    if args.tiny:
-        encoders, dtypes = {"ViLT": "random:vilt-tiny"}, ("float32",)
+    size, sized = experiment_size("table3_memory", Size, args, default="default")
+    given = {"ViLT": args.vilt, "FLAVA": args.flava}
+    encoders = {name: given[name] or weights for name, weights in sized.encoders.items()}
+    layers, width, heads, dtypes = sized.layers, sized.d_model, sized.heads, sized.dtypes
     data = args.data or os.path.join(args.out, "data", "office-real")
     if not args.data:
         collect("office-real", 4, data, seed=0, progress=False)
@@ -77,7 +84,7 @@ def main() -> None:
         "device": f"XLA CPU compile, {platform.processor() or platform.machine()}, jax {jax.__version__}",
         "paper": PAPER,
     }
-    name = "table3_memory" + ("_tiny" if args.tiny else "_quick" if args.quick else "")
+    name = "table3_memory" + ("" if size == "default" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows})
     save_table(name, table(rows, setting))
 

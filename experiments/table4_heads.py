@@ -13,12 +13,14 @@ Mean and standard deviation over the seeds.
 """
 
 import argparse
+import dataclasses
 import os
 import platform
+from typing import Any
 
 import jax
 import numpy as np
-from common import drive, save_json, save_table, train_fresh
+from common import drive, experiment_size, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 
@@ -27,25 +29,29 @@ HEADS = {
     "cosine (raw)": {"head": "cosine", "cosine_learned_temperature": False},
     "cosine (learned temperature)": {"head": "cosine"},
 }
-SIZES = {  # name: (encoder, episodes per scene, epochs, seeds, closed-loop episodes, d, layers)
-    "tiny": ("random:vilt-tiny", {"office-virtual": 4}, 3, 1, 1, 32, 1),
-    "quick": ("random:vilt-tiny", {"office-real": 40, "office-virtual": 20}, 40, 3, 10, 64, 2),
-    "full": ("random:vilt-small", {"office-real": 77, "office-virtual": 100}, 120, 5, 40, 768, 7),
-}
+
+
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/table4_heads.yaml)."""
+
+    encoder: str  # random:<preset>, a folder or a hub id
+    episodes: dict[str, int]  # collected per scene
+    seeds: int  # training seeds per (scene, head): each decides the split, the init and the order
+    eval_episodes: int  # closed-loop episodes on held-out seeds
+    run: dict[str, Any]  # RunConfig settings of every run
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--full", action="store_true")
-    parser.add_argument("--tiny", action="store_true", help="a seconds-long size, for the test suite")
+    size_flags(parser, "table4_heads")
     parser.add_argument("--encoder", help="overrides the size's encoder (a folder or hub id for --full)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "table4"))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    size = "full" if args.full else "tiny" if args.tiny else "quick"
-    encoder, episodes, epochs, seeds, eval_episodes, d, layers = SIZES[size]
-    encoder = args.encoder or encoder
+    size, sized = experiment_size("table4_heads", Size, args)
+    encoder, episodes, eval_episodes = args.encoder or sized.encoder, sized.episodes, sized.eval_episodes
+    seeds = sized.seeds
     rows = []
     for scene, n in episodes.items():
         data = os.path.join(args.out, "data", scene)
@@ -57,12 +63,8 @@ def main() -> None:
                     run,
                     data=(data,),
                     encoder=encoder,
-                    epochs=epochs,
-                    warmup=max(1, epochs // 24),
                     seed=seed,
-                    d_model=d,
-                    layers=layers,
-                    heads=4 if d < 768 else 12,
+                    **sized.run,
                     **fields,
                 )
                 val = trained.fit.history[-1].get("val", {})
@@ -82,11 +84,11 @@ def main() -> None:
         "size": size,
         "encoder": encoder,
         "episodes": episodes,
-        "epochs": epochs,
+        "epochs": sized.run["epochs"],
         "seeds": seeds,
         "closed_loop_episodes": eval_episodes,
         "eval_seed": 10_000,
-        "policy": f"d {d}, {layers} layers",
+        "policy": f"d {sized.run['d_model']}, {sized.run['layers']} layers",
         "device": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
         "paper": "ViLT + attention vs + cosine; the paper reports validation accuracy only",
     }

@@ -11,10 +11,11 @@ reference our ports must equal; `transformers` is needed for those rows).
 """
 
 import argparse
+import dataclasses
 
 import jax
 import numpy as np
-from common import save_json, save_table
+from common import experiment_size, save_json, save_table, size_flags
 
 from jaxnav.encoders.encoder import KINDS, init_params
 from jaxnav.policy import Policy, PolicyConfig
@@ -47,27 +48,38 @@ def policy_counts(d: int, layers: int, heads: int) -> dict[str, int]:
     return {"gpt_blocks": count(blocks), "head": count(params["head"]), "policy": count(params)}
 
 
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/table5_parameters.yaml)."""
+
+    d_model: int  # the width of every tower and of the policy
+    heads: int  # attention heads
+    layers: tuple[int, ...]  # GPT depths counted
+    towers: dict[str, int] = dataclasses.field(default_factory=dict)  # layers per tower; empty: HF's defaults
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true")
+    size_flags(parser, "table5_parameters")
     args = parser.parse_args()
     import transformers
 
-    d, heads, layers = (64, 4, (1, 2)) if args.quick else (768, 12, (6, 7, 8))
-    if args.quick:
+    size, sized = experiment_size("table5_parameters", Size, args, default="default")
+    d, heads, layers, towers = sized.d_model, sized.heads, sized.layers, sized.towers
+    if towers:
         tower = dict(hidden_size=d, num_attention_heads=heads, intermediate_size=4 * d)
-        vilt = transformers.ViltConfig(num_hidden_layers=2, **tower)
+        vilt = transformers.ViltConfig(num_hidden_layers=towers["vilt"], **tower)
         flava = transformers.FlavaConfig(
-            text_config=dict(num_hidden_layers=2, **tower),
-            image_config=dict(num_hidden_layers=2, **tower),
-            multimodal_config=dict(num_hidden_layers=1, **tower),
+            text_config=dict(num_hidden_layers=towers["flava_text"], **tower),
+            image_config=dict(num_hidden_layers=towers["flava_image"], **tower),
+            multimodal_config=dict(num_hidden_layers=towers["flava_multimodal"], **tower),
             hidden_size=d,
             projection_dim=d,
         )
-        n_vilt, n_flava = 2, 5
     else:
         vilt, flava = transformers.ViltConfig(), transformers.FlavaConfig()
-        n_vilt, n_flava = 12, 30
+    n_vilt = vilt.num_hidden_layers
+    n_flava = sum(c.num_hidden_layers for c in (flava.text_config, flava.image_config, flava.multimodal_config))
     layer = 12 * d * d
     rows = []
     for name, cfg, estimate in (
@@ -81,7 +93,7 @@ def main() -> None:
         rows.append({"module": f"GPT, {n} layers", "paper_estimate": n * layer, "ours": counts["gpt_blocks"]})
         rows.append({"module": f"whole policy, {n} layers", "paper_estimate": None, "ours": counts["policy"]})
     rows.append({"module": "attention-score head", "paper_estimate": 2 * d * d, "ours": counts["head"]})
-    name = "table5_parameters" + ("_quick" if args.quick else "")
+    name = "table5_parameters" + ("" if size == "default" else f"_{size}")
     save_json(name, {"d": d, "vocab": VOCAB, "rows": rows})
 
     def m(x):

@@ -96,7 +96,11 @@ def test_collect_export_and_reset_refuse_bad_values_before_any_work(tmp_path, vi
     with pytest.raises(ArgumentError, match=r"reset\(options=\{'door_open': ...\}\) must be True or False, got 'no'"):
         env.reset(seed=0, options={"door_open": "no"})
     env.reset(seed=0, options={"door_open": False})
-    assert env.hidden.door_open is False
+    assert "door" in env.hidden.present  # closed
+    with pytest.raises(ArgumentError, match=r"\): office-virtual has no 'person' object"):
+        env.reset(seed=0, options={"present": {"person": True}})
+    env.reset(seed=0, options={"present": {"door": False, "pink_cone": True}})
+    assert env.hidden.present == {"pink_cone"}
 
 
 def test_eval_defaults_to_the_runs_scene_and_checks_its_report_path_first(tmp_path):

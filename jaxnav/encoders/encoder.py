@@ -13,12 +13,11 @@ images to a few buckets, so a long run compiles once per bucket.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 import logging
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import jax
@@ -34,34 +33,15 @@ from jaxnav.encoders.checkpoint import (
     strip_prefix,
     write_checkpoint,
 )
-from jaxnav.encoders.flava import FlavaConfig, FlavaModel
+from jaxnav.encoders.families import KINDS
 from jaxnav.encoders.outputs import ModelOutput, as_model_output
-from jaxnav.encoders.vilt import ViltConfig, ViltModel
 
-TEXT_KEYS = ("input_ids", "attention_mask", "token_type_ids")
 TEXT_BUCKETS = (16, 32, 64, 128, 256, 512)
 IMAGE_BUCKET = 128  # pixels: ViLT canvases are padded up to a multiple (a multiple of both patch sizes)
 TOKENIZER_FILES = ("tokenizer.json", "vocab.txt", "tokenizer_config.json")
 IMAGE_PROCESSOR_FILES = ("preprocessor_config.json", "processor_config.json")
 PROCESSOR_FILES = (*TOKENIZER_FILES, *IMAGE_PROCESSOR_FILES, "special_tokens_map.json")
 log = logging.getLogger("jaxnav.encoders")
-
-
-@dataclasses.dataclass(frozen=True)
-class ModelKind:
-    """How one model family is read, run and turned into single tokens."""
-
-    config_from_hf: Callable[[dict], Any]
-    module: Callable[..., Any]
-    prepare: Callable[..., dict[str, Any]]  # (config, inputs, key) -> the module's keyword arguments
-    input_keys: tuple[str, ...]
-    prefixes: tuple[str, ...]  # of task-model checkpoints, e.g. "vilt." in ViltForQuestionAnswering
-    ignore: tuple[str, ...]  # regexes of checkpoint keys that may be present and unused
-    embeddings: dict[str, Callable[[dict], jax.Array]]  # name -> single token [B, d] from forward's dict
-    default_embedding: str
-    processor: Callable[[str, Any], Any]  # (folder, tokenizer) -> HF processor
-    trim: Callable[[Any, dict[str, Any], dict[str, Any]], dict[str, Any]]  # (config, inputs, out) -> HF's shapes
-    pads_images: bool  # whether images may be padded with a pixel mask (ViLT) or must keep their size (FLAVA)
 
 
 class Encoder:
@@ -232,128 +212,6 @@ def pad_images(arrays: dict[str, np.ndarray], bucket: int) -> dict[str, np.ndarr
         "pixel_values": np.pad(arrays["pixel_values"], ((0, 0), (0, 0), (0, pad_h), (0, pad_w))),
         "pixel_mask": np.pad(mask, ((0, 0), (0, pad_h), (0, pad_w))),
     }
-
-
-def text_inputs(inputs: dict[str, Any], max_positions: int) -> dict[str, jax.Array]:
-    """input_ids [B, T] (required), attention_mask and token_type_ids (defaults: ones, zeros)."""
-    if inputs.get("input_ids") is None:
-        raise ValueError("input_ids are required")
-    ids = jnp.asarray(inputs["input_ids"], jnp.int32)
-    if ids.ndim != 2:
-        raise ValueError(f"input_ids must be [B, T], got shape {ids.shape}")
-    b, t = ids.shape
-    if t > max_positions:
-        raise ValueError(f"text has {t} tokens but the model has {max_positions} positions; truncate it")
-    defaults = {"attention_mask": jnp.ones((b, t), jnp.int32), "token_type_ids": jnp.zeros((b, t), jnp.int32)}
-    arrays = {"input_ids": ids}
-    for k, default in defaults.items():
-        value = inputs.get(k)
-        arrays[k] = default if value is None else jnp.asarray(value, jnp.int32)
-        if arrays[k].shape != (b, t):
-            raise ValueError(f"{k} must be [{b}, {t}], got shape {arrays[k].shape}")
-    return arrays
-
-
-def image_inputs(inputs: dict[str, Any], batch: int, channels: int, patch: int) -> jax.Array:
-    """pixel_values [B, C, H, W] with H and W multiples of the patch."""
-    if inputs.get("pixel_values") is None:
-        raise ValueError("pixel_values are required")
-    pixels = jnp.asarray(inputs["pixel_values"], jnp.float32)
-    if pixels.ndim != 4 or pixels.shape[0] != batch or pixels.shape[1] != channels:
-        raise ValueError(f"pixel_values must be [{batch}, {channels}, H, W], got shape {pixels.shape}")
-    h, w = pixels.shape[2:]
-    if h % patch or w % patch:
-        raise ValueError(f"image size {h}x{w} is not a multiple of the patch size {patch}")
-    return pixels
-
-
-def vilt_inputs(cfg: ViltConfig, inputs: dict[str, Any], patch_key) -> dict[str, Any]:
-    """ViLT's inputs: text, pixel_values, pixel_mask (default: all valid) and the patch-subset key."""
-    arrays = text_inputs(inputs, cfg.max_position_embeddings)
-    b = arrays["input_ids"].shape[0]
-    pixels = image_inputs(inputs, b, cfg.num_channels, cfg.patch_size)
-    h, w = pixels.shape[2:]
-    mask = inputs.get("pixel_mask")
-    mask = jnp.ones((b, h, w), jnp.int32) if mask is None else jnp.asarray(mask, jnp.int32)
-    if mask.shape != (b, h, w):
-        raise ValueError(f"pixel_mask must be [{b}, {h}, {w}], got shape {mask.shape}")
-    return {**arrays, "pixel_values": pixels, "pixel_mask": mask, "patch_key": patch_key}
-
-
-def vilt_trim(cfg: ViltConfig, arrays: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
-    """Eagerly, the image rows cut to HF's count (the batch's most valid patches, capped at
-    max_image_length); under a trace the shapes stay as the canvas decides."""
-    mask = arrays["pixel_mask"]
-    if isinstance(mask, jax.core.Tracer):
-        return out
-    valid = int(np.asarray(mask)[:, :: cfg.patch_size, :: cfg.patch_size].astype(bool).sum((1, 2)).max())
-    if cfg.max_image_length > 0:
-        valid = min(valid, cfg.max_image_length)
-    keep = arrays["input_ids"].shape[1] + 1 + valid
-
-    def cut(x):
-        return x[:, :keep]
-
-    trimmed = {**out, "last_hidden_state": cut(out["last_hidden_state"])}
-    if "hidden_states" in out:
-        trimmed["hidden_states"] = tuple(cut(x) for x in out["hidden_states"])
-    return trimmed
-
-
-def flava_inputs(cfg: FlavaConfig, inputs: dict[str, Any], patch_key) -> dict[str, Any]:
-    """FLAVA's inputs: text and a [B, C, H, W] image (the configured size as HF; other multiples of the
-    patch interpolate the positions)."""
-    arrays = text_inputs(inputs, cfg.max_position_embeddings)
-    b = arrays["input_ids"].shape[0]
-    arrays["pixel_values"] = image_inputs(inputs, b, cfg.image.num_channels, cfg.image.patch_size)
-    return arrays
-
-
-def vilt_processor(folder: str, tokenizer):
-    from transformers import ViltProcessor
-    from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
-
-    return ViltProcessor(image_processor=ViltImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
-
-
-def flava_processor(folder: str, tokenizer):
-    from transformers import FlavaProcessor
-    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
-
-    return FlavaProcessor(image_processor=FlavaImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
-
-
-KINDS: dict[str, ModelKind] = {
-    "vilt": ModelKind(
-        ViltConfig.from_hf_dict,
-        ViltModel,
-        vilt_inputs,
-        (*TEXT_KEYS, "pixel_values", "pixel_mask"),
-        ("vilt.",),
-        (r".*position_ids", r".*token_type_ids"),
-        {"pooler": lambda out: out["pooler_output"], "cls": lambda out: out["last_hidden_state"][:, 0]},
-        "pooler",
-        vilt_processor,
-        vilt_trim,
-        pads_images=True,
-    ),
-    "flava": ModelKind(
-        FlavaConfig.from_hf_dict,
-        FlavaModel,
-        flava_inputs,
-        (*TEXT_KEYS, "pixel_values"),
-        ("flava.",),
-        (r".*position_ids", r".*token_type_ids"),
-        {
-            "multimodal_cls": lambda out: out["multimodal_embeddings"][:, 0],
-            "multimodal_pooler": lambda out: out["multimodal_pooler_output"],
-        },
-        "multimodal_cls",
-        flava_processor,
-        lambda cfg, arrays, out: out,
-        pads_images=False,
-    ),
-}
 
 
 def load_processor(folder: str, kind: str, require: bool = False):

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxnav.encoders.interpolate import resize_bicubic
+from jaxnav.encoders.kind import TEXT_KEYS, ModelKind, image_inputs, text_inputs
 from jaxnav.encoders.layers import (
     BertEmbeddings,
     image_patch_tokens,
@@ -204,3 +205,69 @@ class FlavaModel(nn.Module):
             "image_features": project["image"](image["last_hidden_state"][:, 0]),
             "text_features": project["text"](text["last_hidden_state"][:, 0]),
         }
+
+
+# --- the family, as jaxnav reads, runs and builds it --------------------------------------------------
+
+
+def flava_inputs(cfg: FlavaConfig, inputs: dict[str, Any], patch_key) -> dict[str, Any]:
+    """FLAVA's inputs: text and a [B, C, H, W] image (the configured size as HF; other multiples of the
+    patch interpolate the positions)."""
+    arrays = text_inputs(inputs, cfg.max_position_embeddings)
+    b = arrays["input_ids"].shape[0]
+    arrays["pixel_values"] = image_inputs(inputs, b, cfg.image.num_channels, cfg.image.patch_size)
+    return arrays
+
+
+def flava_processor(folder: str, tokenizer):
+    from transformers import FlavaProcessor
+    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
+
+    return FlavaProcessor(image_processor=FlavaImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
+
+
+def random_config(fields: dict[str, Any], vocab_size: int, max_positions: int):
+    """A transformers FlavaConfig of a random preset's fields (none: HF's default FlavaConfig)."""
+    import transformers
+
+    if not fields:
+        return transformers.FlavaConfig()
+    tower = fields["tower"]
+    return transformers.FlavaConfig(
+        image_config=dict(tower, **fields["image"]),
+        text_config=dict(tower, vocab_size=vocab_size, max_position_embeddings=max_positions),
+        multimodal_config=dict(tower, num_hidden_layers=fields["mm_layers"]),
+        hidden_size=tower["hidden_size"],
+        projection_dim=tower["hidden_size"],
+    )
+
+
+def random_processor(config: FlavaConfig, tokenizer):
+    """HF's processor at the config's image size (the PIL image processor: no torch needed)."""
+    from transformers import FlavaProcessor
+    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
+
+    height, width = config.image_shape
+    size = {"height": height, "width": width}
+    return FlavaProcessor(image_processor=FlavaImageProcessorPil(size=size, crop_size=size), tokenizer=tokenizer)
+
+
+FLAVA = ModelKind(
+    name="flava",
+    config_from_hf=FlavaConfig.from_hf_dict,
+    module=FlavaModel,
+    prepare=flava_inputs,
+    input_keys=(*TEXT_KEYS, "pixel_values"),
+    prefixes=("flava.",),
+    ignore=(r".*position_ids", r".*token_type_ids"),
+    embeddings={
+        "multimodal_cls": lambda out: out["multimodal_embeddings"][:, 0],
+        "multimodal_pooler": lambda out: out["multimodal_pooler_output"],
+    },
+    default_embedding="multimodal_cls",
+    processor=flava_processor,
+    pads_images=False,
+    random_config=random_config,
+    vocab_size=lambda hf_config: hf_config.text_config.vocab_size,
+    random_processor=random_processor,
+)

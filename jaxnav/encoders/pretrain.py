@@ -34,9 +34,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxnav.encoders.encoder import KINDS, Encoder
+from jaxnav.encoders.encoder import Encoder
 from jaxnav.encoders.pretrain_heads import ViltPretrainModel
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
+from jaxnav.encoders.vilt import vilt_inputs
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import check_logger
 
@@ -217,7 +218,7 @@ def make_step(model: ViltPretrainModel, config: Any, tx: optax.GradientTransform
     jitted metrics of a batch without an update."""
 
     def loss_fn(params, batch):
-        inputs = KINDS["vilt"].prepare(config, {k: batch[k] for k in MODEL_KEYS if k in batch}, None)
+        inputs = vilt_inputs(config, {k: batch[k] for k in MODEL_KEYS if k in batch}, None)  # ViLT's objectives
         out = model.apply({"params": params}, **inputs)
         losses = objective_losses(out, batch, batch["itm_labels"].shape[0])
         metrics = {f"{k}_loss": v[0] for k, v in losses.items()} | {f"{k}_accuracy": v[1] for k, v in losses.items()}

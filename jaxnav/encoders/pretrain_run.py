@@ -19,7 +19,8 @@ from tqdm.auto import tqdm
 
 from jaxnav.atomic import read_jsonl, write_json, write_text
 from jaxnav.encoders.checkpoint import TensorStore, params_from_state_dict, write_checkpoint
-from jaxnav.encoders.encoder import KINDS, Encoder, load_encoder
+from jaxnav.encoders.encoder import Encoder, load_encoder
+from jaxnav.encoders.families import KINDS
 from jaxnav.encoders.pretrain import (
     MATCHING_KINDS,
     Corpus,
@@ -43,7 +44,7 @@ RESUMABLE = ("resume", "progress", "eval_every", "logger")
 def init_params(encoder: Encoder, model: ViltPretrainModel, sample: dict[str, np.ndarray], seed: int) -> dict:
     """The encoder's weights under `vilt`, and heads from the encoder's folder when it holds them
     (a folder this wrote, or HF's ViltForMaskedLM), else freshly drawn with `seed`."""
-    inputs = KINDS["vilt"].prepare(encoder.config, sample, None)
+    inputs = KINDS[encoder.kind].prepare(encoder.config, sample, None)
     fresh = jax.eval_shape(lambda: model.init(jax.random.key(seed), **inputs)["params"])
     params = jax.jit(lambda: model.init(jax.random.key(seed), **inputs)["params"])()
     params = {**params, "vilt": encoder.params}
@@ -177,10 +178,12 @@ def _metrics_rows(path: str, upto: int) -> list[dict]:
 def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
     """Pretrain cfg.encoder on the pairs and write cfg.out (see pretrain.py); returns the folder."""
     encoder = load_encoder(cfg.encoder, require_processor=True)
-    if encoder.kind != "vilt":
+    spec = KINDS[encoder.kind]
+    if spec.pretrain_model is None:
+        with_heads = sorted(k for k, s in KINDS.items() if s.pretrain_model is not None)
         raise PretrainError(
-            f"--encoder {cfg.encoder}: pretraining has ViLT's heads (ViltForMaskedLM, ViltForImageAndTextRetrieval); "
-            f"a {encoder.kind} encoder has none here yet"
+            f"--encoder {cfg.encoder}: a {encoder.kind} encoder has no pretraining heads here yet (the families "
+            f"with them: {', '.join(with_heads)}, e.g. ViLT's ViltForMaskedLM and ViltForImageAndTextRetrieval)"
         )
     run = os.path.join(cfg.out, "pretrain")
     key = corpus_key(pairs)
@@ -197,14 +200,14 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
     )
 
     corpus = Corpus.split(pairs, cfg.val_fraction, cfg.seed)
-    model = ViltPretrainModel(encoder.config)
+    model = spec.pretrain_model(encoder.config)
     first = make_batch(
         encoder,
         draw_rows(corpus, cfg.batch_size, np.random.default_rng([cfg.seed, 0])),
         cfg,
         np.random.default_rng([cfg.seed, 0]),
     )
-    params = init_params(encoder, model, {k: first[k] for k in first if k in KINDS["vilt"].input_keys}, cfg.seed)
+    params = init_params(encoder, model, {k: first[k] for k in first if k in spec.input_keys}, cfg.seed)
     tx = make_optimizer(cfg)
     opt_state = tx.init(params)
     step_fn, evaluate = make_step(model, encoder.config, tx, cfg.objectives)

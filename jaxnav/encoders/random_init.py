@@ -35,6 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import traverse_util
 
+from jaxnav.encoders.families import KINDS
+
 SPECIAL_TOKENS = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"]
 
 # Words a navigation prompt is likely to use beyond the built-in scenes' own.
@@ -154,24 +156,9 @@ def _bert_pipeline(tok, post: bool = True):
 
 
 def _hf_config(preset: str, vocab_size: int, max_positions: int = 40):
-    """A transformers config object for a preset."""
-    import transformers
-
+    """A transformers config object for a preset (its family builds it)."""
     kind, fields = PRESETS[preset]
-    if kind == "vilt":
-        if not fields:
-            return transformers.ViltConfig()
-        return transformers.ViltConfig(vocab_size=vocab_size, max_position_embeddings=max_positions, **fields)
-    if not fields:
-        return transformers.FlavaConfig()
-    tower = fields["tower"]
-    return transformers.FlavaConfig(
-        image_config=dict(tower, **fields["image"]),
-        text_config=dict(tower, vocab_size=vocab_size, max_position_embeddings=max_positions),
-        multimodal_config=dict(tower, num_hidden_layers=fields["mm_layers"]),
-        hidden_size=tower["hidden_size"],
-        projection_dim=tower["hidden_size"],
-    )
+    return KINDS[kind].random_config(fields, vocab_size, max_positions)
 
 
 def informative_params(params: Any, key: jax.Array, recipe: Recipe = Recipe()) -> Any:
@@ -229,12 +216,12 @@ def write_random_encoder(
     import shutil
 
     from jaxnav.encoders.checkpoint import write_checkpoint
-    from jaxnav.encoders.encoder import KINDS, init_params
+    from jaxnav.encoders.encoder import init_params  # the encoder builds random folders through this module
 
     kind = PRESETS[preset][0]
     tokenizer = make_tokenizer(recipe, texts)
     hf_config = _hf_config(preset, len(tokenizer), recipe.max_positions)
-    if len(tokenizer) > (hf_config.vocab_size if kind == "vilt" else hf_config.text_config.vocab_size):
+    if len(tokenizer) > KINDS[kind].vocab_size(hf_config):
         raise ValueError(f"the tokenizer has {len(tokenizer)} tokens, more than the preset's vocabulary")
     config = KINDS[kind].config_from_hf(hf_config.to_dict())
     abstract = jax.eval_shape(lambda: init_params(kind, config))
@@ -244,26 +231,10 @@ def write_random_encoder(
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(tmp)
     write_checkpoint(tmp, params, hf_config.to_diff_dict())
-    _processor(kind, config, tokenizer).save_pretrained(tmp)
+    KINDS[kind].random_processor(config, tokenizer).save_pretrained(tmp)
     shutil.rmtree(folder, ignore_errors=True)
     os.replace(tmp, folder)
     return folder
-
-
-def _processor(kind: str, config: Any, tokenizer):
-    """HF's processor for the preset's image size (PIL image processors: no torch needed)."""
-    if kind == "vilt":
-        from transformers import ViltProcessor
-        from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
-
-        image = ViltImageProcessorPil(size={"shortest_edge": config.image_size})
-        return ViltProcessor(image_processor=image, tokenizer=tokenizer)
-    from transformers import FlavaProcessor
-    from transformers.models.flava.image_processing_pil_flava import FlavaImageProcessorPil
-
-    height, width = config.image_shape
-    size = {"height": height, "width": width}
-    return FlavaProcessor(image_processor=FlavaImageProcessorPil(size=size, crop_size=size), tokenizer=tokenizer)
 
 
 def cache_root() -> str:

@@ -19,8 +19,10 @@ from typing import Any
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxnav.encoders.interpolate import resize_bilinear_align_corners
+from jaxnav.encoders.kind import TEXT_KEYS, ModelKind, image_inputs, text_inputs
 from jaxnav.encoders.layers import BertEmbeddings, image_patch_tokens, matmul_precision, transformer_tower
 
 
@@ -153,3 +155,92 @@ class ViltEmbeddings(nn.Module):
         x = jnp.take_along_axis(x, order[..., None], axis=1)
         valid = jnp.take_along_axis(valid, order, axis=1)
         return jnp.concatenate([cls, x], axis=1), jnp.concatenate([jnp.ones((b, 1), bool), valid], axis=1)
+
+
+# --- the family, as jaxnav reads, runs, builds and pretrains it -----------------------------------------
+
+
+def vilt_inputs(cfg: ViltConfig, inputs: dict[str, Any], patch_key) -> dict[str, Any]:
+    """ViLT's inputs: text, pixel_values, pixel_mask (default: all valid) and the patch-subset key."""
+    arrays = text_inputs(inputs, cfg.max_position_embeddings)
+    b = arrays["input_ids"].shape[0]
+    pixels = image_inputs(inputs, b, cfg.num_channels, cfg.patch_size)
+    h, w = pixels.shape[2:]
+    mask = inputs.get("pixel_mask")
+    mask = jnp.ones((b, h, w), jnp.int32) if mask is None else jnp.asarray(mask, jnp.int32)
+    if mask.shape != (b, h, w):
+        raise ValueError(f"pixel_mask must be [{b}, {h}, {w}], got shape {mask.shape}")
+    return {**arrays, "pixel_values": pixels, "pixel_mask": mask, "patch_key": patch_key}
+
+
+def vilt_trim(cfg: ViltConfig, arrays: dict[str, Any], out: dict[str, Any]) -> dict[str, Any]:
+    """Eagerly, the image rows cut to HF's count (the batch's most valid patches, capped at
+    max_image_length); under a trace the shapes stay as the canvas decides."""
+    mask = arrays["pixel_mask"]
+    if isinstance(mask, jax.core.Tracer):
+        return out
+    valid = int(np.asarray(mask)[:, :: cfg.patch_size, :: cfg.patch_size].astype(bool).sum((1, 2)).max())
+    if cfg.max_image_length > 0:
+        valid = min(valid, cfg.max_image_length)
+    keep = arrays["input_ids"].shape[1] + 1 + valid
+
+    def cut(x):
+        return x[:, :keep]
+
+    trimmed = {**out, "last_hidden_state": cut(out["last_hidden_state"])}
+    if "hidden_states" in out:
+        trimmed["hidden_states"] = tuple(cut(x) for x in out["hidden_states"])
+    return trimmed
+
+
+def vilt_processor(folder: str, tokenizer):
+    from transformers import ViltProcessor
+    from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
+
+    return ViltProcessor(image_processor=ViltImageProcessorPil.from_pretrained(folder), tokenizer=tokenizer)
+
+
+def random_config(fields: dict[str, Any], vocab_size: int, max_positions: int):
+    """A transformers ViltConfig of a random preset's fields (none: HF's default ViltConfig)."""
+    import transformers
+
+    if not fields:
+        return transformers.ViltConfig()
+    return transformers.ViltConfig(vocab_size=vocab_size, max_position_embeddings=max_positions, **fields)
+
+
+def random_processor(config: ViltConfig, tokenizer):
+    """HF's processor at the config's image size (the PIL image processor: no torch needed)."""
+    from transformers import ViltProcessor
+    from transformers.models.vilt.image_processing_pil_vilt import ViltImageProcessorPil
+
+    return ViltProcessor(image_processor=ViltImageProcessorPil(size={"shortest_edge": config.image_size}),
+                         tokenizer=tokenizer)  # fmt: skip
+
+
+def pretrain_model(config: ViltConfig):
+    """ViLT with ViltForMaskedLM's and ViltForImageAndTextRetrieval's heads (jaxnav.encoders.pretrain_heads)."""
+    from jaxnav.encoders.pretrain_heads import ViltPretrainModel  # the heads build on this module
+
+    return ViltPretrainModel(config)
+
+
+VILT = ModelKind(
+    name="vilt",
+    config_from_hf=ViltConfig.from_hf_dict,
+    module=ViltModel,
+    prepare=vilt_inputs,
+    input_keys=(*TEXT_KEYS, "pixel_values", "pixel_mask"),
+    prefixes=("vilt.",),
+    ignore=(r".*position_ids", r".*token_type_ids"),
+    embeddings={"pooler": lambda out: out["pooler_output"], "cls": lambda out: out["last_hidden_state"][:, 0]},
+    default_embedding="pooler",
+    processor=vilt_processor,
+    trim=vilt_trim,
+    pads_images=True,
+    samples_patches=lambda cfg: cfg.max_image_length > 0,  # HF samples the patch subset at random
+    random_config=random_config,
+    vocab_size=lambda hf_config: hf_config.vocab_size,
+    random_processor=random_processor,
+    pretrain_model=pretrain_model,
+)

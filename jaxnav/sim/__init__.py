@@ -9,7 +9,7 @@ from jaxnav.sim.env import NavEnv, Option, make_env
 from jaxnav.sim.lidar import Raycaster, lidar_scan
 from jaxnav.sim.scene import Scene, SceneObject, Waypoint, load_scene
 from jaxnav.sim.tasks import Expert, Task, sample_task, scene_tasks
-from jaxnav.sim.world import HiddenState, World, sample_hidden
+from jaxnav.sim.world import HiddenState, World, drawn_roles, forced_roles, sample_hidden
 
 __all__ = [
     "CameraConfig",
@@ -27,6 +27,8 @@ __all__ = [
     "load_scene",
     "make_env",
     "render",
+    "drawn_roles",
+    "forced_roles",
     "sample_hidden",
     "sample_task",
     "scene_tasks",

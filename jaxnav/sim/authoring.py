@@ -9,6 +9,7 @@ jaxnav collect --scene scenes/lab --episodes 100 --out data/lab
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import shutil
 from typing import Any
@@ -24,6 +25,7 @@ from jaxnav.nav.grid import MapFileError, OccupancyGrid
 from jaxnav.nav.planner import GlobalPlanner, PlannerConfig
 from jaxnav.sim.scene import Scene, rasterize
 from jaxnav.sim.tasks import check_tasks, scene_tasks
+from jaxnav.sim.world import HiddenState, drawn_roles, forced_roles
 
 TEMPLATE = """\
 # A jaxnav scene (see jaxnav/sim/scene.py for every field). Add waypoints, then run `jaxnav scene check`.
@@ -148,40 +150,46 @@ def scene_problems(scene: Scene) -> list[str]:
 
 
 def unreachable_goals(scene: Scene, tasks: list) -> list[str]:
-    """For each branch an episode can draw (the door open or closed where a task is about it, the cone
-    there or not) with every other dynamic object present, the goals some task drives to in that branch
-    that the planner cannot reach from the start, each named once with the branch and a task."""
-    from jaxnav.sim.world import HiddenState
-
-    planners: dict[tuple[bool, bool], GlobalPlanner] = {}
+    """For each branch an episode can draw (each drawn role there or not, a blocker only in the tasks
+    that ask about it) with every other dynamic object present, the goals some task drives to in that
+    branch that the planner cannot reach from the start, each named once with the branch and a task."""
+    planners: dict[frozenset[str], GlobalPlanner] = {}
     problems: dict[str, str] = {}
     for task in tasks:
-        for door_open, cone in task_branches(scene, task):
-            objects = tuple(branch_objects(scene, door_open, cone))
-            if (door_open, cone) not in planners:
+        for present in task_branches(scene, task):
+            objects = tuple(branch_objects(scene, present))
+            if present not in planners:
                 costmap = inflate(rasterize(scene.grid, list(objects)), scene.costmap)
-                planners[door_open, cone] = GlobalPlanner(costmap, PlannerConfig(allow_unknown=scene.allow_unknown))
-            for name in task.plan(HiddenState(door_open, cone, 1.0, objects)):
-                plan = planners[door_open, cone].plan(scene.start, scene.waypoints[scene.waypoint(name)].pose)
+                planners[present] = GlobalPlanner(costmap, PlannerConfig(allow_unknown=scene.allow_unknown))
+            for name in task.plan(HiddenState(present, 1.0, objects)):
+                plan = planners[present].plan(scene.start, scene.waypoints[scene.waypoint(name)].pose)
                 if not plan.ok and name not in problems:
-                    branch = f"door {'open' if door_open else 'closed'}, cone {'there' if cone else 'absent'}"
                     problems[name] = (
-                        f"waypoint {name!r} cannot be reached from the start with the {branch}, where task "
-                        f"{task.prompt!r} drives there: {plan.message}"
+                        f"waypoint {name!r} cannot be reached from the start with {describe_branch(scene, present)}, "
+                        f"where task {task.prompt!r} drives there: {plan.message}"
                     )
     return list(problems.values())
 
 
-def task_branches(scene: Scene, task: Any) -> list[tuple[bool, bool]]:
-    """(door open, cone there) pairs an episode of `task` can draw (see Task.needs)."""
-    door = task.needs()["door_open"]
-    doors = (True, False) if door is None else (door,)
-    cones = (False, True) if scene.object("pink_cone") is not None else (False,)
-    return [(d, c) for d in doors for c in cones]
+def task_branches(scene: Scene, task: Any) -> list[frozenset[str]]:
+    """The sets of present roles an episode of `task` can draw (a blocker it does not ask about: away)."""
+    forced = forced_roles(scene, task.asks())
+    choices = [(forced[r],) if r in forced else (False, True) for r in drawn_roles(scene)]
+    return [frozenset(r for r, there in zip(drawn_roles(scene), values, strict=True) if there)
+            for values in itertools.product(*choices)]  # fmt: skip
 
 
-def branch_objects(scene: Scene, door_open: bool, cone_present: bool) -> list:
-    """The dynamic objects of a branch, at their centres: a door only when closed, the cone only when
-    there, every other one (drawn by its presence in an episode) as if present."""
-    keep = {"door": not door_open, "pink_cone": cone_present}
-    return [o for o in scene.objects if not o.static and keep.get(o.role, True)]
+def describe_branch(scene: Scene, present: frozenset[str]) -> str:
+    """'the door closed, the pink_cone absent': each drawn role of the branch (a blocker there is closed)."""
+    words = []
+    for role in drawn_roles(scene):
+        blocker = scene.object(role).only_in_its_tasks
+        state = ("closed" if role in present else "open") if blocker else ("there" if role in present else "absent")
+        words.append(f"the {role} {state}")
+    return ", ".join(words) or "every object there"
+
+
+def branch_objects(scene: Scene, present: frozenset[str]) -> list:
+    """The dynamic objects of a branch, at their centres: those with a role only when it is present,
+    every other one (drawn by its presence in an episode) as if present."""
+    return [o for o in scene.objects if not o.static and (not o.role or o.role in present)]

@@ -33,13 +33,15 @@ from jaxnav.nav.planner import PlannerConfig
 from jaxnav.nav.robot import KinematicRobot
 from jaxnav.sim.scene import Scene, load_scene, yaw_towards
 from jaxnav.sim.tasks import Expert, Task, sample_task
-from jaxnav.sim.world import HiddenState, World, sample_hidden
+from jaxnav.sim.world import HiddenState, World, drawn_roles, forced_roles, sample_hidden
 
 PROMPT_LENGTH = 1024
 
 
 # What reset(options=...) takes: a task to run instead of a drawn one, and the hidden state's switches.
-RESET_OPTIONS = ("task", "door_open", "cone_present")
+RESET_OPTIONS = ("task", "present", "door_open", "cone_present")
+# Short names of the built-in scenes' roles: option -> (role, whether True means the object is away).
+ALIASES = {"door_open": ("door", True), "cone_present": ("pink_cone", False)}
 
 
 class PromptSpace(gym.spaces.Text):
@@ -107,7 +109,8 @@ class NavEnv(gym.Env):
 
     def _visit_waypoints(self) -> list[Option]:
         """The robot visits each waypoint once, door open and no cone, to photograph it."""
-        world = World(self.scene, sample_hidden(self.scene, np.random.default_rng(0), True, False))
+        nothing = {role: False for role in drawn_roles(self.scene)}  # the door open, no cone
+        world = World(self.scene, sample_hidden(self.scene, np.random.default_rng(0), nothing))
         rng = np.random.default_rng(0)
         return [Option(w.name, w.description, w.pose, world.state_image(w.pose, rng)) for w in self.scene.waypoints]
 
@@ -141,12 +144,8 @@ class NavEnv(gym.Env):
                 f"reset(options={{'task': ...}}) must be a jaxnav.sim.Task (see scene_tasks), got {options['task']!r}"
             )
         self.task: Task = options.get("task") or sample_task(self.scene, rng)
-        forced = {k: options[k] for k in ("door_open", "cone_present") if k in options}
-        for k, v in forced.items():
-            if not isinstance(v, bool | np.bool_):
-                raise ArgumentError(f"reset(options={{{k!r}: ...}}) must be True or False, got {v!r}")
-        needs = {**self.task.needs(), **forced}
-        self.hidden: HiddenState = sample_hidden(self.scene, rng, **needs)
+        forced = {**forced_roles(self.scene, self.task.asks()), **self._forced(options)}
+        self.hidden: HiddenState = sample_hidden(self.scene, rng, forced)
         self._world = World(self.scene, self.hidden, costmap=self.costmap_config)
         self.expert = Expert(self.scene, self.task, self.hidden)
         self.robot = KinematicRobot(self._world.costmap, self._start_pose(rng))
@@ -198,6 +197,22 @@ class NavEnv(gym.Env):
             yaw = yaw_towards((x, y), target.center)
         return np.array([x, y, yaw + rng.uniform(-0.1, 0.1)])
 
+    def _forced(self, options: dict[str, Any]) -> dict[str, bool]:
+        """reset's `present` ({role: there}), and the short names of the built-in scenes' roles."""
+        present = options.get("present", {})
+        if not isinstance(present, dict):
+            raise ArgumentError(f"reset(options={{'present': ...}}) must map roles to True or False, got {present!r}")
+        pairs = [(f"present[{r!r}]", r, v) for r, v in present.items()]
+        pairs += [(key, ALIASES[key][0], options[key]) for key in ALIASES if key in options]
+        forced = {}
+        for key, role, value in pairs:
+            if not isinstance(value, bool | np.bool_):
+                raise ArgumentError(f"reset(options={{{key!r}: ...}}) must be True or False, got {value!r}")
+            if role not in drawn_roles(self.scene):
+                raise ArgumentError(f"reset(options={{{key!r}: ...}}): {self.scene.name} has no {role!r} object")
+            forced[role] = bool(value) != (key in ALIASES and ALIASES[key][1])
+        return forced
+
     def _observation(self) -> dict[str, Any]:
         self._last_image = self._world.state_image(self.robot.pose(), self.np_random)
         return {"image": self._last_image, "prompt": self.task.prompt}
@@ -207,7 +222,7 @@ class NavEnv(gym.Env):
             "expert_action": self.expert.action(self.taken),
             "plan": [self.scene.waypoints[i].name for i in self.expert.plan],
             "pose": self.robot.pose(),
-            "hidden": {"door_open": self.hidden.door_open, "cone_present": self.hidden.cone_present},
+            "hidden": self.hidden.to_dict(),
         }
 
 

@@ -57,7 +57,8 @@ def build_office(kind: str) -> Scene:
         _box("shelf", (3.0, 0.3), (2.0, 0.4), 1.2, (140, 90, 50)),
     ]
     dynamic = [
-        _box("door", (6.05, 4.0), (0.1, 1.0), 2.0, (150, 100, 60), static=False, role="door"),
+        _box("door", (6.05, 4.0), (0.1, 1.0), 2.0, (150, 100, 60), static=False, presence=0.5, role="door",
+             only_in_its_tasks=True),  # closed half the time, only in the task about it
         _cone("pink cone", (7.55, 4.3), PINK, presence=0.5, jitter=0.1, role="pink_cone"),
     ]
     fridge = Waypoint("fridge", "position facing the fridge and rack", (1.3, 6.6, math.radians(110)), "the fridge")

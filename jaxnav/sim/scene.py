@@ -41,7 +41,10 @@ class SceneObject:
     static: bool = True  # static objects are part of the map file
     presence: float = 1.0  # probability that a dynamic object is there in an episode
     jitter: float = 0.0  # metres of uniform jitter of a dynamic object's centre
-    role: str = ""  # what tasks look for: "pink_cone", "door", ...
+    role: str = ""  # what tasks look for: "pink_cone", "door", ...; a dynamic object's role is drawn once
+    # A blocker (a closed door): there only in tasks whose condition asks about its role, so the routes
+    # of every other task stay open. Its draw decides whether the way is clear (there with `presence`).
+    only_in_its_tasks: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in ("box", "cylinder"):
@@ -236,6 +239,7 @@ def _object(d: dict[str, Any]) -> SceneObject:
         presence=float(d.get("presence", 1.0)),
         jitter=float(d.get("jitter", 0.0)),
         role=d.get("role", ""),
+        only_in_its_tasks=bool(d.get("only_in_its_tasks", False)),
     )
 
 
@@ -243,6 +247,8 @@ def _object_doc(o: SceneObject) -> dict[str, Any]:
     d = {"name": o.name, "kind": o.kind, "center": list(o.center), "height": o.height, "color": list(o.color)}
     d.update({"size": list(o.size)} if o.kind == "box" else {"radius": o.radius})
     d.update(static=o.static, presence=o.presence, jitter=o.jitter, role=o.role)
+    if o.only_in_its_tasks:
+        d["only_in_its_tasks"] = True
     return d
 
 

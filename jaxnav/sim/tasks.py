@@ -47,13 +47,12 @@ class Task:
         """The waypoints the expert visits for this hidden state (EOS follows)."""
         if self.condition is None:
             return list(self.targets)
-        there = any(o.role == self.condition.role for o in hidden.objects)
+        there = self.condition.role in hidden.present
         return [*self.targets, *(self.condition.present if there else self.condition.absent)]
 
-    def needs(self) -> dict[str, bool | None]:
-        """How the hidden state is drawn for this task: the door only closes in tasks about it."""
-        about_door = self.condition is not None and self.condition.role == "door"
-        return {"door_open": None if about_door else True, "cone_present": None}
+    def asks(self) -> tuple[str, ...]:
+        """The object roles this task's branches depend on (a blocker is drawn only in tasks that ask)."""
+        return () if self.condition is None else (self.condition.role,)
 
 
 # The tasks of a scene file without a `tasks` block: every waypoint, and every ordered pair.
@@ -116,11 +115,12 @@ def builtin_scene_texts() -> list[str]:
 
 
 def sample_task(scene: Scene, rng: np.random.Generator) -> Task:
-    """Conditional templates are drawn as often as all unconditional ones together, when the scene has them."""
+    """Conditional templates are drawn as often as all unconditional ones together, when the scene has
+    both (a scene of conditional tasks only draws among them)."""
     tasks = scene_tasks(scene)
     conditional = [t for t in tasks if t.condition is not None]
     plain = [t for t in tasks if t.condition is None]
-    pool = conditional if conditional and rng.random() < 0.5 else plain
+    pool = conditional if conditional and (not plain or rng.random() < 0.5) else plain
     return pool[int(rng.integers(len(pool)))]
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -26,34 +28,52 @@ PANEL = (112, 224)  # rows, cols of the LIDAR map panel
 class HiddenState:
     """What the expert knows and the policy must see: the scene's per-episode randomisation."""
 
-    door_open: bool = True
-    cone_present: bool = False
+    present: frozenset[str] = frozenset()  # the roles of the scene's objects that are there this episode
     brightness: float = 1.0
     objects: tuple[SceneObject, ...] = ()  # the dynamic objects present, at their jittered positions
 
+    def to_dict(self) -> dict[str, Any]:
+        """What an episode records of it (JSON)."""
+        return {"present": sorted(self.present), "brightness": self.brightness}
 
-def sample_hidden(
-    scene: Scene, rng: np.random.Generator, door_open: bool | None = None, cone_present: bool | None = None
-) -> HiddenState:
-    """Draw which dynamic objects are present and where; door and cone can be forced."""
-    present = []
-    door = door_open if door_open is not None else bool(rng.random() < 0.5)
-    cone = cone_present if cone_present is not None else bool(rng.random() < 0.5)
+
+def drawn_roles(scene: Scene) -> list[str]:
+    """The roles of the scene's dynamic objects, each drawn once an episode, in the file's order."""
+    return list(dict.fromkeys(o.role for o in scene.objects if not o.static and o.role))
+
+
+def forced_roles(scene: Scene, asked: Iterable[str]) -> dict[str, bool]:
+    """The roles an episode of a task that asks about `asked` does not draw: every blocker
+    (`only_in_its_tasks`) it does not ask about stays away."""
+    asked = set(asked)
+    return {o.role: False for o in scene.objects if o.only_in_its_tasks and o.role and o.role not in asked}
+
+
+def sample_hidden(scene: Scene, rng: np.random.Generator, present: Mapping[str, bool] | None = None) -> HiddenState:
+    """Draw which dynamic objects are there and where; `present` forces roles ({"door": False})."""
+    forced = dict(present or {})
+    unknown = sorted(set(forced) - set(drawn_roles(scene)))
+    if unknown:
+        raise ValueError(f"{scene.name} has no dynamic object with the roles {unknown}")
+    there = {}
+    for role in drawn_roles(scene):
+        if role in forced:
+            there[role] = bool(forced[role])
+            continue
+        o = scene.object(role)
+        draw = rng.random()
+        there[role] = draw >= 1.0 - o.presence if o.only_in_its_tasks else draw < o.presence
+    objects = []
     for o in scene.objects:
         if o.static:
             continue
-        if o.role == "door":
-            keep = not door
-        elif o.role == "pink_cone":
-            keep = cone
-        else:
-            keep = bool(rng.random() < o.presence)
+        keep = there[o.role] if o.role else bool(rng.random() < o.presence)
         jitter = rng.uniform(-o.jitter, o.jitter, 2) if o.jitter else np.zeros(2)
         if keep:
-            present.append(o.moved(np.asarray(o.center) + jitter))
+            objects.append(o.moved(np.asarray(o.center) + jitter))
     light = scene.visuals.lighting
     brightness = float(1.0 + rng.uniform(-light, light)) if light else 1.0
-    return HiddenState(door, cone and scene.object("pink_cone") is not None, brightness, tuple(present))
+    return HiddenState(frozenset(r for r, v in there.items() if v), brightness, tuple(objects))
 
 
 class World:

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from jaxnav.encoders.encoder import KINDS
+from jaxnav.encoders.families import KINDS
 from jaxnav.errors import ArgumentError
 from jaxnav.policy import Policy, PolicyConfig
 
@@ -69,8 +69,7 @@ class EncoderPolicy(nn.Module):
     def encode(self, inputs: dict[str, jax.Array], mean: jax.Array, std: jax.Array) -> jax.Array:
         """Encoder inputs [N, ...] -> standardized tokens [N, D] (float32)."""
         extra = {}
-        if self.kind == "vilt" and self.encoder_config.max_image_length > 0:
-            # HF samples the patch subset at random; without a dropout key, a fixed subset
+        if self.spec.samples_patches(self.encoder_config):  # without a dropout key, a fixed subset
             extra["patch_key"] = self.make_rng("dropout") if self.has_rng("dropout") else jax.random.key(0)
         tokens = self.spec.embeddings[self.embedding](self.encoder(**inputs, **extra)).astype(jnp.float32)
         return (tokens - mean) / std

@@ -229,7 +229,7 @@ def test_bad_corpora_and_encoders_are_clear_errors(corpus, tmp_path):
     states = [p for p in corpus if p.kind == "state"]
     with pytest.raises(PretrainError, match="objective itm"):
         pretrain_encoder(states, PretrainConfig(out=str(tmp_path / "b"), **TINY))
-    with pytest.raises(PretrainError, match="a flava encoder has none"):
+    with pytest.raises(PretrainError, match="a flava encoder has no pretraining heads"):
         pretrain_encoder(corpus, PretrainConfig(out=str(tmp_path / "c"), **{**TINY, "encoder": "random:flava-tiny"}))
     no_text = [PretrainPair(p.image, "  ", p.kind, p.group) for p in corpus]
     with pytest.raises(PretrainError, match="pairs with text"):

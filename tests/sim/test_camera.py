@@ -21,7 +21,7 @@ def pink_pixels(image):
 
 def test_camera_sees_the_cone_exactly_when_in_view_and_unoccluded():
     scene = load_scene("office-virtual")
-    world = World(scene, sample_hidden(scene, np.random.default_rng(0), door_open=True, cone_present=True))
+    world = World(scene, sample_hidden(scene, np.random.default_rng(0), {"door": False, "pink_cone": True}))
     cone = scene.object("pink_cone")
     cx, cy = next(o.center for o in world.hidden.objects if o.role == "pink_cone")
     fov = CameraConfig().fov

@@ -72,7 +72,7 @@ def test_expert_success_is_exactly_the_plan_then_eos():
 
     scene = load_scene("office-real")
     task = next(t for t in scene_tasks(scene) if t.template == "sequence")
-    expert = Expert(scene, task, HiddenState(door_open=True, cone_present=False))
+    expert = Expert(scene, task, HiddenState(frozenset()))
     plan, eos = expert.plan, expert.eos
     assert len(plan) == 2 and expert.success([*plan, eos])
     other = next(i for i in range(eos) if i not in plan)

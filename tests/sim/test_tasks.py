@@ -17,11 +17,11 @@ def test_builtin_tasks_come_from_the_scene_files():
     cone = next(t for t in tasks if t.template == "cone")
     rng = np.random.default_rng(0)
     for present in (True, False):
-        hidden = sample_hidden(real, rng, cone_present=present)
+        hidden = sample_hidden(real, rng, {"pink_cone": present})
         assert cone.plan(hidden) == ["fridge", "outside", "hall_left" if present else "hall_right"]
     door = next(t for t in tasks if t.template == "door")
-    assert door.plan(sample_hidden(real, rng, door_open=False)) == ["start"]
-    assert door.plan(sample_hidden(real, rng, door_open=True)) == ["outside"]
+    assert door.plan(sample_hidden(real, rng, {"door": True})) == ["start"]
+    assert door.plan(sample_hidden(real, rng, {"door": False})) == ["outside"]
     assert not check_tasks(real, tasks)
 
 
@@ -41,8 +41,8 @@ def test_a_scene_of_its_own_declares_its_conditional_tasks(tmp_path):
     tasks = scene_tasks(again)
     assert [t.prompt for t in tasks[:2]] == ["Visit the fridge.", "Visit the hall outside the lab."]
     rng = np.random.default_rng(1)
-    assert tasks[2].plan(sample_hidden(again, rng, cone_present=True)) == ["hall_left", "fridge"]
-    assert tasks[2].plan(sample_hidden(again, rng, cone_present=False)) == ["fridge"]
+    assert tasks[2].plan(sample_hidden(again, rng, {"pink_cone": True})) == ["hall_left", "fridge"]
+    assert tasks[2].plan(sample_hidden(again, rng, {"pink_cone": False})) == ["fridge"]
 
 
 def test_default_templates_and_what_check_tasks_finds():

@@ -133,9 +133,10 @@ objects:
   - 0.1
   - 1.0
   static: false
-  presence: 1.0
+  presence: 0.5
   jitter: 0.0
   role: door
+  only_in_its_tasks: true
 - name: pink cone
   kind: cylinder
   center:
