@@ -38,7 +38,7 @@ nav:
       - When something goes wrong: errors.md
   - The paper's tables: paper-tables.md
   - Results:
-      - Measured: results.md
+      - Measured: measured.md
       - Every result file: results/index.md
   - Design:
       - The design: design.md

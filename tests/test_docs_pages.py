@@ -27,3 +27,50 @@ def test_every_result_file_reaches_the_docs(tmp_path):
             assert f"{stem}_printout.md" in linked, name
     assert all((out / page).is_file() for page in linked)
     assert (tmp_path / "changelog.md").read_text() == open(os.path.join(ROOT, "CHANGELOG.md")).read()
+
+
+def _tables(text: str) -> set[str]:
+    """The body rows of every Markdown table in text (header and rule rows left out)."""
+    lines, rows = text.splitlines(), set()
+    for i, line in enumerate(lines):
+        if line.startswith("|") and i >= 2 and lines[i - 1].startswith("|") and any(c.isdigit() for c in line):
+            rows.add(line.strip())
+    return rows
+
+
+def test_no_result_is_copied_into_a_page_by_hand():
+    """A result's rows live in experiments/results/ (or are rendered from its JSON); a docs page or the
+    README includes them, and the README's demo table is the one tools/docs_pages.py writes."""
+    results = set()
+    for name in os.listdir(os.path.join(ROOT, "experiments", "results")):
+        if name.endswith(".md"):
+            results |= _tables(open(os.path.join(ROOT, "experiments", "results", name)).read())
+    tools = runpy.run_path(os.path.join(ROOT, "tools", "docs_pages.py"))
+    for stem, render in tools["TABLES"].items():
+        with open(os.path.join(ROOT, "experiments", "results", f"{stem}.json")) as f:
+            results |= _tables(render(__import__("json").load(f)))
+    pages = [os.path.join(ROOT, "README.md")]
+    for folder, _, files in os.walk(os.path.join(ROOT, "docs")):
+        if os.path.basename(folder) != "results":  # docs/results/ is generated
+            pages += [os.path.join(folder, f) for f in files if f.endswith(".md")]
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    start, end = tools["README_MARKS"]
+    generated = readme[readme.index(start) : readme.index(end)]
+    for page in pages:
+        text = open(page).read().replace(generated, "") if page.endswith("README.md") else open(page).read()
+        copied = _tables(text) & results
+        assert not copied, (page, sorted(copied)[:3])
+    assert tools["readme_with_demo_table"](readme) == readme  # the README's table is up to date
+
+
+def test_no_two_pages_share_an_address():
+    """mkdocs builds docs/x.md and docs/x/index.md to the same x/index.html, one silently lost."""
+    docs = os.path.join(ROOT, "docs")
+    addresses = {}
+    for folder, _, files in os.walk(docs):
+        for f in files:
+            if f.endswith(".md"):
+                rel = os.path.relpath(os.path.join(folder, f), docs)[: -len(".md")]
+                address = rel[: -len("index")].rstrip("/") if rel.endswith("index") else rel
+                assert address not in addresses, (addresses.get(address), rel)
+                addresses[address] = rel

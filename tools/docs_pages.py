@@ -5,6 +5,10 @@ Each experiment script writes its numbers as JSON and its table as Markdown besi
 those tables and their pictures into docs/results/ (ignored by git: the results folder is the one
 source) and writes an index naming every result, so no number is ever copied into the docs by hand.
 
+A result that is JSON only gets its table rendered here (`TABLES`: docs/results/<name>_table.md, which
+the pages include), and the README's demo table is rewritten between its markers from the demo's JSON;
+`--check` fails instead of writing when the README is out of date.
+
     python tools/docs_pages.py            # then: mkdocs build --strict
 """
 
@@ -27,6 +31,80 @@ def title(path: str) -> str:
             if line.startswith("#"):
                 return line.lstrip("#").strip()
     return os.path.splitext(os.path.basename(path))[0]
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (as `jaxnav eval` reports it)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * ((p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def demo_table(summary: dict) -> str:
+    """The demo's closed-loop table: per scene, the policy (and the random policy on office-real)."""
+    scenes = [k for k in summary if isinstance(summary[k], dict) and "policy" in summary[k]]
+    templates = sorted({t for k in scenes for t in summary[k]["policy"]["by_template"]},
+                       key=lambda t: (t not in ("goto", "sequence"), t))  # fmt: skip
+    lines = ["| scene | agent | success (95% interval) | " + " | ".join(templates) + " |",
+             "|---|---|---|" + "---|" * len(templates)]  # fmt: skip
+    for scene in scenes:
+        for agent in ("policy", "random"):
+            if agent == "random" and scene != scenes[-1]:
+                continue
+            report = summary[scene][agent]
+            n, won = report["episodes"], round(report["success_rate"] * report["episodes"])
+            low, high = wilson(won, n)
+            by = report["by_template"]
+            cells = [f"{round(by[t]['success_rate'] * by[t]['episodes'])} of {by[t]['episodes']}" if t in by else ""
+                     for t in templates]  # fmt: skip
+            lines.append(f"| {scene} | {agent} | {won} of {n} ({low:.2f}-{high:.2f}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def synthetic_table(rows: list) -> str:
+    """The synthetic task's heads: teacher-forced accuracy, and on episodes with more options than any seen."""
+    low, high = rows[0]["unseen_options"]
+    lines = [f"| head | val step acc | val episode acc | unseen step acc ({low}-{high} options) | unseen episode acc |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        v, u = r["val"], r["unseen"]
+        lines.append(f"| {r['label']} | {v['step_accuracy']:.4f} | {v['episode_accuracy']:.4f} "
+                     f"| {u['step_accuracy']:.4f} | {u['episode_accuracy']:.4f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def expert_table(scenes: dict) -> str:
+    """The expert and the random policy in each built-in scene, and the conditional branches drawn."""
+    lines = ["| scene | expert success | expert collisions | random policy success | conditional branches seen |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for scene, r in scenes.items():
+        branches = ", ".join(f"{b} x{n}" for b, n in sorted(r["conditional_branches"].items()))
+        lines.append(f"| {scene} | {r['expert_success']:.0%} | {r['expert_collisions']} | {r['random_success']:.0%} "
+                     f"| {branches or '(no conditional tasks)'} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+# Results kept as JSON only, and the table each page includes (docs/results/<name>_table.md).
+TABLES = {"demo_summary": demo_table, "synthetic_task": synthetic_table, "expert_success": expert_table}
+README = os.path.join(ROOT, "README.md")
+README_MARKS = (
+    "<!-- the demo's table: written by tools/docs_pages.py from experiments/results/demo_summary.json -->\n",
+    "<!-- end of the demo's table -->\n",
+)
+
+
+def readme_with_demo_table(text: str, results: str = RESULTS) -> str:
+    """README.md's text with the block between README_MARKS rendered afresh."""
+    start, end = README_MARKS
+    if start not in text or end not in text:
+        raise ValueError(f"README.md lacks the demo table's markers {README_MARKS}")
+    with open(os.path.join(results, "demo_summary.json")) as f:
+        table = demo_table(json.load(f))
+    head, rest = text.split(start, 1)
+    return head + start + table + end + rest.split(end, 1)[1]
 
 
 def json_page(path: str) -> str:
@@ -67,6 +145,11 @@ def main(results: str = RESULTS, out: str = OUT, changelog: str = os.path.join(R
             with open(os.path.join(out, f"{stem}_printout.md"), "w") as f:
                 f.write(f"# {stem}\n\n```\n{open(source).read()}\n```\n")
             rows.append((stem, f"{stem} (printout)", f"{stem}_printout.md"))
+    for stem, render in TABLES.items():
+        with open(os.path.join(results, f"{stem}.json")) as f:
+            table = render(json.load(f))
+        with open(os.path.join(out, f"{stem}_table.md"), "w") as f:
+            f.write(table)
     shutil.copyfile(os.path.join(ROOT, "CHANGELOG.md"), changelog)
     index = ["# Results", "", "Every page here is generated from `experiments/results/` by `tools/docs_pages.py`.", ""]
     index += [f"- [{heading}]({page}) (`{stem}`)" for stem, heading, page in rows]
@@ -76,5 +159,23 @@ def main(results: str = RESULTS, out: str = OUT, changelog: str = os.path.join(R
     return 0
 
 
+def update_readme(check: bool = False) -> int:
+    """Rewrite README.md's demo table (atomically); with `check`, return 1 when it is out of date."""
+    with open(README) as f:
+        text = f.read()
+    new = readme_with_demo_table(text)
+    if new == text:
+        return 0
+    if check:
+        print("README.md's demo table differs from experiments/results/demo_summary.json: run tools/docs_pages.py")
+        return 1
+    with open(README + ".tmp", "w") as f:
+        f.write(new)
+    os.replace(README + ".tmp", README)
+    print("README.md: the demo's table rewritten")
+    return 0
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    check = "--check" in sys.argv[1:]
+    sys.exit(main() or update_readme(check))
