@@ -386,6 +386,18 @@ def add_logger(parser: argparse.ArgumentParser, default: str | None = None, help
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from jaxnav.compile_cache import enable_compilation_cache
+
+    try:  # compiled programs outlive the command ($JAXNAV_COMPILATION_CACHE=off: not)
+        enable_compilation_cache()
+    except OSError as e:  # an unwritable cache folder must not stop the command
+        warnings.warn(f"XLA compilation cache off: {e}", stacklevel=1)
+    return run_command(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `jaxnav` command's parser: every subcommand and its flags (the CLI's argument table)."""
     from jaxnav.settings import add_flags
 
     parser = argparse.ArgumentParser(prog="jaxnav", description=__doc__)
@@ -556,15 +568,7 @@ def main(argv: list[str] | None = None) -> int:
     view.add_argument("--episodes", type=at_least(1), help="only the first N episodes")
     view.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the file (needs a display)")
     view.set_defaults(func=_view)
-
-    args = parser.parse_args(argv)
-    from jaxnav.compile_cache import enable_compilation_cache
-
-    try:  # compiled programs outlive the command ($JAXNAV_COMPILATION_CACHE=off: not)
-        enable_compilation_cache()
-    except OSError as e:  # an unwritable cache folder must not stop the command
-        warnings.warn(f"XLA compilation cache off: {e}", stacklevel=1)
-    return run_command(args)
+    return parser
 
 
 def run_command(args: argparse.Namespace) -> int:

@@ -12,7 +12,7 @@ import jaxnav
 
 ROOT = pathlib.Path(jaxnav.__file__).parent
 # The CLI's argument table is one long declaration, read as a table, not as logic.
-LONG_FUNCTION_EXEMPT = {("cli.py", "main")}
+LONG_FUNCTION_EXEMPT = {("cli.py", "build_parser")}
 MAX_FUNCTION_LINES = 80
 
 
