@@ -77,7 +77,8 @@ def main() -> None:
         "size": size,
         "scene": args.scene,
         "encoder": encoder,
-        "policy": f"d {cfg.policy.d_model}, {cfg.policy.n_layers} layers, {cfg.policy.n_heads} heads",
+        "policy": f"d {cfg.policy.d_model}, {cfg.policy.n_layers} layer{'s' * (cfg.policy.n_layers != 1)}, "
+        f"{cfg.policy.n_heads} heads",
         "epochs": cfg.train.epochs,
         "eval_episodes": episodes,
         "eval_seed": 10_000,

@@ -1,4 +1,5 @@
-"""Writing files so that a reader never sees half of one: write a temporary file, then rename it."""
+"""Writing files so that a reader never sees half of one (write a temporary file, then rename it), and
+reading the YAML and JSON-lines files users and runs leave, each problem naming the file."""
 
 from __future__ import annotations
 
@@ -26,6 +27,24 @@ def write_json(path: str, obj: Any, indent: int = 1) -> None:
 
 def write_text(path: str, text: str) -> None:
     atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def read_yaml(path: str, error: type[Exception], what: str, folder_file: str | None = None) -> tuple[Any, str]:
+    """(document, path) of a YAML file; a folder stands for its `folder_file` (a scene folder's
+    scene.yaml). A missing file or bad YAML raises `error` naming the file (`what` says which kind)."""
+    import yaml
+
+    from jaxnav.errors import one_line
+
+    if folder_file and os.path.isdir(path):
+        path = os.path.join(path, folder_file)
+    if not os.path.isfile(path):
+        raise error(f"{what} not found: {path}")
+    try:
+        with open(path) as f:
+            return yaml.safe_load(f), path
+    except yaml.YAMLError as e:
+        raise error(f"{path}: not valid YAML: {one_line(e)}") from e
 
 
 def read_jsonl(path: str) -> list[dict[str, Any]]:

@@ -21,10 +21,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import yaml
 from PIL import Image
 
-from jaxnav.atomic import write_json
+from jaxnav.atomic import read_yaml, write_json
 from jaxnav.data.episodes import (
     FORMAT,
     VERSION,
@@ -102,15 +101,7 @@ class ImportReport:
 
 def read_vocabulary(path: str) -> tuple[str, list[VocabularyEntry]]:
     """(name, entries) from a WAYPOINTS.yaml or scene.yaml (or a scene folder); errors name the entry."""
-    if os.path.isdir(path):
-        path = os.path.join(path, "scene.yaml")
-    if not os.path.isfile(path):
-        raise DatasetError(f"{path}: waypoints file not found")
-    with open(path) as f:
-        try:
-            doc = yaml.safe_load(f)
-        except yaml.YAMLError as e:
-            raise DatasetError(f"{path}: not valid YAML: {e}") from e
+    doc, path = read_yaml(path, DatasetError, "waypoints file", "scene.yaml")
     if not isinstance(doc, dict) or not isinstance(doc.get("waypoints"), list) or not doc["waypoints"]:
         raise DatasetError(f"{path}: needs a non-empty list 'waypoints'")
     folder = os.path.dirname(os.path.abspath(path))

@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 from PIL import Image
 
-from jaxnav.atomic import atomic_write
+from jaxnav.atomic import atomic_write, read_yaml
 from jaxnav.errors import FileError
 
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
@@ -251,13 +251,7 @@ def _format(name: str) -> str:
 
 def _read_map_yaml(path: str) -> dict[str, Any]:
     """Parse and check a map.yaml; every problem is a MapFileError naming the file and key."""
-    if not os.path.isfile(path):
-        raise MapFileError(f"map yaml not found: {path}")
-    try:
-        with open(path) as f:
-            raw = yaml.safe_load(f)
-    except yaml.YAMLError as e:
-        raise MapFileError(f"{path}: not valid YAML: {e}") from e
+    raw, path = read_yaml(path, MapFileError, "map yaml")
     if not isinstance(raw, dict):
         raise MapFileError(f"{path}: expected a mapping of keys, got {type(raw).__name__}")
     known = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}

@@ -18,8 +18,7 @@ import numpy as np
 import yaml
 from scipy import ndimage
 
-from jaxnav.atomic import write_text
-from jaxnav.errors import one_line
+from jaxnav.atomic import read_yaml, write_text
 from jaxnav.nav.costmap import INSCRIBED, inflate
 from jaxnav.nav.grid import MapFileError, OccupancyGrid
 from jaxnav.nav.planner import GlobalPlanner, PlannerConfig
@@ -99,15 +98,8 @@ class SceneCheck:
 def check_scene(folder: str) -> SceneCheck:
     """Everything that would make collection in this scene wrong, each named (`jaxnav.viz.plot_scene_check`
     draws it)."""
-    path = os.path.join(folder, "scene.yaml") if os.path.isdir(folder) else folder
-    if not os.path.isfile(path):
-        raise MapFileError(f"scene file not found: {path}")
-    with open(path) as f:
-        try:
-            doc = yaml.safe_load(f) or {}
-        except yaml.YAMLError as e:
-            raise MapFileError(f"{path}: not valid YAML: {one_line(e)}") from e
-    if isinstance(doc, dict) and not doc.get("waypoints"):
+    doc, path = read_yaml(folder, MapFileError, "scene file", "scene.yaml")
+    if isinstance(doc or {}, dict) and not (doc or {}).get("waypoints"):
         return SceneCheck([f"{path}: no waypoints yet: add at least one (name, description, pose)"], None, path)
     scene = Scene.from_yaml(path)
     return SceneCheck(scene_problems(scene), scene, path)

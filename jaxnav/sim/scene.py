@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from jaxnav.atomic import write_text
+from jaxnav.atomic import read_yaml, write_text
 from jaxnav.errors import one_line
 from jaxnav.nav.costmap import CostmapConfig
 from jaxnav.nav.grid import OCCUPIED, MapFileError, OccupancyGrid
@@ -131,15 +131,7 @@ class Scene:
     @classmethod
     def from_yaml(cls, path: str) -> Scene:
         """Read scene.yaml (and the map it names); a bad field raises naming the file and field."""
-        if os.path.isdir(path):
-            path = os.path.join(path, "scene.yaml")
-        if not os.path.isfile(path):
-            raise MapFileError(f"scene file not found: {path}")
-        with open(path) as f:
-            try:
-                doc = yaml.safe_load(f)
-            except yaml.YAMLError as e:
-                raise MapFileError(f"{path}: not valid YAML: {e}") from e
+        doc, path = read_yaml(path, MapFileError, "scene file", "scene.yaml")
         if not isinstance(doc, dict):
             raise MapFileError(f"{path}: expected a mapping of scene fields, got {type(doc).__name__}")
 
