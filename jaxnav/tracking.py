@@ -27,12 +27,13 @@ import resource
 import secrets
 import shutil
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, Literal, get_args
 
 from jaxnav.atomic import write_text
 from jaxnav.errors import ArgumentError
 
-LOGGERS = ("none", "tensorboard", "wandb")
+Logger = Literal["none", "tensorboard", "wandb"]
+LOGGERS: tuple[str, ...] = get_args(Logger)
 
 
 class TrackingError(ArgumentError):

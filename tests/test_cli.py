@@ -138,7 +138,8 @@ def test_encoder_init_and_bad_input_messages(tmp_path):
     view = jaxnav("view", "nowhere", "--out", "a.rrd", cwd=tmp_path, check=False)
     assert view.returncode == 1 and "jaxnav view: error: nowhere: no such dataset folder" in view.stderr
     epochs = jaxnav("train", "--data", "nowhere", "--out", "run", "--epochs", "2", cwd=tmp_path, check=False)
-    assert epochs.returncode == 2 and "jaxnav train: error: --epochs (2) must exceed --warmup (5)" in epochs.stderr
+    shown = "jaxnav train: error: --epochs (train.epochs) 2 must exceed --warmup (train.optimizer.schedule.warmup) 5"
+    assert epochs.returncode == 2 and shown in epochs.stderr
     logger = jaxnav("train", "--data", "x", "--out", "run", "--logger", "tb", cwd=tmp_path, check=False)
     assert logger.returncode == 2 and "invalid choice: 'tb'" in logger.stderr  # argparse's own line
     # ... and the traceback under --debug or JAXNAV_DEBUG=1.

@@ -15,6 +15,7 @@ from tracking_readers import (
     wandb_summary,
 )
 
+from jaxnav.settings import ConfigError
 from jaxnav.tracking import TrackingError, check_logger, flat_config, open_tracker, row_scalars
 from jaxnav.train import fit
 
@@ -34,7 +35,7 @@ def test_rows_flatten_to_slash_tags_and_configs_to_hyperparameters():
     assert flat == {"a.b": 1, "a.c": "[1, 2]", "a.d": "null", "e": "s"}
     with pytest.raises(TrackingError, match="--logger 'tb': expected one of none, tensorboard, wandb"):
         check_logger("tb")
-    with pytest.raises(TrackingError, match="--logger"):
+    with pytest.raises(ConfigError, match="TrainConfig.logger 'tb': expected one of"):
         dataclasses.replace(TRAIN, logger="tb")
 
 

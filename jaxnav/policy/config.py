@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from jaxnav.settings import check_choice, check_int, check_number, refuse
 
 HeadKind = Literal["attention", "cosine", "fixed"]
-DTYPES = ("float32", "bfloat16")
+Dtype = Literal["float32", "bfloat16"]
+DTYPES: tuple[str, ...] = get_args(Dtype)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,7 +27,7 @@ class PolicyConfig:
     layer_norm_eps: float = 1e-5  # LayerNorm's epsilon
     # The compute dtype: "bfloat16" runs the matmuls in bf16 beside float32 parameters, softmax, LayerNorm
     # statistics and loss.
-    dtype: str = "float32"
+    dtype: Dtype = "float32"
     # Cosine head only: a learned temperature (the fair baseline), or raw cosines as logits
     # (what the paper's code did).
     cosine_learned_temperature: bool = True

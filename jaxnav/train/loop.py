@@ -13,7 +13,7 @@ import math
 import os
 import time
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import jax
 import numpy as np
@@ -31,7 +31,7 @@ from jaxnav.data.batching import (
 from jaxnav.errors import ResumeError
 from jaxnav.policy import Policy, PolicyConfig
 from jaxnav.settings import check_choice, check_int, refuse
-from jaxnav.tracking import LOGGERS, Tracker, open_tracker, system_stats
+from jaxnav.tracking import LOGGERS, Logger, Tracker, open_tracker, system_stats
 from jaxnav.train.checkpoint import Checkpointer, checkpoint_steps, stored_run_record
 from jaxnav.train.optim import OptimizerConfig, make_optimizer
 from jaxnav.train.schedule import lr_schedule
@@ -49,14 +49,14 @@ class TrainConfig:
     max_train_steps: int | None = None  # stop early at this global step (the run stays resumable)
     seed: int | None = 0  # the policy's init, dropout and data order (and a RunConfig's split)
     optimizer: OptimizerConfig = OptimizerConfig()
-    loss_average: str = "episode"  # "episode" or "step": what the loss averages over; see TrainState
+    loss_average: Literal["episode", "step"] = "episode"  # what the loss averages over; see TrainState
     checkpoint_every: int = 500  # steps between checkpoints (and one at the end of every epoch)
     keep_checkpoints: int = 3  # the newest checkpoints kept
     eval_every: int = 1  # epochs between validation passes
     step_buckets: tuple[int, ...] = DEFAULT_STEP_BUCKETS  # episode lengths batches are padded to
     option_buckets: tuple[int, ...] = DEFAULT_OPTION_BUCKETS  # option counts batches are padded to
     progress: bool = True  # show a progress bar
-    logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
+    logger: Logger = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "grad_accum", "checkpoint_every", "keep_checkpoints", "eval_every"):
@@ -74,7 +74,7 @@ class TrainConfig:
             refuse(self, f"{{devices}} {self.devices}: only {jax.device_count()} devices are visible", "devices")
         warmup, cosine = self.optimizer.schedule.warmup, self.optimizer.schedule.cosine
         if cosine is None and self.epochs is not None and self.epochs <= warmup:  # the cosine would be empty
-            text = f"{{epochs}} ({self.epochs}) must exceed {{optimizer.schedule.warmup}} ({warmup})"
+            text = f"{{epochs}} {self.epochs} must exceed {{optimizer.schedule.warmup}} {warmup}"
             refuse(self, text, "epochs", "optimizer.schedule.warmup")
         if self.epochs is None and cosine is None:
             text = "{optimizer.schedule.cosine} None (the rest of the run) needs {epochs}"

@@ -276,7 +276,7 @@ def test_fit_starts_from_given_parameters_and_refuses_other_shapes(tmp_path):
 def test_init_from_and_finetune_are_refused_together():
     from jaxnav.train import RunConfig
 
-    with pytest.raises(ValueError, match="--init-from .* not with --finetune"):
+    with pytest.raises(ValueError, match="RunConfig.init_from .* not with RunConfig.finetune"):
         RunConfig.of(data=("d",), init_from="runs/virtual", finetune=True)
 
 
