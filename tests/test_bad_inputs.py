@@ -82,6 +82,7 @@ def _world(root, virtual_dataset_folder, tiny_encoder_folder):
 # --- collect ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("flags", "code", "named"),
     [

@@ -123,6 +123,7 @@ def test_collect_encode_train_kill_resume_and_eval(tmp_path):
         assert logged[(f"eval/office-virtual/{agent}/spl", 60)] == pytest.approx(report[agent]["spl"])
 
 
+@pytest.mark.slow
 def test_encoder_init_and_bad_input_messages(tmp_path):
     bad = jaxnav("encoder", "init", "--preset", "vilt-huge", "--out", "x", cwd=tmp_path, check=False)
     assert bad.returncode != 0 and "unknown encoder preset 'vilt-huge'" in bad.stderr

@@ -37,6 +37,7 @@ def run(env: dict[str, str], mode: str = "plain") -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_a_later_process_loads_what_an_earlier_one_compiled(tmp_path):
     folder = str(tmp_path / "xla")
     first = run({"JAXNAV_COMPILATION_CACHE": folder}, "compile-first")
@@ -44,6 +45,7 @@ def test_a_later_process_loads_what_an_earlier_one_compiled(tmp_path):
     assert run({"JAXNAV_COMPILATION_CACHE": folder}, "compile-first")["hits"] >= 1
 
 
+@pytest.mark.slow
 def test_off_turns_it_off_and_jaxs_own_folder_is_kept(tmp_path):
     off = run({"JAXNAV_COMPILATION_CACHE": "off", "XDG_CACHE_HOME": str(tmp_path)})
     assert off == {"folder": None, "hits": 0} and not os.listdir(tmp_path)
@@ -52,6 +54,7 @@ def test_off_turns_it_off_and_jaxs_own_folder_is_kept(tmp_path):
     assert kept["folder"] == jax_folder and not os.path.exists(tmp_path / "ours")
 
 
+@pytest.mark.slow
 def test_the_default_folder_is_under_the_users_cache(tmp_path):
     assert run({"XDG_CACHE_HOME": str(tmp_path)})["folder"] == str(tmp_path / "jaxnav" / "xla")
 
@@ -61,6 +64,7 @@ def test_a_negative_threshold_is_an_error():
         enable_compilation_cache(min_compile_time_s=-1)
 
 
+@pytest.mark.slow
 def test_the_command_runs_on_with_a_warning_when_the_cache_folder_cannot_be_made(tmp_path):
     pytest.importorskip("transformers")  # `encoder init` writes an HF model
     blocker = tmp_path / "a-file"

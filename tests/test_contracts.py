@@ -21,6 +21,7 @@ from jaxnav.train import fit
 # -- the decoder's cache, at every length ------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_decoders_cache_equals_the_full_forward_at_every_length_up_to_max_steps():
     """Reference: Policy.apply on the whole prefix. At each t of an episode as long as the policy can
     hold, the cached step gives the full forward's logits; a step beyond max_steps is refused."""

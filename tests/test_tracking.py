@@ -39,6 +39,7 @@ def test_rows_flatten_to_slash_tags_and_configs_to_hyperparameters():
         dataclasses.replace(TRAIN, logger="tb")
 
 
+@pytest.mark.slow
 def test_tensorboard_holds_every_metrics_row_once_across_a_resume(tmp_path):
     train, val = episodes(40, 0), episodes(8, 1)
     cfg = dataclasses.replace(TRAIN, logger="tensorboard")
@@ -76,6 +77,7 @@ tracker.close()
 """
 
 
+@pytest.mark.slow
 def test_wandb_offline_run_holds_the_config_and_the_same_scalars(tmp_path):
     import subprocess
     import sys

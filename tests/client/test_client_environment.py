@@ -26,6 +26,7 @@ print(json.dumps({"heavy": heavy, "loaded": loaded, "choice": d.choice, "p": d.p
 """
 
 
+@pytest.mark.slow
 def test_the_client_runs_where_only_numpy_websockets_and_msgpack_are_installed(server):
     if not os.path.isfile(PYTHON):
         pytest.fail(f"{PYTHON} is missing: `make install-dev` builds the client-only environment")

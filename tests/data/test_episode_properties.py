@@ -44,6 +44,7 @@ def _wrong_type(field, value):
     return not isinstance(value, kind) or (kind is not bool and isinstance(value, bool))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(field=st.sampled_from(FIELDS), value=ANY_JSON, data=st.data())
 def test_any_wrong_value_of_a_field_is_named(root, tmp_path_factory, field, value, data):

@@ -15,6 +15,7 @@ def dataset(tmp_path_factory):
     return collect("office-virtual", 3, root, seed=10, progress=False)
 
 
+@pytest.mark.slow
 def test_round_trip(dataset):
     again = read_dataset(dataset.root)
     assert again.scene == "office-virtual" and len(again.episodes) == 3
@@ -61,6 +62,7 @@ def test_corrupted_files_name_file_and_field(dataset, tmp_path):
         read_dataset(root)
 
 
+@pytest.mark.slow
 def test_a_killed_collection_resumes_without_duplicates(dataset, tmp_path):
     root = str(tmp_path / "resume")
     collect("office-virtual", 2, root, seed=10, progress=False)
@@ -77,6 +79,7 @@ def test_a_killed_collection_resumes_without_duplicates(dataset, tmp_path):
         collect("office-real", 1, root, seed=10, progress=False)
 
 
+@pytest.mark.slow
 def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tmp_path):
     root = str(tmp_path / "parallel")
     parallel = collect("office-virtual", 3, root, seed=10, progress=False, workers=2)
@@ -87,6 +90,7 @@ def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tm
             assert open(pa, "rb").read() == open(pb, "rb").read()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tamper", ["poses", "state image"])
 def test_resuming_a_folder_that_another_version_collected_is_an_error(dataset, tmp_path, tamper):
     """A folder whose stored episodes this version would not drive the same (new navigation code, a
@@ -110,6 +114,7 @@ def test_resuming_a_folder_that_another_version_collected_is_an_error(dataset, t
     assert sorted(os.listdir(os.path.join(root, "episodes"))) == ["000000", "000001", "000002"]
 
 
+@pytest.mark.slow
 def test_a_killed_parallel_collection_leaves_no_worker_running(tmp_path):
     """SIGKILL of `jaxnav collect --workers 2`: its workers end with it, and nothing more is written."""
     import signal
@@ -139,6 +144,7 @@ def test_a_killed_parallel_collection_leaves_no_worker_running(tmp_path):
     assert sorted(n for n in os.listdir(folder) if n.isdigit()) == written  # nothing more was written
 
 
+@pytest.mark.slow
 def test_a_collection_too_large_for_the_disk_is_refused_after_one_episode(tmp_path, monkeypatch):
     """--episodes 10**12 builds no to-do list; the first episode's size times the rest, against the free
     space (made small here), refuses it naming the flag; the folder resumes with a sane count."""

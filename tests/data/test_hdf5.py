@@ -81,6 +81,7 @@ def test_integer_actions_and_unmatched_goals(virtual, tmp_path):
     assert kept.dataset.episodes[1].actions == virtual.episodes[1].actions[1:]
 
 
+@pytest.mark.slow
 def test_bad_files_name_what_is_wrong(virtual, tmp_path):
     path = write_seed_file(str(tmp_path), virtual)
     out = str(tmp_path / "out")

@@ -66,6 +66,7 @@ def real_bag(tmp_path_factory):
     return path, record_bag(path, episodes=8, seed=5)
 
 
+@pytest.mark.slow
 def test_ros1_bag_round_trip(real_bag, tmp_path):
     bag, truth = real_bag
     report = import_bags([bag], scene_map(REAL), REAL, str(tmp_path / "data"))
@@ -87,6 +88,7 @@ def test_ros1_bag_round_trip(real_bag, tmp_path):
         assert_same_state(np.asarray(option.image()), at[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
 def test_bags_with_compressed_frames_and_odometry(tmp_path, storage):
     bag = str(tmp_path / storage) + (".bag" if storage == "ros1" else "")
@@ -104,6 +106,7 @@ def test_bags_with_compressed_frames_and_odometry(tmp_path, storage):
     assert last["/tf"] > last["/camera/image_raw"]  # no frame's pose is extrapolated past a correction
 
 
+@pytest.mark.slow
 def test_jpeg_frames_of_another_size_are_resized(tmp_path):
     bag = str(tmp_path / "jpeg.bag")
     truth = record_bag(bag, "office-virtual", episodes=2, seed=3, image="jpeg", camera_size=(448, 224))
@@ -111,6 +114,7 @@ def test_jpeg_frames_of_another_size_are_resized(tmp_path):
     assert_matches(dataset, truth, camera_exact=False)
 
 
+@pytest.mark.slow
 def test_a_recording_split_over_two_bags(tmp_path):
     first, second = str(tmp_path / "a.bag"), str(tmp_path / "b.bag")
     from pathlib import Path
@@ -166,6 +170,7 @@ def test_unmatched_goals_are_reported_and_skipped_or_kept(real_bag, tmp_path):
     assert list(ep.actions) == [remap[a] for a in truth[uses_left[0]].actions if a != 2]
 
 
+@pytest.mark.slow
 def test_resume_keeps_finished_episodes_and_refuses_other_bags(real_bag, tmp_path):
     bag, truth = real_bag
     out = str(tmp_path / "data")

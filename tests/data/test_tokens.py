@@ -33,6 +33,7 @@ def encoder(tiny_encoder_folder):
     return load_encoder(tiny_encoder_folder, require_processor=True)
 
 
+@pytest.mark.slow
 def test_a_second_run_makes_no_encoder_call_and_gives_the_same_tokens(virtual_dataset_folder, encoder, tmp_path):
     dataset = read_dataset(virtual_dataset_folder)
     first = CountingEncoder(encoder)
@@ -68,6 +69,7 @@ def test_encoding_a_built_in_dataset_compiles_once_per_shape_bucket(
     assert fresh.compiles() == len(counting.shapes) <= 2  # one per (text bucket, image bucket) met
 
 
+@pytest.mark.slow
 def test_another_encoder_gets_its_own_cache(virtual_dataset_folder, encoder, tmp_path):
     dataset = read_dataset(virtual_dataset_folder)
     a = encode_dataset(dataset, encoder, str(tmp_path), batch_size=8, progress=False)
@@ -94,6 +96,7 @@ def test_a_corrupt_cache_is_an_error_naming_the_file(virtual_dataset_folder, enc
         encode_dataset(dataset, encoder, str(tmp_path), batch_size=8, progress=False)
 
 
+@pytest.mark.slow
 def test_an_extended_collection_is_encoded_again(virtual_dataset_folder, encoder, tmp_path):
     root = str(tmp_path / "grow")
     shutil.copytree(virtual_dataset_folder, root)
@@ -123,6 +126,7 @@ def test_a_changed_later_state_is_encoded_again(virtual_dataset_folder, encoder,
     np.testing.assert_allclose(first.states[i][0], again.states[i][0], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_several_datasets_share_a_cache_folder_without_overwriting(virtual_dataset_folder, encoder, tmp_path):
     other = str(tmp_path / "other")
     collect("office-virtual", 2, other, seed=40, progress=False)

@@ -47,6 +47,7 @@ def save_hf_flava(folder, **overrides):
     return model
 
 
+@pytest.mark.slow
 def test_flava_legacy_config_dicts_take_precedence_as_in_transformers(tmp_path):
     from transformers import FlavaConfig
 
@@ -64,6 +65,7 @@ def test_flava_legacy_config_dicts_take_precedence_as_in_transformers(tmp_path):
     assert enc.config.text.num_hidden_layers == enc.config.image.num_hidden_layers == 2
 
 
+@pytest.mark.slow
 def test_flava_without_a_mask_token_and_with_a_list_image_size(tmp_path):
     tower = dict(hidden_size=32, num_hidden_layers=2, num_attention_heads=4, intermediate_size=64)
     image = dict(tower, image_size=[64, 96], patch_size=16, mask_token=False)
@@ -106,6 +108,7 @@ def test_a_hub_repo_with_both_formats_downloads_only_safetensors(tmp_path, monke
         load_encoder("someone/vilt")
 
 
+@pytest.mark.slow
 def test_a_tokenizer_without_an_image_processor(tmp_path, caplog):
     save_vilt(tmp_path)
     os.remove(tmp_path / "processor_config.json")
@@ -146,6 +149,7 @@ def test_loading_holds_the_parameters_once(tmp_path, safe):
     )
 
 
+@pytest.mark.slow
 def test_images_keep_their_outputs_through_the_bucket(tmp_path):
     save_vilt(tmp_path)
     enc = load_encoder(str(tmp_path))

@@ -29,6 +29,7 @@ def hf_forward(model, inputs, **kwargs):
         return model(**tensors, **kwargs)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["vilt", "flava"])
 def test_forward_traces_under_jit_with_the_eager_outputs(tmp_path, kind):
     SAVERS[kind](tmp_path)
@@ -44,6 +45,7 @@ def test_forward_traces_under_jit_with_the_eager_outputs(tmp_path, kind):
     np.testing.assert_allclose(np.asarray(traced[hidden])[:, :n], np.asarray(eager[hidden]), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_max_image_length_is_honoured_under_jit(tmp_path):
     save_vilt(tmp_path, max_image_length=10)
     enc = load_encoder(str(tmp_path))
@@ -85,6 +87,7 @@ def test_one_compile_per_bucket_and_the_outputs_unchanged(tmp_path):
     assert enc.compiles() == 1
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("identity_multinomial")
 def test_hf_defaults_for_missing_inputs_and_every_hidden_state(tmp_path):
     model = save_vilt(tmp_path)
@@ -109,6 +112,7 @@ def test_hf_defaults_for_missing_inputs_and_every_hidden_state(tmp_path):
         _ = ours.logits
 
 
+@pytest.mark.slow
 def test_flava_hidden_states_of_every_tower(tmp_path):
     model = save_flava(tmp_path)
     enc = load_encoder(str(tmp_path))
@@ -129,6 +133,7 @@ def test_flava_hidden_states_of_every_tower(tmp_path):
     np.testing.assert_allclose(final, ref.multimodal_embeddings.numpy(), atol=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["vilt", "flava"])
 def test_matmuls_run_at_the_precision_asked_for(tmp_path, kind):
     SAVERS[kind](tmp_path, processor=False)
@@ -142,6 +147,7 @@ def test_matmuls_run_at_the_precision_asked_for(tmp_path, kind):
         assert dots > 10 and hlo.count(f"precision = [{expected}, {expected}]") == dots, precision
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["vilt", "flava"])
 def test_save_pretrained_loads_in_transformers_with_the_same_outputs(tmp_path, kind):
     import transformers

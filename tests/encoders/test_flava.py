@@ -36,6 +36,7 @@ def assert_parity(enc, model, inputs, atol=1e-5):
     return out, ref
 
 
+@pytest.mark.slow
 def test_tiny_flava_matches_transformers_with_padded_text(tmp_path):
     model = save_flava(tmp_path)
     enc = load_encoder(str(tmp_path))
@@ -49,6 +50,7 @@ def test_tiny_flava_matches_transformers_with_padded_text(tmp_path):
     np.testing.assert_allclose(np.asarray(pooled), ref.multimodal_output.pooler_output.numpy(), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_full_default_flava_matches_transformers(tmp_path):
     from transformers import FlavaConfig, FlavaModel
 
@@ -75,6 +77,7 @@ def test_flava_for_pretraining_and_both_formats_load(tmp_path, pretraining, safe
         np.testing.assert_array_equal(got[k], v.reshape(got[k].shape))
 
 
+@pytest.mark.slow
 def test_gradients_match_torch_autograd(tmp_path):
     model = save_flava(tmp_path)
     enc = load_encoder(str(tmp_path))
@@ -101,6 +104,7 @@ def test_gradients_match_torch_autograd(tmp_path):
     assert checked > 40
 
 
+@pytest.mark.slow
 def test_bicubic_matches_torch_interpolate():
     rng = np.random.default_rng(0)
     grid = rng.normal(size=(14, 14, 5)).astype(np.float32)
@@ -115,6 +119,7 @@ def test_bicubic_matches_torch_interpolate():
         np.testing.assert_allclose(np.asarray(resize_bicubic(jnp.asarray(grid), out_h, out_w)), ref, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_other_image_sizes_interpolate_positions_like_hf(tmp_path):
     model = save_flava(tmp_path)
     enc = load_encoder(str(tmp_path))
@@ -132,6 +137,7 @@ def test_other_image_sizes_interpolate_positions_like_hf(tmp_path):
         enc.forward(input_ids=np.ones((1, 2), np.int64), pixel_values=pixels, pixel_mask=np.ones((1, 96, 128)))
 
 
+@pytest.mark.slow
 def test_vilt_and_flava_are_interchangeable_for_the_policy(tmp_path):
     save_vilt(tmp_path / "vilt")
     save_flava(tmp_path / "flava")

@@ -32,6 +32,7 @@ def float64_and_float32(model, inputs, read):
     return ref.numpy(), fp32.numpy()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["vilt", "flava"])
 def test_outputs_with_large_residual_offsets_stay_within_twice_torch_fp32_error(tmp_path, kind):
     if kind == "vilt":

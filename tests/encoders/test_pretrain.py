@@ -22,6 +22,7 @@ def _words(text):
     return re.findall(r"[a-z0-9']+", text.lower())
 
 
+@pytest.mark.slow
 def test_token_loss_is_the_mean_cross_entropy_over_labelled_pieces():
     rng = np.random.default_rng(0)
     logits = rng.normal(size=(2, 3, 5)).astype(np.float32)
@@ -164,6 +165,7 @@ def test_heads_equal_transformers_own_classes(pretrained, corpus):
     )
 
 
+@pytest.mark.slow
 def test_the_folder_records_metrics_per_objective_and_trains(pretrained):
     import os
 
@@ -220,6 +222,7 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(corpus, pretrained, tm
     assert {"lr", "train/mlm_loss", "val/itm_accuracy", "system/step_time_s"} <= {t for t, _ in expected}
 
 
+@pytest.mark.slow
 def test_bad_corpora_and_encoders_are_clear_errors(corpus, tmp_path):
     pytest.importorskip("transformers")
     from jaxnav.encoders.pretrain_run import pretrain_encoder

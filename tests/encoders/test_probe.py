@@ -80,6 +80,7 @@ def test_report_means_per_kind_and_formats():
     assert "one_word" in format_probe(report) and "linear probe" in format_probe(report)
 
 
+@pytest.mark.slow
 def test_the_chosen_recipe_holds_more_of_the_prompt_than_the_old_one(tmp_path):
     """On real office-real state images, a one-word pair and a reordered pair sit further apart (relative
     to the spread across views) with the default recipe than with the old one (word-level vocabulary,

@@ -28,6 +28,7 @@ def test_every_word_of_the_builtin_scenes_is_a_whole_token():
     assert tok.encode("Go to the zebra-striped xylophone!").tokens.count("[UNK]") == 0  # characters fall back
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["vilt-tiny", "flava-tiny"])
 def test_transformers_loads_what_encoder_init_wrote(tmp_path, preset):
     from jaxnav.cli import main

@@ -39,6 +39,7 @@ def assert_parity(enc, model, inputs, atol=1e-5):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("identity_multinomial")
 def test_tiny_vilt_matches_transformers_on_mixed_sizes_and_padded_text(tmp_path):
     model = save_vilt(tmp_path)
@@ -58,6 +59,7 @@ def test_tiny_vilt_matches_transformers_on_mixed_sizes_and_padded_text(tmp_path)
     np.testing.assert_allclose(np.asarray(cls), np.asarray(enc.forward(**inputs)["last_hidden_state"][:, 0]))
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("identity_multinomial")
 def test_full_default_vilt_matches_transformers(tmp_path):
     from transformers import ViltConfig, ViltModel
@@ -102,6 +104,7 @@ def test_sharded_checkpoint(tmp_path):
     np.testing.assert_array_equal(got["pooler.dense.weight"], model.pooler.dense.weight.detach().numpy())
 
 
+@pytest.mark.slow
 def test_gradients_match_torch_autograd(tmp_path):
     model = save_vilt(tmp_path)
     enc = load_encoder(str(tmp_path))
@@ -144,6 +147,7 @@ def test_max_image_length_takes_a_keyed_random_subset(tmp_path):
     assert np.abs(np.asarray(a["pooler_output"]) - np.asarray(c["pooler_output"])).max() > 1e-6
 
 
+@pytest.mark.slow
 def test_bad_inputs_and_checkpoints_give_clear_errors(tmp_path):
     save_vilt(tmp_path / "ok")
     enc = load_encoder(str(tmp_path / "ok"))

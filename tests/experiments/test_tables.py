@@ -25,6 +25,7 @@ def run_script(name: str, tmp_path, *args: str, size: str = "quick") -> dict:
     return json.load(open(tmp_path / "results" / f"{name}_{size}.json"))
 
 
+@pytest.mark.slow
 def test_table5_counts_equal_transformers_and_the_estimate_where_it_is_exact(tmp_path):
     rows = {r["module"]: r for r in run_script("table5_parameters", tmp_path)["rows"]}
     for encoder in ("ViLT", "FLAVA"):

@@ -81,6 +81,7 @@ def test_astar_matches_scipy_dijkstra_on_random_grids(with_cost):
     assert expansions[1] < expansions[0]  # the tighter heuristic searches less, overall
 
 
+@pytest.mark.slow
 def test_uncompiled_kernel_agrees_with_the_compiled_one():
     rng = np.random.default_rng(7)
     for _ in range(5):
@@ -122,6 +123,7 @@ def heapq_astar(blocked, cost, start, goal):
     return g, expansions
 
 
+@pytest.mark.slow
 def test_the_open_list_pops_in_heapqs_order_and_grows_past_its_first_capacity(monkeypatch):
     """The flat-array heap expands exactly what a heapq A* expands (same count, same g), compiled and,
     with a first capacity of 2 so that it doubles many times, uncompiled. Zero costs give f many ties,

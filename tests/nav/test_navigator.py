@@ -5,6 +5,7 @@ from jaxnav.nav import GlobalPlanner, KinematicRobot, Navigator, NavigatorConfig
 from jaxnav.nav.maps import door_centres, office_map
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 3, 5])
 def test_reaches_goals_through_corridor_and_doorways_without_collision(seed):
     grid = office_map(seed)
@@ -92,6 +93,7 @@ def _two_rooms(gap_cells: int, doorway: bool) -> OccupancyGrid:
     return OccupancyGrid(data, 0.1)
 
 
+@pytest.mark.slow
 def test_a_gap_too_tight_for_the_controller_is_closed_and_the_robot_goes_round():
     """The planner takes a 3-cell gap (wider than the 0.21 m robot); DWA's padded footprint cannot pass
     it. Stuck twice, recovery closes the path's tightest point to the planner and takes the doorway."""
@@ -115,6 +117,7 @@ def test_a_gap_that_is_the_only_way_fails_naming_it():
     assert abs(x - 4.05) < 0.3 and abs(y - 2.05) < 0.3  # where the gap is
 
 
+@pytest.mark.slow
 def test_an_office_at_a_tenth_of_a_metre_with_doorways_and_gaps_a_few_cells_wide():
     """Far-apart goals across gapped_office's rooms (doorways 5-10 cells, wall gaps 2-4 cells)."""
     import os

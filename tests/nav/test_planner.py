@@ -72,6 +72,7 @@ def test_start_in_inscribed_space_escapes():
     np.testing.assert_allclose(plan.poses[0, :2], start)
 
 
+@pytest.mark.slow
 def test_distance_field_plans_have_astar_cost_and_length():
     grid = office_map(3)
     p = GlobalPlanner(inflate(grid), PlannerConfig(smooth=False))

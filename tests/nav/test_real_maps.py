@@ -15,6 +15,7 @@ from nav_real_maps import SHARED_MAPS, sample_pairs  # noqa: E402
 MAPS = {"aws_bookstore": 3, "aws_small_house": 3, "aws_small_warehouse": 3, "ucsd_atkinson_1f": 1}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(MAPS))
 def test_far_goals_are_reached_without_contact(name):
     found = glob.glob(os.path.join(SHARED_MAPS, name, "*.yaml"))
@@ -34,6 +35,7 @@ def test_far_goals_are_reached_without_contact(name):
         assert result.path_length < 1.5 * plan.length + 1.0  # no wandering: close to the planned length
 
 
+@pytest.mark.slow
 def test_the_benchmarks_one_contact_is_gone():
     """Goal 17 of experiments/nav_real_maps.py on the SLAM map touched a wall: DWA chose an arc whose
     samples stayed 1e-5 m clear of an inscribed cell while the robot's path between them entered it.

@@ -4,6 +4,7 @@ import math
 
 import jax
 import numpy as np
+import pytest
 
 from jaxnav.policy.gpt import CausalTransformer
 
@@ -42,6 +43,7 @@ def numpy_gpt(params, x, mask, n_layers, n_heads, eps):
     return layer_norm(x, params["ln_f"], eps)
 
 
+@pytest.mark.slow
 def test_causal_transformer_matches_numpy_attention_with_its_scale():
     b, length, d, heads, layers = 2, 6, 32, 4, 2
     model = CausalTransformer(layers, heads)

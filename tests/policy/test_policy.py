@@ -35,6 +35,7 @@ def model(request):
     return policy, jax.tree.unflatten(tree, leaves)
 
 
+@pytest.mark.slow
 def test_shapes_and_padded_options_get_large_negative_logits(model):
     policy, v = model
     s, a, o, om, sm, _ = make_inputs()
@@ -56,6 +57,7 @@ def test_permuting_options_permutes_logit_columns(model):
     np.testing.assert_allclose(permuted[..., K], base[..., K], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_padding_options_and_steps_changes_no_other_logit(model):
     policy, v = model
     s, a, o, om, sm, _ = make_inputs()
@@ -98,6 +100,7 @@ def test_logits_at_step_t_do_not_depend_on_the_future(model):
             assert np.abs(out[:, t + 1 :] - base[:, t + 1 :]).max() > 1e-3  # the future does move
 
 
+@pytest.mark.slow
 def test_decoder_reproduces_apply_step_by_step(model):
     policy, v = model
     s, a, o, om, sm, labels = make_inputs()
@@ -113,6 +116,7 @@ def test_decoder_reproduces_apply_step_by_step(model):
     assert dec.step == T
 
 
+@pytest.mark.slow
 def test_decoder_options_changed_between_decisions_match_the_full_forward_over_the_new_set(model):
     """Adding, removing and renaming waypoints mid-episode: each decision equals the uncached forward of
     the whole history (states and the tokens of the options taken) scored against that moment's set."""
@@ -158,6 +162,7 @@ def test_decoder_compiles_once_however_long_the_history(model):
     assert dec._act_fn._cache_size() == 1
 
 
+@pytest.mark.slow
 def test_decoder_compiles_once_with_parameters_restored_onto_a_mesh(model):
     """A training checkpoint restores its parameters replicated on the run's mesh; the fresh cache
     must be placed like the caches the steps return, or the second observe compiles again."""
@@ -205,6 +210,7 @@ def test_no_parameter_depends_on_the_number_of_options(model):
     assert shapes[0] == shapes[1]
 
 
+@pytest.mark.slow
 def test_attention_head_is_scaled_dot_product_of_projections():
     cfg = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=8, d_key=16)
     policy = Policy(cfg)
@@ -232,6 +238,7 @@ def _hidden(m, states, actions, options, option_mask, step_mask):
     return m.gpt(tokens, mask)[0][:, 0::2]
 
 
+@pytest.mark.slow
 def test_cosine_heads_learned_and_raw():
     s, a, o, om, sm, _ = make_inputs()
     raw = Policy(
@@ -262,6 +269,7 @@ def test_config_validation():
         policy.init(jax.random.key(0), s, a, o, om, sm)
 
 
+@pytest.mark.slow
 def test_fixed_class_head_scores_positions_not_options():
     """The baseline: its logits ignore the option tokens, and positions past its classes are never chosen."""
     cfg = PolicyConfig(d_model=32, n_layers=1, n_heads=4, max_steps=4, head="fixed", fixed_classes=3)
@@ -284,6 +292,7 @@ def test_fixed_class_head_scores_positions_not_options():
         PolicyConfig(head="fixed")
 
 
+@pytest.mark.slow
 def test_initialization_is_gpt2s():
     """Dense kernels N(0, 0.02), the residual projections N(0, 0.02 / sqrt(2 n_layers)), biases zero,
     LayerNorm scales one."""
@@ -303,6 +312,7 @@ def test_initialization_is_gpt2s():
             assert abs(value.std() - expected) < 0.05 * expected, (name, value.std(), expected)
 
 
+@pytest.mark.slow
 def test_bfloat16_policy_computes_every_layer_in_bfloat16_from_float32_parameters():
     """dtype="bfloat16" reaches every matmul (the GPT's included); parameters stay float32 and the
     logits come out of the float32 masking."""

@@ -3,11 +3,13 @@
 import json
 
 import numpy as np
+import pytest
 
 from jaxnav.cli import main
 from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop
 
 
+@pytest.mark.slow
 def test_eval_through_the_server_equals_in_process_eval_episode_by_episode(server, served_run, tmp_path):
     common = dict(scene="office-virtual", episodes=4, seed=20_000, agents=("policy",), progress=False)
     local = evaluate_closed_loop(EvalConfig(run=served_run, **common))

@@ -74,6 +74,7 @@ def test_check_names_every_bad_waypoint_and_task(house):
     assert main(["scene", "check", house]) == 1
 
 
+@pytest.mark.slow
 def test_a_checked_scene_collects_a_dataset(house, tmp_path):
     points, _ = free_points(house, 3, seed=1)
     waypoints = [

@@ -15,6 +15,7 @@ def run(env, seed, policy, **reset_options):
     raise AssertionError("episode did not end")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene", ["office-virtual", "office-real"])
 def test_expert_succeeds_in_closed_loop_and_a_random_policy_does_not(scene):
     env = make_env(scene)
@@ -35,6 +36,7 @@ def test_expert_succeeds_in_closed_loop_and_a_random_policy_does_not(scene):
     assert random_successes < 6
 
 
+@pytest.mark.slow
 def test_conditional_tasks_take_both_branches_and_need_the_image():
     env = make_env("office-real")
     tasks = {t.template: t for t in scene_tasks(env.scene)}
@@ -84,6 +86,7 @@ def test_expert_success_is_exactly_the_plan_then_eos():
     assert expert.action([*plan]) == eos and expert.action([*plan, other]) == eos
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene", ["office-virtual", "office-real"])
 def test_gymnasium_env_checker_passes(scene):
     import gymnasium

@@ -104,6 +104,7 @@ def test_the_hosts_available_memory_is_the_kernels():
     assert "host" in what
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("finetune", [False, True])
 def test_a_step_or_inputs_that_cannot_fit_are_refused_before_anything_is_written(
     virtual_dataset_folder, tiny_encoder_folder, tmp_path, monkeypatch, finetune
@@ -121,6 +122,7 @@ def test_a_step_or_inputs_that_cannot_fit_are_refused_before_anything_is_written
     assert not os.path.exists(tmp_path / "run")
 
 
+@pytest.mark.slow
 def test_the_step_check_compares_xlas_total_with_what_is_free(tmp_path):
     from jaxnav.data import synthetic_episodes
     from jaxnav.errors import ArgumentError

@@ -158,6 +158,7 @@ def test_memory_analysis_reports_the_four_figures(tmp_path):
     assert big["parameters"] > 2 * small["parameters"] and big["total"] > small["total"]
 
 
+@pytest.mark.slow
 def test_fine_tuned_tokens_are_standardized_by_the_token_statistics(setup):
     """The options the encoder re-encodes are (token - mean) / std, as the cached tokens of a frozen run."""
     from jaxnav.data.batching import batch_shape
@@ -174,6 +175,7 @@ def test_fine_tuned_tokens_are_standardized_by_the_token_statistics(setup):
     np.testing.assert_allclose(np.asarray(state["option_tokens"]), stats.apply(direct), atol=1e-4)
 
 
+@pytest.mark.slow
 def test_a_fine_tuned_bf16_encoder_is_evaluated_in_the_runs_dtype(setup):
     """The evaluation's encoder (`Encoder.with_params`, as PolicyAgent builds it) gives the tokens the
     trained EncoderPolicy computes in bf16; in float32 it would give other tokens."""

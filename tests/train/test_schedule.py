@@ -23,6 +23,7 @@ def reference(step, peak, warmup, cosine, constant, rounds, factor):
     raise AssertionError
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rounds", [1, 3])
 def test_schedule_matches_the_written_out_rounds(rounds):
     cfg = ScheduleConfig(peak_lr=1e-3, warmup=10, cosine=100, constant=20, rounds=rounds)

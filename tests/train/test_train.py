@@ -27,6 +27,7 @@ from jaxnav.train import (
 from jaxnav.train.steps import summarize
 
 
+@pytest.mark.slow
 def test_loss_and_metrics_match_a_brute_force_computation():
     r = np.random.default_rng(0)
     batch = pad_batch(episodes(4, 0), (8,), (8,))
@@ -60,6 +61,7 @@ def test_loss_and_metrics_match_a_brute_force_computation():
     assert row["episode_loss"] == pytest.approx(np.mean(per_episode), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_the_logged_training_loss_is_the_optimized_objective(tmp_path):
     """fit's train "loss" is the epoch's mean of the minimized loss: with one batch an epoch, no dropout
     and a learning rate of 1e-12 (the parameters move by ~1e-12), the objective that loss_and_metrics
@@ -86,6 +88,7 @@ def _state(frozen=()):
     return state, {k: v[None] for k, v in batch.items()}  # one micro-batch
 
 
+@pytest.mark.slow
 def test_train_step_lowers_the_loss_on_a_fixed_batch():
     state, batch = _state()
     losses = []
@@ -95,6 +98,7 @@ def test_train_step_lowers_the_loss_on_a_fixed_batch():
     assert losses[-1] < 0.5 * losses[0]
 
 
+@pytest.mark.slow
 def test_frozen_subtrees_do_not_move():
     state, batch = _state(frozen=("gpt", "head/query"))
     before = jax.tree.map(np.asarray, state.params)
@@ -134,6 +138,7 @@ def test_stopping_and_resuming_is_bitwise_identical(tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_run_folder_has_log_checkpoints_and_a_loadable_policy(tmp_path):
     run = str(tmp_path / "run")
     train, val = episodes(40, 0), episodes(8, 1)
@@ -212,6 +217,7 @@ def test_a_resume_with_another_config_or_data_is_refused(tmp_path):
     assert int(fit(POLICY, one_step, train, val, str(crashed), resume=False).state.step) == 1
 
 
+@pytest.mark.slow
 def test_step_buckets_are_capped_at_max_steps_and_longer_episodes_refused(tmp_path):
     from jaxnav.data import TokenEpisode
     from jaxnav.train.loop import capped_buckets
@@ -248,6 +254,7 @@ def test_checkpoints_take_the_step_from_the_host(tmp_path):
     assert sorted(os.listdir(tmp_path / "last")) == ["5", "7"]
 
 
+@pytest.mark.slow
 def test_episode_accuracy_counts_only_real_episodes_and_their_valid_steps():
     eps = episodes(3, 5)
     batch = pad_batch(eps, (8,), (8,), batch_size=5)  # two empty rows
@@ -263,6 +270,7 @@ def test_episode_accuracy_counts_only_real_episodes_and_their_valid_steps():
     assert int(m["steps"]) == int(step_mask.sum()) and int(m["correct"]) == int(step_mask.sum()) - 1
 
 
+@pytest.mark.slow
 def test_fit_starts_from_given_parameters_and_refuses_other_shapes(tmp_path):
     train, val = episodes(24, 0), episodes(8, 1)
     first = fit(POLICY, TRAIN, train, val, str(tmp_path / "first"))
@@ -280,6 +288,7 @@ def test_init_from_and_finetune_are_refused_together():
         RunConfig.of(data=("d",), init_from="runs/virtual", finetune=True)
 
 
+@pytest.mark.slow
 def test_a_cut_last_line_of_metrics_does_not_block_a_resume_and_a_damaged_log_is_named(tmp_path):
     from jaxnav.errors import FileError
 
@@ -380,6 +389,7 @@ def test_a_resume_accepts_a_re_spelled_data_path_and_shows_where_values_differ(t
     assert before != after and "30" in before and "99" in after  # the part where they differ, not the prefix
 
 
+@pytest.mark.slow
 def test_loading_a_run_warns_nothing_and_names_a_damaged_checkpoint(tmp_path, caplog, monkeypatch):
     import logging
 

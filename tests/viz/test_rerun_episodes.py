@@ -38,6 +38,7 @@ def image_of(row, column):
     return np.asarray(row[f"{column}:Image:buffer"][0], np.uint8).reshape(fmt["height"], fmt["width"], -1)
 
 
+@pytest.mark.slow
 def test_a_dataset_becomes_entities_per_episode_with_its_values(virtual_dataset_folder, tmp_path):
     from PIL import Image
 
@@ -96,6 +97,7 @@ def test_a_dataset_becomes_entities_per_episode_with_its_values(virtual_dataset_
                 obs, _, _, _, info = env.step(action)
 
 
+@pytest.mark.slow
 def test_evaluation_episodes_replay_with_their_probabilities_and_the_expert(tmp_path):
     from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop, make_agent, run_episode, save_report
     from jaxnav.sim import make_env
