@@ -9,6 +9,9 @@ from jaxnav.client import EOS, PROTOCOL_VERSION, PolicyClient, option, pack, unp
 from jaxnav.client.client import open_connection
 from jaxnav.data.episodes import read_dataset
 
+# Every test here talks to the session's server, whose run and start take about a minute: the slow lane.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def policy(served_run):
@@ -75,7 +78,6 @@ def test_hello_states_the_protocol_the_run_and_the_shapes(server, served_run):
     assert set(hello["waypoints"]) >= {"fridge"} and hello["max_steps"] > 0
 
 
-@pytest.mark.slow
 def test_decisions_by_waypoint_name_or_sent_whole_equal_the_in_process_decoder(server, policy, episodes):
     scripts, options = episodes
     with PolicyClient(server.url) as client:
@@ -109,7 +111,6 @@ def test_camera_scan_and_pose_compose_the_state_image_the_simulator_draws(server
     np.testing.assert_allclose(list(whole.probabilities.values()), list(parts.probabilities.values()), atol=1e-5)
 
 
-@pytest.mark.slow
 def test_options_added_removed_and_renamed_between_decisions_match_the_in_process_decoder(server, policy, episodes):
     """A place the run never saw (a new name and sentence on a photographed state), added mid-episode;
     then one removed and one renamed: each decision is the in-process Decoder's over that moment's set."""
@@ -134,7 +135,6 @@ def test_options_added_removed_and_renamed_between_decisions_match_the_in_proces
     assert len(got) == len(want)
 
 
-@pytest.mark.slow
 def test_sixteen_concurrent_sessions_each_equal_their_own_in_process_run(server, policy, episodes):
     scripts, options = episodes
     jobs = [scripts[i % len(scripts)] for i in range(16)]

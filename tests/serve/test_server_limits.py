@@ -11,6 +11,9 @@ from websockets.exceptions import InvalidStatus
 from jaxnav.client import PolicyClient, ServerError, option, pack, unpack
 from jaxnav.client.client import open_connection
 
+# Every test here talks to the session's server, whose run and start take about a minute: the slow lane.
+pytestmark = pytest.mark.slow
+
 STATE = np.zeros((224, 224, 3), np.uint8)
 
 
@@ -18,7 +21,6 @@ def waypoints(client):
     return list(client.metadata["waypoints"])
 
 
-@pytest.mark.slow
 def test_a_connection_without_the_right_token_is_refused(strict_server):
     for token in (None, "wrong-token-of-the-same-size", "s3cret", strict_server.token + "x"):
         with pytest.raises(InvalidStatus, match="401"):
@@ -27,7 +29,6 @@ def test_a_connection_without_the_right_token_is_refused(strict_server):
         assert client.metadata["type"] == "hello"
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.7", "robot-server.local"])
 def test_a_bind_other_machines_can_reach_needs_a_token(served_run, host):
     out = subprocess.run(
@@ -44,7 +45,6 @@ def test_a_bind_other_machines_can_reach_needs_a_token(served_run, host):
 GRACE_S = 1.5  # the strict server's --reconnect-grace-s
 
 
-@pytest.mark.slow
 def test_a_dropped_client_resumes_its_session_within_the_grace_period_and_not_after(strict_server):
     with PolicyClient(strict_server.url, token=strict_server.token) as client:
         client.start("Go to the fridge.", waypoints(client))
@@ -62,7 +62,6 @@ def test_a_dropped_client_resumes_its_session_within_the_grace_period_and_not_af
         assert sid == client.session
 
 
-@pytest.mark.slow
 def test_an_idle_session_expires(strict_server):
     with PolicyClient(strict_server.url, token=strict_server.token) as client:
         client.start("Go to the fridge.", waypoints(client))
@@ -86,7 +85,6 @@ def test_a_message_over_the_size_limit_gets_an_error_reply_and_the_connection_go
     ws.close()
 
 
-@pytest.mark.slow
 def test_sessions_and_options_beyond_the_limits_are_refused(strict_server):
     clients = [PolicyClient(strict_server.url, token=strict_server.token) for _ in range(4)]
     try:
