@@ -31,6 +31,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Guides:
+      - Your building as a scene: guides/your-building.md
       - A robot's recordings to a policy: guides/robot-recordings.md
       - Training at scale (fine-tuning, devices, bf16, memory): guides/training-at-scale.md
       - Around a run (trackers, Rerun, the GPU check): guides/around-a-run.md

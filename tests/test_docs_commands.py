@@ -84,3 +84,34 @@ def test_the_readmes_mission_runs(tmp_path, monkeypatch):
             argv += ["--no-pictures"]
         assert main(argv) == 0, argv
     assert os.path.getsize("episodes.rrd") > 0
+
+
+HOUSE = os.path.join(ROOT, "..", "shared", "maps", "aws_small_house", "map.yaml")
+
+
+@pytest.mark.slow
+def test_the_your_building_guide_runs(tmp_path, monkeypatch):
+    """docs/guides/your-building.md's commands on a real map, with two waypoints written where the
+    guide has the user edit scene.yaml, and a tiny collection."""
+    if not os.path.isfile(HOUSE):
+        pytest.skip("../shared/maps is not beside this checkout")
+    import yaml
+
+    monkeypatch.chdir(tmp_path)
+    guide = open(os.path.join(ROOT, "docs", "guides", "your-building.md")).read()
+    lines = re.search(r"```bash\n(.*?)```", guide, re.S).group(1).splitlines()
+    for line in lines:
+        words = shlex.split(line, comments=True)
+        if words[0] == "$EDITOR":  # the user's edit: two waypoints beside the start init chose
+            doc = yaml.safe_load(open(words[1]))
+            x, y, _ = doc["start"]
+            doc["waypoints"] = [
+                {"name": f"spot{i}", "description": f"the spot {i}", "pose": [x + dx, y, 0.0], "label": f"spot {i}"}
+                for i, dx in enumerate((0.3, -0.3))
+            ]
+            yaml.safe_dump(doc, open(words[1], "w"), sort_keys=False)
+            continue
+        argv = [{"my_floor.yaml": HOUSE, "100": "2"}.get(w, w) for w in words[1:]]
+        assert main(argv) == 0, argv
+    assert os.path.isfile("scenes/lab/check.png")
+    assert len(os.listdir("data/lab/episodes")) == 2
