@@ -8,6 +8,8 @@ import os
 from collections.abc import Callable
 from typing import IO, Any
 
+from jaxnav.errors import FileError, one_line
+
 
 def atomic_write(path: str, write: Callable[[IO[bytes]], Any]) -> None:
     """Call write(f) on a temporary binary file beside path, then rename it to path."""
@@ -34,7 +36,6 @@ def read_yaml(path: str, error: type[Exception], what: str, folder_file: str | N
     scene.yaml). A missing file or bad YAML raises `error` naming the file (`what` says which kind)."""
     import yaml
 
-    from jaxnav.errors import one_line
 
     if folder_file and os.path.isdir(path):
         path = os.path.join(path, folder_file)
@@ -53,7 +54,6 @@ def read_jsonl(path: str) -> list[dict[str, Any]]:
     records is redone); a bad line before the last is a FileError naming the line."""
     import warnings
 
-    from jaxnav.errors import FileError
 
     if not os.path.isfile(path):
         return []

@@ -14,6 +14,15 @@ ROOT = pathlib.Path(jaxnav.__file__).parent
 # The CLI's argument table is one long declaration, read as a table, not as logic.
 LONG_FUNCTION_EXEMPT = {("cli.py", "build_parser")}
 MAX_FUNCTION_LINES = 80
+# jaxnav modules a function may import late, and why: the optional extras (imported where they run, so
+# a missing extra is an error naming it), and one cycle a family's kind closes. cli.py imports each
+# subcommand's modules when it runs, for the same reason.
+LATE_IMPORTS = {
+    "jaxnav.client": "the serve extra (websockets, msgpack)",
+    "jaxnav.serve": "the serve extra",
+    "jaxnav.serve.server": "the serve extra",
+    "jaxnav.encoders.pretrain_heads": "builds on vilt.py, whose ModelKind names it",
+}
 
 
 def _unit(path: pathlib.Path) -> str:
@@ -93,3 +102,19 @@ def test_no_function_over_80_lines():
                 if lines > MAX_FUNCTION_LINES and (str(path.relative_to(ROOT)), node.name) not in LONG_FUNCTION_EXEMPT:
                     long.append(f"{path.relative_to(ROOT.parent)}:{node.lineno} {node.name} ({lines} lines)")
     assert not long, "functions over 80 lines: " + ", ".join(long)
+
+
+def test_jaxnav_imports_are_at_the_top_but_the_extras():
+    late = []
+    for path in sorted(ROOT.rglob("*.py")):
+        if path.name == "cli.py":
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        top = set(map(id, tree.body))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("jaxnav"):
+                if id(node) not in top and node.module not in LATE_IMPORTS:
+                    inside_if = any(node in getattr(n, "body", []) for n in tree.body if isinstance(n, ast.If))
+                    if not inside_if:
+                        late.append(f"{path.relative_to(ROOT.parent)}:{node.lineno} {node.module}")
+    assert not late, "late imports of jaxnav modules: " + ", ".join(late)

@@ -25,6 +25,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from jaxnav.client.protocol import PROTOCOL_VERSION, ProtocolError, pack, unpack
+from jaxnav.errors import FileError
 
 EOS = "EOS"
 # websockets 17 warns unless a connection kept open outside a `with` says so; 13 to 16 know no flag.
@@ -55,7 +56,6 @@ class Decision:
 
 def read_token(path: str) -> str:
     """The shared secret in a token file (surrounding whitespace dropped), refused when empty or short."""
-    from jaxnav.errors import FileError
 
     try:
         with open(path) as f:

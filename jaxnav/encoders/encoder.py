@@ -33,8 +33,9 @@ from jaxnav.encoders.checkpoint import (
     strip_prefix,
     write_checkpoint,
 )
-from jaxnav.encoders.families import KINDS
+from jaxnav.encoders.families import KINDS, init_params
 from jaxnav.encoders.outputs import ModelOutput, as_model_output
+from jaxnav.encoders.random_init import random_encoder_folder
 
 TEXT_BUCKETS = (16, 32, 64, 128, 256, 512)
 IMAGE_BUCKET = 128  # pixels: ViLT canvases are padded up to a multiple (a multiple of both patch sizes)
@@ -249,7 +250,6 @@ def load_encoder(
     under ("highest": fp32 matmuls stay fp32 on accelerators, as in torch; None: JAX's default, TF32 on
     recent GPUs)."""
     if name_or_path.startswith("random:"):
-        from jaxnav.encoders.random_init import random_encoder_folder
 
         name_or_path = random_encoder_folder(name_or_path)
     folder = resolve_folder(name_or_path)
@@ -269,15 +269,3 @@ def load_encoder(
     params = params_from_state_dict(store, abstract, spec.ignore, keys)
     processor = load_processor(folder, kind, require_processor)
     return Encoder(kind, config, params, processor, dtype, embedding, folder, hf_config, precision)
-
-
-def init_params(kind: str, config: Any, key: jax.Array | None = None):
-    """Randomly initialised parameters of a model kind (shapes only under eval_shape)."""
-    spec = KINDS[kind]
-    h, w = config.image_shape
-    dummy = {
-        "input_ids": np.zeros((1, 2), np.int32),
-        "pixel_values": np.zeros((1, config.num_channels, h, w), np.float32),
-    }
-    arrays = spec.prepare(config, dummy, jax.random.key(0))
-    return spec.module(config).init(jax.random.key(0) if key is None else key, **arrays)["params"]

@@ -35,7 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import traverse_util
 
-from jaxnav.encoders.families import KINDS
+from jaxnav.encoders.checkpoint import write_checkpoint
+from jaxnav.encoders.families import KINDS, init_params
 
 SPECIAL_TOKENS = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]"]
 
@@ -215,8 +216,6 @@ def write_random_encoder(
         raise ValueError(f"unknown encoder preset {preset!r}; choose from {sorted(PRESETS)}")
     import shutil
 
-    from jaxnav.encoders.checkpoint import write_checkpoint
-    from jaxnav.encoders.encoder import init_params  # the encoder builds random folders through this module
 
     kind = PRESETS[preset][0]
     tokenizer = make_tokenizer(recipe, texts)

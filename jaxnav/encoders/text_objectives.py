@@ -19,6 +19,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from jaxnav.encoders.probe import prompt_pairs
+
 IGNORE = -100
 SWAPS = {"left": "right", "right": "left", "open": "closed", "closed": "open", "first": "last", "last": "first"}
 
@@ -82,7 +84,6 @@ def swapped_clauses(text: str) -> str | None:
 def hard_negatives(text: str, known: Sequence[str] = ()) -> list[str]:
     """Texts that differ from `text` by one swapped word (SWAPS), by clause order, or that are a known
     text (a scene's) one word or one reordering away; sorted, distinct, never `text` itself."""
-    from jaxnav.encoders.probe import prompt_pairs
 
     out = set()
     tokens = _tokens(text)

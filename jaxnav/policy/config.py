@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal, get_args
 
+from jaxnav.policy.heads import HEADS
 from jaxnav.settings import check_choice, check_int, check_number, refuse
 
 HeadKind = Literal["attention", "cosine", "fixed"]
@@ -36,7 +37,6 @@ class PolicyConfig:
     fixed_classes: int = 0
 
     def __post_init__(self) -> None:
-        from jaxnav.policy.heads import HEADS
 
         check_choice(self, "head", tuple(HEADS))
         for name in ("d_model", "n_layers", "n_heads", "max_steps", "mlp_ratio"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 
-from jaxnav.errors import ArgumentError, finite_number, positive_int
+from jaxnav.errors import ArgumentError, JaxnavError, finite_number, positive_int
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +60,6 @@ def is_loopback(host: str) -> bool:
 
 def require_serving_extra(command: str = "jaxnav serve") -> None:
     """A JaxnavError naming the extra when websockets or msgpack is missing (before importing the server)."""
-    from jaxnav.errors import JaxnavError
 
     for module in ("websockets", "msgpack"):
         try:

@@ -21,11 +21,12 @@ from typing import Any
 
 import numpy as np
 
+from jaxnav import __version__
 from jaxnav.client.client import read_token
 from jaxnav.client.protocol import PROTOCOL_VERSION, ProtocolError, pack, unpack
 from jaxnav.nav.grid import OccupancyGrid
 from jaxnav.serve import requests as rq
-from jaxnav.serve.batching import EncodeBatcher
+from jaxnav.serve.batching import EncodeBatcher, bucket
 from jaxnav.serve.config import ServeConfig
 from jaxnav.serve.session import Option, Session
 from jaxnav.sim import make_env
@@ -75,7 +76,6 @@ class PolicyServer:
         return OccupancyGrid.from_yaml(self.config.map)
 
     def _hello(self) -> dict[str, Any]:
-        from jaxnav import __version__
 
         g = self.grid
         return {
@@ -125,7 +125,6 @@ class PolicyServer:
         batcher pads to, for each text length the scene's tasks are padded to, and a Decoder over the
         scene's waypoints. A robot's first decisions then take as long as its later ones (a prompt
         longer than the scene's compiles on first use)."""
-        from jaxnav.serve.batching import bucket
 
         blank = np.zeros(rq.STATE_IMAGE, np.uint8)
         sizes = sorted({bucket(n, self.config.max_batch) for n in range(1, self.config.max_batch + 1)})

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from jaxnav.nav.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from jaxnav.sim.lidar import beam_angles
+from jaxnav.sim.lidar import beam_angles, lidar_scan
 
 
 class OccupancyMapper:
@@ -75,7 +75,6 @@ class OccupancyMapper:
 
 def map_from_route(world_grid: OccupancyGrid, poses, n_beams: int = 360, max_range: float = 8.0) -> OccupancyGrid:
     """Map a world by scanning it from each pose of a driven route (a simulated survey)."""
-    from jaxnav.sim.lidar import lidar_scan
 
     mapper = OccupancyMapper(world_grid.shape, world_grid.resolution, world_grid.origin)
     for pose in poses:

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from jaxnav.sim.scene import Scene
+from jaxnav.sim.scene import BUILTIN, Scene, load_scene
 from jaxnav.sim.world import HiddenState
 
 
@@ -105,7 +105,6 @@ def scene_tasks(scene: Scene) -> list[Task]:
 
 def builtin_scene_texts() -> list[str]:
     """Every prompt the built-in scenes can give and every waypoint sentence they hold."""
-    from jaxnav.sim.scene import BUILTIN, load_scene
 
     texts = []
     for name in sorted(os.listdir(BUILTIN)):

@@ -22,6 +22,7 @@ from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
 from jaxnav.encoders import load_encoder
+from jaxnav.train.checkpoint import load_policy
 from jaxnav.train.config import RunConfig
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, check_run_folder, fit
@@ -79,7 +80,6 @@ def train_on_demonstrations(cfg: RunConfig, encoder: Any = None) -> RunResult:
     }
     initial = None
     if cfg.init_from:  # before the memory analysis compiles: a bad run folder fails at once
-        from jaxnav.train.checkpoint import load_policy
 
         initial = load_policy(cfg.init_from, "last")[1]["params"]
     meta_defaults = {"command": RunConfig(data=cfg.data).command()}

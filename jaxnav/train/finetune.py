@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 from jaxnav.encoders.families import KINDS
 from jaxnav.errors import ArgumentError
 from jaxnav.policy import Policy, PolicyConfig
+from jaxnav.train.memory import host_available_bytes
 
 ENCODER, POLICY = "encoder", "policy"
 
@@ -191,7 +192,6 @@ def prepare_inputs(
 def refuse_unfit_inputs(encoder: Any, image: Any, text: str, text_length: int, count: int) -> None:
     """An ArgumentError naming --finetune when the encoder inputs of `count` images (held in host memory
     for the whole run) would not fit in what the host has available, before any is loaded."""
-    from jaxnav.train.memory import host_available_bytes
 
     one = sum(v.nbytes for v in encoder.preprocess([image()], [text], (text_length,)).values())
     needed, available = one * count, host_available_bytes()

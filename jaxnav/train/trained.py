@@ -12,6 +12,7 @@ from jaxnav.data.tokens import TokenStats
 from jaxnav.encoders import load_encoder
 from jaxnav.errors import JaxnavError
 from jaxnav.policy import Decoder
+from jaxnav.train.checkpoint import load_run
 
 
 class TrainedPolicy:
@@ -21,7 +22,6 @@ class TrainedPolicy:
     def __init__(self, run_dir: str, which: str = "last", encoder: str | None = None):
         import jax.numpy as jnp
 
-        from jaxnav.train.checkpoint import load_run
 
         policy, self.variables, meta, encoder_params = load_run(run_dir, which)
         self.config = policy.config
