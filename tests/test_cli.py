@@ -78,7 +78,7 @@ def test_collect_encode_train_kill_resume_and_eval(tmp_path):
 
     memory = (tmp_path / "killed" / "memory.json").stat().st_mtime_ns
     refused = jaxnav(*TRAIN, "--out", "killed", "--resume", "--layers", "2", cwd=tmp_path, check=False)
-    assert refused.returncode != 0 and "command.layers: 1 -> 2" in refused.stderr
+    assert refused.returncode != 0 and "policy_config.n_layers: 1 -> 2" in refused.stderr
     again = jaxnav(*TRAIN, "--out", "killed", cwd=tmp_path, check=False)
     assert again.returncode != 0 and "already holds a run" in again.stderr
     assert (tmp_path / "killed" / "memory.json").stat().st_mtime_ns == memory  # refused before any compile
