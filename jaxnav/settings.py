@@ -264,6 +264,11 @@ def build_from_file(cls: type, path: str, overrides: Mapping[str, Any], what: st
 # --- command-line flags ------------------------------------------------------------------------------
 
 
+def _short_names(cls: type) -> dict[str, str]:
+    """{dotted path: its short name} of the tree's ALIASES."""
+    return {path: alias for alias, path in getattr(cls, "ALIASES", {}).items()}
+
+
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-") if "." not in name else "--" + name
 
@@ -286,7 +291,7 @@ def add_flags(
     annotation, its help the field's comment. Booleans get --x / --no-x. Every default is None, so
     `given(args, ...)` knows what the command line set. Leaves whose kind cannot be typed on a command
     line (a tuple of pairs) are left to config files."""
-    by_path = {alias_of: alias for alias, alias_of in getattr(cls, "ALIASES", {}).items()}
+    by_path = _short_names(cls)
     made = []
     for leaf in leaves(cls):
         pairs = typing.get_origin(leaf.kind) is tuple and typing.get_origin(typing.get_args(leaf.kind)[0]) is tuple
@@ -315,7 +320,7 @@ def given(args: argparse.Namespace, made: list[Leaf]) -> dict[str, Any]:
 
 def flag_names(cls: type) -> Callable[[str], str]:
     """How the CLI names a field in an error: its short alias with the dotted path, or the path."""
-    by_path = {alias_of: alias for alias, alias_of in getattr(cls, "ALIASES", {}).items()}
+    by_path = _short_names(cls)
 
     def name(path: str) -> str:
         return f"{_flag(by_path[path])} ({path})" if path in by_path else _flag(path)

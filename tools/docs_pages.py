@@ -19,6 +19,8 @@ import os
 import shutil
 import sys
 
+from jaxnav.eval.closed_loop import wilson_interval  # the interval `jaxnav eval` reports
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "experiments", "results")
 OUT = os.path.join(ROOT, "docs", "results")
@@ -31,16 +33,6 @@ def title(path: str) -> str:
             if line.startswith("#"):
                 return line.lstrip("#").strip()
     return os.path.splitext(os.path.basename(path))[0]
-
-
-def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score interval of a success rate (as `jaxnav eval` reports it)."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * ((p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def demo_table(summary: dict) -> str:
@@ -56,7 +48,7 @@ def demo_table(summary: dict) -> str:
                 continue
             report = summary[scene][agent]
             n, won = report["episodes"], round(report["success_rate"] * report["episodes"])
-            low, high = wilson(won, n)
+            low, high = wilson_interval(won, n)
             by = report["by_template"]
             cells = [f"{round(by[t]['success_rate'] * by[t]['episodes'])} of {by[t]['episodes']}" if t in by else ""
                      for t in templates]  # fmt: skip
