@@ -31,8 +31,8 @@ from jaxnav.errors import ArgumentError, positive_int
 from jaxnav.sim import make_env
 from jaxnav.sim.scene import load_scene
 from jaxnav.tracking import check_logger, open_eval_tracker
+from jaxnav.train import memory
 from jaxnav.train.checkpoint import checkpoint_steps, load_run_meta, run_scene
-from jaxnav.train.memory import host_available_bytes
 from jaxnav.train.trained import TrainedPolicy
 from jaxnav.viz.pictures import plot_decisions, plot_trajectory
 from jaxnav.workers import die_with_parent
@@ -293,7 +293,7 @@ def refuse_unfit_evaluation(config: EvalConfig) -> None:
     would not fit in the host's available memory, before any episode is driven."""
 
     need = config.episodes * len({"expert", *config.agents}) * RECORD_BYTES
-    if need > host_available_bytes():
+    if need > memory.host_available_bytes():
         raise ArgumentError(
             f"--episodes {config.episodes}: the report's records would need about {need / 2**30:.1f} GiB of "
             f"memory, more than is available; evaluate fewer episodes (another --seed covers others)"

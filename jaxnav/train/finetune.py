@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 from jaxnav.encoders.families import KINDS
 from jaxnav.errors import ArgumentError
 from jaxnav.policy import Policy, PolicyConfig
-from jaxnav.train.memory import host_available_bytes
+from jaxnav.train import memory
 
 ENCODER, POLICY = "encoder", "policy"
 
@@ -194,7 +194,7 @@ def refuse_unfit_inputs(encoder: Any, image: Any, text: str, text_length: int, c
     for the whole run) would not fit in what the host has available, before any is loaded."""
 
     one = sum(v.nbytes for v in encoder.preprocess([image()], [text], (text_length,)).values())
-    needed, available = one * count, host_available_bytes()
+    needed, available = one * count, memory.host_available_bytes()
     if needed > available:
         raise ArgumentError(
             f"--finetune: the encoder inputs of {count} images need {needed / 2**30:.2f} GiB of host memory "

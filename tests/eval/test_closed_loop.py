@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import os
 
@@ -106,3 +107,16 @@ def test_the_success_interval_is_scipys_wilson_interval():
     policy = [_record(i, i < 3, 1.0) for i in range(4)]
     low, high = summarize_agent(policy, expert)["success_interval"]
     assert low < 0.75 < high
+
+
+def test_an_evaluation_whose_records_cannot_fit_is_refused_before_any_episode(monkeypatch):
+    """With the host's available memory made tiny, `jaxnav eval` names --episodes before driving anything."""
+    from jaxnav.errors import ArgumentError
+    from jaxnav.train import memory
+
+    monkeypatch.setattr(memory, "host_available_bytes", lambda: 1024)  # 1 KiB: less than one record set
+    cfg = EvalConfig(scene="office-virtual", episodes=3, agents=("random",), progress=False)
+    with pytest.raises(ArgumentError, match=r"^--episodes 3: the report's records would need"):
+        evaluate_closed_loop(cfg)
+    monkeypatch.setattr(memory, "host_available_bytes", lambda: 2**40)
+    assert evaluate_closed_loop(dataclasses.replace(cfg, episodes=1))["random"]["episodes"] == 1
