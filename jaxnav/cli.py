@@ -51,32 +51,15 @@ def _encoder_pretrain(args: argparse.Namespace) -> int:
     from jaxnav.data.pretrain_corpus import pretrain_pairs
     from jaxnav.encoders.pretrain import PretrainConfig
     from jaxnav.encoders.pretrain_run import pretrain_encoder
+    from jaxnav.settings import build, given
 
-    given = {k: getattr(args, k) for k in PRETRAIN_FLAGS if getattr(args, k) is not None}
-    if args.objectives:
-        given["objectives"] = tuple(args.objectives.split(","))
-    if args.logger:
-        given["logger"] = args.logger
-    cfg = PretrainConfig(encoder=args.encoder, out=args.out, resume=args.resume, **given)
+    cfg = build(PretrainConfig, given(args, args.config_leaves))
     pairs = pretrain_pairs([read_dataset(path) for path in args.data.split(",")])
     folder = pretrain_encoder(pairs, cfg)
     print(
         f"pretrained {args.encoder} on {len(pairs)} image-text pairs: {folder} (load_encoder and transformers load it)"
     )
     return 0
-
-
-# `jaxnav encoder pretrain` flags: the PretrainConfig fields they set (defaults from the dataclass).
-PRETRAIN_FLAGS = {
-    "steps": int,
-    "batch_size": int,
-    "lr": float,
-    "warmup": int,
-    "mask_prob": float,
-    "val_fraction": float,
-    "eval_every": int,
-    "seed": int,
-}
 
 
 def _encode(args: argparse.Namespace) -> int:
@@ -136,30 +119,21 @@ def _eval(args: argparse.Namespace) -> int:
         format_report,
         save_report,
         scene_label,
+        server_metadata,
         track_report,
         training_seed_overlap,
     )
+    from jaxnav.settings import build, given
 
-    if args.server and not args.scene and not args.run:
-        from jaxnav.eval.closed_loop import server_metadata
-
-        args.scene = server_metadata(args.server, args.token_file)["scene"]  # the server's own scene
-    scene, out = eval_targets(args.run, args.scene, args.out, args.which)  # before any episode is driven
-    cfg = EvalConfig(
-        run=args.run,
-        scene=scene,
-        episodes=args.episodes,
-        seed=args.seed,
-        workers=args.workers,
-        agents=args.agents,
-        which=args.which,
-        encoder=args.encoder,
-        logger=args.logger,
-        server=args.server,
-        token_file=args.token_file,
-    )
-    if args.run:
-        overlap = training_seed_overlap(args.run, scene, range(args.seed, args.seed + args.episodes))
+    values = given(args, args.config_leaves)
+    cfg = build(EvalConfig, values)  # every flag checked before a server is asked or a run is read
+    scene = values.get("scene")
+    if cfg.server and not scene and not cfg.run:
+        scene = server_metadata(cfg.server, cfg.token_file)["scene"]  # the server's own scene
+    scene, out = eval_targets(cfg.run, scene, args.out, cfg.which)  # before any episode is driven
+    cfg = dataclasses.replace(cfg, scene=scene)
+    if cfg.run:
+        overlap = training_seed_overlap(cfg.run, scene, range(cfg.seed, cfg.seed + cfg.episodes))
         if overlap:
             warnings.warn(
                 f"{len(overlap)} evaluation seeds ({overlap[:5]}...) also seeded training episodes of {scene}: "
@@ -167,16 +141,16 @@ def _eval(args: argparse.Namespace) -> int:
                 stacklevel=1,
             )
     report = evaluate_closed_loop(cfg)
-    if args.run:
+    if cfg.run:
         report["run"]["seed_overlap"] = overlap  # evaluation seeds that also seeded training episodes
     print(format_report(report))
     if out:
         save_report(report, out)
         print(f"report in {out}")
-    if args.run and track_report(report, cfg) != "none":
+    if cfg.run and track_report(report, cfg) != "none":
         print(f"report logged to the run's {cfg.logger or 'own'} tracker")
-    if not args.no_pictures and "policy" in cfg.agents and (args.run or args.pictures):
-        folder = args.pictures or os.path.join(args.run, "pictures", scene_label(scene))
+    if not args.no_pictures and "policy" in cfg.agents and (cfg.run or args.pictures):
+        folder = args.pictures or os.path.join(cfg.run, "pictures", scene_label(scene))
         paths = draw_episodes(cfg, report, folder)
         print(f"{len(paths)} pictures in {folder}")
     return 0
@@ -267,32 +241,14 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def config_flags(parser: argparse.ArgumentParser, cls: type, required: tuple[str, ...] = ()) -> None:
-    """One flag per field of a config dataclass (--max-batch for max_batch), typed by its annotation,
-    its help the field's own comment: the dataclass is the one place a setting is defined."""
-    import inspect
-    import re
-    import typing
-
-    comments = dict(re.findall(r"^    (\w+):[^#\n]*#\s*(.*)$", inspect.getsource(cls), re.M))
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        kind = next(t for t in typing.get_args(hints[f.name]) or (hints[f.name],) if t is not type(None))
-        default = None if f.default is dataclasses.MISSING else f.default
-        help = comments.get(f.name, "") + ("" if default is None else f" (default {default})")
-        parser.add_argument(
-            "--" + f.name.replace("_", "-"), dest=f.name, type=kind, default=default, required=f.name in required,
-            help=help.replace("%", "%%"),
-        )
-
-
 def _serve(args: argparse.Namespace) -> int:
     import asyncio
     import signal
 
     from jaxnav.serve.config import ServeConfig, require_serving_extra
+    from jaxnav.settings import build, given
 
-    config = ServeConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(ServeConfig)})
+    config = build(ServeConfig, given(args, args.config_leaves))
     require_serving_extra()
     from jaxnav.serve.server import PolicyServer
 
@@ -364,14 +320,6 @@ def agent_list(text: str) -> tuple[str, ...]:
         return check_agents([a for a in text.split(",") if a])
     except ArgumentError as e:
         raise argparse.ArgumentTypeError(str(e).removeprefix("--agents ")) from None
-
-
-def _add(parser: argparse.ArgumentParser, flags: dict[str, type], defaults: object) -> None:
-    for name, kind in flags.items():
-        default = getattr(defaults, name)
-        parser.add_argument(
-            "--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {default}"
-        )
 
 
 def add_logger(parser: argparse.ArgumentParser, default: str | None = None, help: str | None = None) -> None:
@@ -493,16 +441,11 @@ def build_parser() -> argparse.ArgumentParser:
     probe.add_argument("--images", type=at_least(2), default=16, help="state images, spread over the episodes")
     probe.add_argument("--out", help="write the report (JSON) here")
     probe.set_defaults(func=_encoder_probe)
-    from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig
+    from jaxnav.encoders.pretrain import PretrainConfig
 
     pretrain = encoder_sub.add_parser("pretrain", help="self-supervised in-domain pretraining on datasets' pairs")
     pretrain.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
-    pretrain.add_argument("--encoder", default=PretrainConfig.encoder, help="random:<preset>, a folder or a hub id")
-    pretrain.add_argument("--out", required=True, help="the folder to write (transformers' layout)")
-    pretrain.add_argument("--objectives", help=f"comma-separated, of {','.join(OBJECTIVES)} (default all)")
-    pretrain.add_argument("--resume", action="store_true", help="continue the run in --out")
-    add_logger(pretrain)
-    _add(pretrain, PRETRAIN_FLAGS, PretrainConfig())
+    pretrain.set_defaults(config_leaves=add_flags(pretrain, PretrainConfig, required=("out",)))
     pretrain.set_defaults(func=_encoder_pretrain)
 
     encode = sub.add_parser("encode", help="encode a dataset's states and options once (cached)")
@@ -527,14 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(func=_train)
 
     ev = sub.add_parser("eval", help="closed-loop evaluation of a run beside a random policy and the expert")
-    ev.add_argument("--run", help="a training run folder")
-    ev.add_argument("--scene", help="default: the scene the run trained on (office-real without --run)")
-    ev.add_argument("--episodes", type=at_least(1), default=20)
-    ev.add_argument("--seed", type=at_least(0), default=10_000)
-    ev.add_argument("--workers", type=at_least(1), default=1)
-    ev.add_argument("--agents", type=agent_list, default=("policy", "random", "expert"))
-    ev.add_argument("--which", choices=["best", "last"], default="last", help="checkpoint (default: last)")
-    ev.add_argument("--encoder", help="the run's encoder from another place (same weights)")
+    from jaxnav.eval.closed_loop import EvalConfig
+
+    ev.set_defaults(config_leaves=add_flags(ev, EvalConfig))
     ev.add_argument(
         "--out", help="the report (JSON), one line per episode beside it (default <run>/eval/<scene>-<which>.json)"
     )
@@ -542,15 +480,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--pictures", help="folder for the decision and trajectory pictures (default <run>/pictures/<scene>)"
     )
     ev.add_argument("--no-pictures", action="store_true", help="skip the pictures (they replay one episode a template)")
-    ev.add_argument("--server", help="ws://HOST:PORT of a `jaxnav serve`: its policy drives the simulator")
-    ev.add_argument("--token-file", help="the server's shared secret (with --server)")
-    add_logger(ev, help="log the report to the run's TensorBoard folder or W&B run (default: the run's --logger)")
     ev.set_defaults(func=_eval)
 
     serve = sub.add_parser("serve", help="a trained run's policy over websockets, for robots and the simulator")
     from jaxnav.serve.config import ServeConfig
 
-    config_flags(serve, ServeConfig, required=("run",))
+    serve.set_defaults(config_leaves=add_flags(serve, ServeConfig, required=("run",)))
     serve.set_defaults(func=_serve)
 
     bridge = sub.add_parser("ros-bridge", help="a ROS 1 node: the server's decisions as move_base goals (robot side)")

@@ -299,7 +299,8 @@ def add_flags(
             continue
         names = [_flag(leaf.path)] + ([_flag(by_path[leaf.path])] if leaf.path in by_path else [])
         shown = ",".join(map(str, leaf.default)) if isinstance(leaf.default, tuple) else leaf.default
-        help = (leaf.help + ("" if shown in (None, "") else f" (default {shown})")).replace("%", "%%")
+        must = leaf.path in required
+        help = (leaf.help + ("" if shown in (None, "") or must else f" (default {shown})")).replace("%", "%%")
         metavar = leaf.path.rsplit(".", 1)[-1].upper()
         if leaf.kind is bool:
             parser.add_argument(*names, dest=leaf.path, action=argparse.BooleanOptionalAction, default=None, help=help)
@@ -307,7 +308,6 @@ def add_flags(
             typed = _parser_for(leaf.kind)
             if "choices" not in typed:
                 typed.setdefault("metavar", metavar)
-            must = leaf.path in required
             parser.add_argument(*names, dest=leaf.path, default=None, help=help, required=must, **typed)
         made.append(leaf)
     return made

@@ -39,7 +39,7 @@ from jaxnav.encoders.pretrain_heads import ViltPretrainModel
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
 from jaxnav.encoders.vilt import vilt_inputs
 from jaxnav.errors import ArgumentError, JaxnavError
-from jaxnav.tracking import check_logger
+from jaxnav.tracking import Logger, check_logger
 
 OBJECTIVES = ("mlm", "itm", "pooled_text")
 MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
@@ -77,7 +77,7 @@ class PretrainConfig:
     seed: int = 0  # batches, masks, negatives, head init and split
     resume: bool = False  # continue the run in `out` from its newest checkpoint
     progress: bool = True  # a progress bar
-    logger: str = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
+    logger: Logger = "none"  # also mirror metrics.jsonl to "tensorboard" or "wandb" (jaxnav.tracking)
 
     def __post_init__(self):
         check_logger(self.logger)

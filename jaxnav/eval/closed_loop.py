@@ -21,7 +21,7 @@ import multiprocessing
 import os
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -30,7 +30,7 @@ from jaxnav.atomic import write_json, write_text
 from jaxnav.errors import ArgumentError, positive_int
 from jaxnav.sim import make_env
 from jaxnav.sim.scene import load_scene
-from jaxnav.tracking import check_logger, open_eval_tracker
+from jaxnav.tracking import Logger, check_logger, open_eval_tracker
 from jaxnav.train import memory
 from jaxnav.train.checkpoint import checkpoint_steps, load_run_meta, run_scene
 from jaxnav.train.trained import TrainedPolicy
@@ -45,20 +45,29 @@ class EvalConfig:
     """Everything `jaxnav eval` takes."""
 
     run: str | None = None  # a training run folder (needed for the "policy" agent)
-    scene: str = "office-real"
-    episodes: int = 20
+    scene: str = "office-real"  # the scene to drive (`jaxnav eval` without it: the run's own, else this)
+    episodes: int = 20  # episodes per agent
     seed: int = 10_000  # episode i has seed seed + i; keep clear of the collection seeds
-    workers: int = 1
-    agents: tuple[str, ...] = AGENTS
-    # The run's final weights ("last") or those of the lowest validation loss ("best"). "last" is the
-    # default: once the policy is confident its validation loss grows on its few mistakes while its
-    # accuracy holds, so "best" is often an early epoch (office-virtual: 100% success last, 85% best).
-    which: str = "last"
+    workers: int = 1  # processes driving episodes (the report is the same for any number)
+    agents: tuple[str, ...] = AGENTS  # any of policy, random, expert (the expert always drives)
+    # the run's final weights ("last") or those of the lowest validation loss ("best"; once the policy is
+    # confident, its validation loss grows on its few mistakes while its accuracy holds, so often early)
+    which: Literal["best", "last"] = "last"
     encoder: str | None = None  # load the run's encoder from here instead (its fingerprint must match)
-    progress: bool = True
-    logger: str | None = None  # log the report to the run's tracker: None = the run's own --logger
+    progress: bool = True  # a progress bar over the episodes
+    logger: Logger | None = None  # log the report to the run's tracker: None = the run's own --logger
     server: str | None = None  # ws://HOST:PORT: the policy agent asks a `jaxnav serve` instead of loading --run
     token_file: str | None = None  # the server's shared secret, when it asks for one
+
+    def __post_init__(self) -> None:
+        check_agents(self.agents)
+        positive_int("--episodes", self.episodes)
+        positive_int("--workers", self.workers)
+        positive_int("--seed", self.seed, low=0)
+        if self.which not in ("best", "last"):
+            raise ArgumentError(f"--which must be 'best' or 'last', got {self.which!r}")
+        if self.logger is not None:
+            check_logger(self.logger)
 
 
 class PolicyAgent:
@@ -313,10 +322,6 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float]:
 def evaluate_closed_loop(config: EvalConfig) -> dict[str, Any]:
     """The report: `{"scene", "episodes", "seed", <agent>: summary, ...}` with each agent's per-episode
     records under `report["records"][agent]`."""
-    check_agents(config.agents)
-    positive_int("--episodes", config.episodes)
-    positive_int("--workers", config.workers)
-    positive_int("--seed", config.seed, low=0)
     refuse_unfit_evaluation(config)  # make_agent then checks --run before any episode is driven
     seeds = [config.seed + i for i in range(config.episodes)]
     records = run_agents(config, list(dict.fromkeys(("expert", *config.agents))), seeds)

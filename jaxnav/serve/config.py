@@ -1,9 +1,11 @@
-"""What `jaxnav serve` takes: each field is one flag (--max-batch for max_batch), checked at start."""
+"""What `jaxnav serve` takes: each field is one flag (--max-batch for max_batch, made by
+jaxnav.settings.add_flags), checked at start."""
 
 from __future__ import annotations
 
 import dataclasses
 import ipaddress
+from typing import Literal
 
 from jaxnav.errors import ArgumentError, JaxnavError, finite_number, positive_int
 
@@ -11,7 +13,8 @@ from jaxnav.errors import ArgumentError, JaxnavError, finite_number, positive_in
 @dataclasses.dataclass(frozen=True)
 class ServeConfig:
     run: str  # the training run folder whose policy answers
-    which: str = "last"  # its final weights ("last") or those of the lowest validation loss ("best")
+    # its final weights ("last") or those of the lowest validation loss ("best")
+    which: Literal["best", "last"] = "last"
     encoder: str | None = None  # the run's encoder from another place (its fingerprint must match)
     scene: str | None = None  # whose waypoints a session may name and whose map draws the LIDAR panel
     map: str | None = None  # a map_server map.yaml for the LIDAR panel instead of the scene's (a real building)
