@@ -115,3 +115,120 @@ def test_the_your_building_guide_runs(tmp_path, monkeypatch):
         assert main(argv) == 0, argv
     assert os.path.isfile("scenes/lab/check.png")
     assert len(os.listdir("data/lab/episodes")) == 2
+
+
+# --- the guides' commands, at a tiny size --------------------------------------------------------
+
+TINY_TRAIN = ["--epochs", "2", "--warmup", "1", "--layers", "1", "--d-model", "16", "--heads", "2"]
+
+
+def guide_commands(page: str) -> list[tuple[dict[str, str], list[str]]]:
+    """(environment, argv) of each `jaxnav` line in the page's bash blocks, in order: `VAR=value`
+    before the command is its environment."""
+    found = []
+    for block in re.findall(r"```bash\n(.*?)```", open(os.path.join(ROOT, page)).read(), re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            words = shlex.split(line, comments=True)
+            env = {}
+            while words and re.fullmatch(r"[A-Z_]+=\S*", words[0]):
+                key, _, value = words.pop(0).partition("=")
+                env[key] = value
+            if words[:1] == ["jaxnav"]:
+                found.append((env, words[1:]))
+    return found
+
+
+def tiny(argv: list[str], swaps: dict[str, str]) -> list[str]:
+    """The command at a tiny size: a word swapped (`swaps`) or a flag's value (TINY), a repository path
+    made absolute, a short policy for training, no pictures for evaluation."""
+    out = []
+    for prev, word in zip(["", *argv[:-1]], argv, strict=True):
+        word = swaps.get(word, TINY.get(prev, word))
+        out.append(os.path.join(ROOT, word) if word.startswith("jaxnav/") else word)
+    if out[0] == "train":
+        out += TINY_TRAIN + ([] if "--encoder" in out else ["--encoder", "random:vilt-tiny"])
+    if out[0] == "eval":
+        out += ["--no-pictures"] + ([] if "--episodes" in out else ["--episodes", "2"])
+    return out
+
+
+def collect_real(episodes: int = 3) -> None:
+    """What the getting-started page leaves for the guides: data/real, collected in office-real."""
+    assert main(["collect", "--scene", "office-real", "--episodes", str(episodes), "--out", "data/real"]) == 0
+
+
+@pytest.fixture
+def in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("JAXNAV_CACHE", str(tmp_path / "cache"))
+    return tmp_path
+
+
+@pytest.mark.slow
+def test_the_robot_recordings_guide_runs(in_tmp):
+    """A bag recorded from the simulator, imported, encoded, trained, evaluated and exported as the
+    guide writes it; the paper's HDF5 file is written from the imported episodes (tests/seed_files.py)."""
+    pytest.importorskip("rosbags"), pytest.importorskip("h5py"), pytest.importorskip("pyarrow")
+    from seed_files import write_seed_file
+
+    from jaxnav.data.episodes import read_dataset
+
+    commands = guide_commands("docs/guides/robot-recordings.md")
+    assert [argv[0] for _, argv in commands] == [
+        "record-bag", "import-bag", "encode", "train", "eval", "export", "import-hdf5"]  # fmt: skip
+    for _, argv in commands:
+        if argv[0] == "import-hdf5":
+            os.rename(write_seed_file(str(in_tmp), read_dataset("data/bag")), "recordings.h5")
+        swaps = {"waypoints.yaml": "jaxnav/sim/scenes/office-real/scene.yaml"}
+        assert main(tiny(argv, swaps)) == 0, argv
+    bag, seed = read_dataset("data/bag"), read_dataset("data/seed")
+    assert len(bag.episodes) == len(seed.episodes) == 3
+    assert [e.actions for e in seed.episodes] == [e.actions for e in bag.episodes]
+    assert os.path.isfile("runs/bag/eval/office-real-last.json")
+    assert os.path.isfile("lerobot/bag/meta/info.json")
+
+
+@pytest.mark.slow
+def test_the_training_at_scale_guide_runs(in_tmp):
+    """Fine-tuning (options re-encoded inside the step and every 15 steps), micro-batches, four devices
+    in bf16 (in a process with four CPU devices) and the memory analysis (which writes no run)."""
+    import subprocess
+    import sys
+
+    collect_real()
+    commands = guide_commands("docs/guides/training-at-scale.md")
+    assert len(commands) == 5 and all(argv[0] == "train" for _, argv in commands)
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "PYTHONPATH": ROOT}
+    for _, argv in commands:
+        if "--devices" not in argv:
+            assert main(tiny(argv, {})) == 0, argv
+            continue
+        cmd = [sys.executable, "-m", "jaxnav.cli", *tiny(argv, {})]
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, (argv, done.stderr[-3000:])
+    assert not os.path.exists("runs/x")  # --memory compiles the step and trains nothing
+    for run in ("runs/tuned", "runs/tuned-15", "runs/big", "runs/dp"):
+        assert os.path.isdir(os.path.join(run, "last")), run
+
+
+@pytest.mark.slow
+def test_the_around_a_run_guide_runs(in_tmp, monkeypatch):
+    """Training to TensorBoard, pretraining to an offline W&B run, evaluation into the run's tracker, and
+    both `jaxnav view` commands (without --spawn, which opens the viewer)."""
+    pytest.importorskip("tensorboardX"), pytest.importorskip("wandb"), pytest.importorskip("rerun")
+    pytest.importorskip("transformers")
+    from tracking_readers import tensorboard_scalars
+
+    collect_real()
+    commands = guide_commands("docs/guides/around-a-run.md")
+    assert [argv[0] for _, argv in commands] == ["train", "encoder", "eval", "view", "view"]
+    for env, argv in commands:
+        for key, value in env.items():
+            monkeypatch.setenv(key, value)
+        argv = tiny([w for w in argv if w != "--spawn"], {})
+        if argv[0] == "encoder":  # a tiny pretraining: a small encoder, two steps
+            argv += ["--encoder", "random:vilt-tiny", "--steps", "2", "--warmup", "1", "--batch-size", "4"]
+        assert main(argv) == 0, argv
+    assert tensorboard_scalars("runs/real/tensorboard/train")
+    assert os.listdir("encoders/office/pretrain/wandb")  # the offline W&B run, beside the pretraining's files
+    assert os.path.getsize("real.rrd") > 0 and os.path.getsize("eval.rrd") > 0
