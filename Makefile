@@ -53,7 +53,7 @@ demo: install-hf
 test: install-dev
 	$(BIN)/ruff check jaxnav tests experiments tools
 	$(MAKE) docs
-	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --durations=25
 
 # The docs site in build/site: the results pages generated from experiments/results/, then mkdocs with
 # warnings as errors (a broken link or API reference fails it).

@@ -258,6 +258,7 @@ def _waypoints(world):
         ({"--yaw-tolerance": "nan"}, 2, ["--yaw-tolerance"]),
         ({"--sensor-tolerance": "inf"}, 2, ["--sensor-tolerance"]),
         ({"--image-topic": "/no/camera"}, 1, ["/no/camera"]),
+        ({"--pose-topic": "/odom"}, 1, ["no pose topic '/odom'"]),
         ({"--out": "{data}"}, 1, ["data"]),
     ],
 )

@@ -151,34 +151,6 @@ def test_encoder_init_and_bad_input_messages(tmp_path):
 
 
 @pytest.mark.slow
-def test_bag_to_trained_policy_and_lerobot_export(tmp_path):
-    pytest.importorskip("rosbags")
-    pytest.importorskip("pyarrow")
-    from jaxnav.sim.scene import BUILTIN
-
-    scene = os.path.join(BUILTIN, "office-virtual")
-    out = jaxnav("record-bag", "--scene", "office-virtual", "--episodes", "4", "--out", "run.bag", cwd=tmp_path).stdout
-    assert "4 expert episodes" in out
-    imported = jaxnav(
-        "import-bag", "run.bag", "--map", os.path.join(scene, "map.yaml"), "--waypoints", scene, "--out", "data",
-        cwd=tmp_path,
-    ).stdout  # fmt: skip
-    assert imported.startswith("4 episodes written to data")
-    missing = jaxnav("import-bag", "run.bag", "--map", os.path.join(scene, "map.yaml"), "--waypoints", scene,
-                     "--out", "other", "--pose-topic", "/odom", cwd=tmp_path, check=False)  # fmt: skip
-    assert missing.returncode != 0 and "no pose topic '/odom'" in missing.stderr
-    jaxnav("encode", "--data", "data", "--encoder", "random:vilt-tiny", cwd=tmp_path)
-    trained = jaxnav(
-        *TRAIN[:6], "6", "--warmup", "1", "--layers", "1", "--d-model", "32", "--out", "run", cwd=tmp_path
-    ).stdout
-    assert "train /" in trained and os.path.isdir(tmp_path / "run" / "last")
-    exported = jaxnav("export", "--format", "lerobot", "--data", "data", "--out", "lerobot", cwd=tmp_path).stdout
-    assert "lerobot dataset written" in exported
-    info = json.load(open(tmp_path / "lerobot" / "meta" / "info.json"))
-    assert info["total_episodes"] == 4
-
-
-@pytest.mark.slow
 def test_fine_tune_memory_and_eval_of_a_fine_tuned_run(tmp_path, monkeypatch):
     jaxnav("collect", "--scene", "office-virtual", "--episodes", "4", "--out", "data", cwd=tmp_path)
     small = ["--epochs", "3", "--warmup", "1", "--layers", "1", "--d-model", "32", "--batch-size", "2"]

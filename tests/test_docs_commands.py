@@ -3,6 +3,7 @@ README's mission (its five commands) runs end to end, at a tiny size."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -185,7 +186,7 @@ def test_the_robot_recordings_guide_runs(in_tmp):
     assert len(bag.episodes) == len(seed.episodes) == 3
     assert [e.actions for e in seed.episodes] == [e.actions for e in bag.episodes]
     assert os.path.isfile("runs/bag/eval/office-real-last.json")
-    assert os.path.isfile("lerobot/bag/meta/info.json")
+    assert json.load(open("lerobot/bag/meta/info.json"))["total_episodes"] == 3
 
 
 @pytest.mark.slow
