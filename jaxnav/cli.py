@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import os
 import sys
 import warnings
@@ -156,27 +155,20 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _match(args: argparse.Namespace):
-    from jaxnav.data.importing import MatchConfig
-
-    return MatchConfig(args.position_tolerance, args.yaw_tolerance)
-
-
 def _import_bag(args: argparse.Namespace) -> int:
-    from jaxnav.data.rosbag import BagImportConfig, BagTopics, import_bags
+    from jaxnav.data.rosbag import BagImportConfig, import_bags
+    from jaxnav.settings import from_flags
 
-    topics = BagTopics(
-        args.image_topic, args.scan_topic, args.pose_topic, args.goal_topic, args.task_topic, args.tf_topic
-    )
-    cfg = BagImportConfig(topics, _match(args), args.sensor_tolerance, args.keep_unmatched, args.map_frame)
+    cfg = from_flags(BagImportConfig, args, args.config_leaves)
     print(import_bags(args.bags, args.map, args.waypoints, args.out, cfg).summary())
     return 0
 
 
 def _import_hdf5(args: argparse.Namespace) -> int:
     from jaxnav.data.hdf5 import Hdf5ImportConfig, import_hdf5
+    from jaxnav.settings import from_flags
 
-    cfg = Hdf5ImportConfig(_match(args), args.keep_unmatched, args.tasks or "", args.mapinfo or "")
+    cfg = from_flags(Hdf5ImportConfig, args, args.config_leaves)
     print(import_hdf5(args.file, args.waypoints, args.out, cfg).summary())
     return 0
 
@@ -292,17 +284,6 @@ def at_least(low: int):
     return parse
 
 
-def positive_number(text: str) -> float:
-    """An argparse type: a finite number above 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text!r}")
-    return value
-
-
 def image_size(text: str) -> tuple[int, int]:
     """An argparse type: WxH in pixels, both positive."""
     parts = text.lower().split("x")
@@ -367,35 +348,23 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--workers", type=at_least(1), default=1)
     collect.set_defaults(func=_collect)
 
-    from jaxnav.data.importing import MatchConfig
-    from jaxnav.data.rosbag import BagImportConfig, BagTopics
+    from jaxnav.data.hdf5 import Hdf5ImportConfig
+    from jaxnav.data.rosbag import BagImportConfig
 
-    def add_matching(p: argparse.ArgumentParser) -> None:
+    def add_import(p: argparse.ArgumentParser, config: type) -> None:
         p.add_argument("--waypoints", required=True, help="WAYPOINTS.yaml (the scene file's format) or a scene.yaml")
         p.add_argument("--out", required=True, help="the dataset folder to write (resumable)")
-        p.add_argument(
-            "--position-tolerance", type=positive_number, default=MatchConfig.position_tolerance, help="metres"
-        )
-        p.add_argument("--yaw-tolerance", type=positive_number, default=MatchConfig.yaw_tolerance, help="radians")
-        p.add_argument("--keep-unmatched", action="store_true", help="keep episodes with a goal matching no waypoint")
+        p.set_defaults(config_leaves=add_flags(p, config))
 
     bag = sub.add_parser("import-bag", help="ROS 1 / ROS 2 bags of a teleoperated robot -> a dataset")
     bag.add_argument("bags", nargs="+", help=".bag files, or ROS 2 bag folders (sqlite3 or mcap)")
     bag.add_argument("--map", required=True, help="the map_server map.yaml the robot was localised on")
-    add_matching(bag)
-    for role, topic in dataclasses.asdict(BagTopics()).items():
-        bag.add_argument(f"--{role}-topic", default=topic, help=f"default {topic}")
-    bag.add_argument(
-        "--sensor-tolerance", type=positive_number, default=BagImportConfig.sensor_tolerance, help="seconds"
-    )
-    bag.add_argument("--map-frame", default=BagImportConfig.map_frame)
+    add_import(bag, BagImportConfig)
     bag.set_defaults(func=_import_bag)
 
     h5 = sub.add_parser("import-hdf5", help="the paper's HDF5 recordings -> a dataset")
     h5.add_argument("file")
-    add_matching(h5)
-    h5.add_argument("--tasks", help="tasks.txt (default: beside the file)")
-    h5.add_argument("--mapinfo", help="mapinfo.json (default: beside the file)")
+    add_import(h5, Hdf5ImportConfig)
     h5.set_defaults(func=_import_hdf5)
 
     export = sub.add_parser("export", help="write a dataset in another ecosystem's layout")

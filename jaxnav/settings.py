@@ -318,6 +318,15 @@ def given(args: argparse.Namespace, made: list[Leaf]) -> dict[str, Any]:
     return {leaf.path: getattr(args, leaf.path) for leaf in made if getattr(args, leaf.path) is not None}
 
 
+def from_flags(cls: type, args: argparse.Namespace, made: list[Leaf]) -> Any:
+    """`cls` built from what the command line set (flags add_flags made), a ConfigError rendered as the
+    flags that set the field."""
+    try:
+        return build(cls, given(args, made))
+    except ConfigError as e:
+        raise ArgumentError(e.render(flag_names(cls))) from None
+
+
 def flag_names(cls: type) -> Callable[[str], str]:
     """How the CLI names a field in an error: its short alias with the dotted path, or the path."""
     by_path = _short_names(cls)

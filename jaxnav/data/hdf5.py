@@ -24,12 +24,13 @@ import json
 import math
 import os
 import re
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from jaxnav.data.episodes import DatasetError
 from jaxnav.data.importing import (
+    MATCH_ALIASES,
     ImportedEpisode,
     ImportReport,
     MatchConfig,
@@ -48,6 +49,9 @@ class Hdf5ImportConfig:
     keep_unmatched: bool = False  # keep an episode with a goal that matches no waypoint (dropping that goal)
     tasks: str = ""  # tasks.txt; by default beside the file
     mapinfo: str = ""  # mapinfo.json; by default beside the file, optional
+
+    # `jaxnav import-hdf5`'s short flags
+    ALIASES: ClassVar[dict[str, str]] = MATCH_ALIASES
 
 
 def _episode_ids(f: Any, path: str) -> list[int]:

@@ -34,6 +34,7 @@ from jaxnav.data.episodes import (
     write_episode,
     write_vocabulary,
 )
+from jaxnav.settings import check_number
 from jaxnav.sim.env import Option
 
 
@@ -56,10 +57,12 @@ class MatchConfig:
     yaw_tolerance: float = 0.5  # radians
 
     def __post_init__(self) -> None:
-        for name in ("position_tolerance", "yaw_tolerance"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"MatchConfig.{name} must be a positive number, got {value}")
+        check_number(self, "position_tolerance", above=0)
+        check_number(self, "yaw_tolerance", above=0)
+
+
+# The short flags of MatchConfig's fields inside an import's config (--position-tolerance, ...).
+MATCH_ALIASES = {"position_tolerance": "match.position_tolerance", "yaw_tolerance": "match.yaw_tolerance"}
 
 
 @dataclasses.dataclass

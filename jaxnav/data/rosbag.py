@@ -26,13 +26,14 @@ import io
 import math
 import os
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from PIL import Image
 
 from jaxnav.data.episodes import DatasetError
 from jaxnav.data.importing import (
+    MATCH_ALIASES,
     ImportedEpisode,
     ImportReport,
     MatchConfig,
@@ -42,6 +43,7 @@ from jaxnav.data.importing import (
     read_vocabulary,
 )
 from jaxnav.nav.grid import OccupancyGrid
+from jaxnav.settings import check_number
 from jaxnav.sim.world import lidar_panel, stack_state_image
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -79,11 +81,16 @@ class BagImportConfig:
     match: MatchConfig = MatchConfig()
     sensor_tolerance: float = 0.5  # seconds: the newest frame and scan before a decision must be this recent
     keep_unmatched: bool = False  # keep an episode with a goal that matches no waypoint (dropping that goal)
-    map_frame: str = "map"
+    map_frame: str = "map"  # the frame goals and poses are given in
+
+    # `jaxnav import-bag`'s short flags: --image-topic for topics.image, --position-tolerance, ...
+    ALIASES: ClassVar[dict[str, str]] = {
+        **{f"{role}_topic": f"topics.{role}" for role in ("image", "scan", "pose", "goal", "task", "tf")},
+        **MATCH_ALIASES,
+    }
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.sensor_tolerance) and self.sensor_tolerance > 0):
-            raise ValueError(f"BagImportConfig.sensor_tolerance must be positive seconds, got {self.sensor_tolerance}")
+        check_number(self, "sensor_tolerance", above=0)
 
 
 # -- geometry ---------------------------------------------------------------------------------------------------
