@@ -50,9 +50,9 @@ def _encoder_pretrain(args: argparse.Namespace) -> int:
     from jaxnav.data.pretrain_corpus import pretrain_pairs
     from jaxnav.encoders.pretrain import PretrainConfig
     from jaxnav.encoders.pretrain_run import pretrain_encoder
-    from jaxnav.settings import build, given
+    from jaxnav.settings import from_flags
 
-    cfg = build(PretrainConfig, given(args, args.config_leaves))
+    cfg = from_flags(PretrainConfig, args, args.config_leaves)
     pairs = pretrain_pairs([read_dataset(path) for path in args.data.split(",")])
     folder = pretrain_encoder(pairs, cfg)
     print(
@@ -122,11 +122,10 @@ def _eval(args: argparse.Namespace) -> int:
         track_report,
         training_seed_overlap,
     )
-    from jaxnav.settings import build, given
+    from jaxnav.settings import from_flags
 
-    values = given(args, args.config_leaves)
-    cfg = build(EvalConfig, values)  # every flag checked before a server is asked or a run is read
-    scene = values.get("scene")
+    cfg = from_flags(EvalConfig, args, args.config_leaves)  # every flag checked before a run is read
+    scene = args.scene  # None: the run's own (or the server's)
     if cfg.server and not scene and not cfg.run:
         scene = server_metadata(cfg.server, cfg.token_file)["scene"]  # the server's own scene
     scene, out = eval_targets(cfg.run, scene, args.out, cfg.which)  # before any episode is driven
@@ -238,9 +237,9 @@ def _serve(args: argparse.Namespace) -> int:
     import signal
 
     from jaxnav.serve.config import ServeConfig, require_serving_extra
-    from jaxnav.settings import build, given
+    from jaxnav.settings import from_flags
 
-    config = build(ServeConfig, given(args, args.config_leaves))
+    config = from_flags(ServeConfig, args, args.config_leaves)
     require_serving_extra()
     from jaxnav.serve.server import PolicyServer
 
