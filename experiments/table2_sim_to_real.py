@@ -22,6 +22,7 @@ import jax
 from common import RESULTS, drive, experiment_size, line_plot, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
+from jaxnav.eval.closed_loop import wilson_interval
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,13 +99,19 @@ def main() -> None:
     name = "table2_sim_to_real" + ("" if size == "full" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows, "val_step_accuracy": curves})
     line_plot(curves, "epoch on office-real", "validation step accuracy", os.path.join(RESULTS, f"{name}.png"))
-    lines = ["| arm | val step acc | val episode acc | closed-loop success |", "|---|---|---|---|"]
-    lines += [
-        f"| {r['arm']} | {r['val_step_accuracy']:.3f} | {r['val_episode_accuracy']:.3f} | {r['success_rate']:.2f} |"
-        for r in rows
-    ]
-    lines += ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
+    lines = table_lines(setting, rows)
     save_table(name, lines)
+
+
+def table_lines(setting: dict[str, Any], rows: list[dict[str, Any]]) -> list[str]:
+    """The Markdown table of the results: success with its 95% Wilson interval over the episodes."""
+    n = setting["closed_loop_episodes"]
+    lines = ["| arm | val step acc | val episode acc | closed-loop success (95% interval) |", "|---|---|---|---|"]
+    for r in rows:
+        low, high = wilson_interval(round(r["success_rate"] * n), n)
+        lines.append(f"| {r['arm']} | {r['val_step_accuracy']:.3f} | {r['val_episode_accuracy']:.3f} | "
+                     f"{r['success_rate']:.2f} ({low:.2f}-{high:.2f}) |")  # fmt: skip
+    return lines + ["", "Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
 
 
 if __name__ == "__main__":

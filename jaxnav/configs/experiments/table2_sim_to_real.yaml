@@ -7,7 +7,7 @@ tiny:
   eval_episodes: 1
   run: {epochs: 6, d_model: 32, layers: 1, heads: 2}
 quick:
-  about: vilt-small tokens, 150 real + 100 virtual episodes (about 8 minutes on 2 cores)
+  about: vilt-small tokens, 150 real + 100 virtual episodes (about 6 minutes on 2 cores)
   encoder: "random:vilt-small"
   episodes: {office-real: 150, office-virtual: 100}
   eval_episodes: 40
