@@ -233,3 +233,20 @@ def test_the_around_a_run_guide_runs(in_tmp, monkeypatch):
     assert tensorboard_scalars("runs/real/tensorboard/train")
     assert os.listdir("encoders/office/pretrain/wandb")  # the offline W&B run, beside the pretraining's files
     assert os.path.getsize("real.rrd") > 0 and os.path.getsize("eval.rrd") > 0
+
+
+@pytest.mark.slow
+def test_the_getting_started_page_runs(in_tmp):
+    """Collect, a random encoder written as HF writes one, encode, train and evaluate with pictures, as
+    docs/getting-started.md writes them (tiny sizes)."""
+    pytest.importorskip("transformers")
+    commands = guide_commands("docs/getting-started.md")
+    assert [argv[0] for _, argv in commands] == ["collect", "encoder", "encode", "train", "eval"]
+    for _, argv in commands:
+        argv = tiny(argv, {"vilt-small": "vilt-tiny", "random:vilt-small": "random:vilt-tiny"})
+        if argv[0] == "eval":
+            argv.remove("--no-pictures")  # the page draws them
+        assert main(argv) == 0, argv
+    assert os.path.isfile("encoders/vilt-small/config.json")  # the folder keeps the page's name
+    assert json.load(open("runs/real/eval.json"))["episodes"] == 3
+    assert any(f.endswith(".png") for _, _, fs in os.walk("runs/real/pictures") for f in fs)
