@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 
 import pytest
 
@@ -250,3 +251,36 @@ def test_the_getting_started_page_runs(in_tmp):
     assert os.path.isfile("encoders/vilt-small/config.json")  # the folder keeps the page's name
     assert json.load(open("runs/real/eval.json"))["episodes"] == 3
     assert any(f.endswith(".png") for _, _, fs in os.walk("runs/real/pictures") for f in fs)
+
+
+@pytest.mark.slow
+def test_the_readmes_robot_and_building_block_runs(in_tmp):
+    """README's "Your robot, your building": the robot's bags stand in as simulated office-real
+    recordings on office-real's map (floor.yaml), the edit writes office-real's waypoints into the new
+    scene, the shell expands the glob; then the block as written, tiny."""
+    pytest.importorskip("rosbags"), pytest.importorskip("transformers")
+    import glob
+
+    import yaml
+
+    from jaxnav.sim.scene import BUILTIN
+
+    real = os.path.join(BUILTIN, "office-real")
+    shutil.copy(os.path.join(real, "map.yaml"), "floor.yaml")
+    image = yaml.safe_load(open("floor.yaml"))["image"]
+    shutil.copy(os.path.join(real, image), image)
+    # three seeded episodes visit every office-real waypoint, so each gets its image from the recording
+    assert main(["record-bag", "--scene", "office-real", "--episodes", "3", "--out", "robot_runs/a.bag"]) == 0
+    readme = open(os.path.join(ROOT, "README.md")).read().split("## Your robot, your building", 1)[1]
+    lines = re.search(r"```bash\n(.*?)```", readme, re.S).group(1).splitlines()
+    for line in lines:
+        words = shlex.split(line, comments=True)
+        if words[0] == "$EDITOR":
+            doc = yaml.safe_load(open(words[1]))
+            doc["waypoints"] = yaml.safe_load(open(os.path.join(real, "scene.yaml")))["waypoints"]
+            yaml.safe_dump(doc, open(words[1], "w"), sort_keys=False)
+            continue
+        argv = [x for w in words[1:] for x in (sorted(glob.glob(w)) if "*" in w else [w])]
+        assert main(tiny(argv, {"200": "2"})) == 0, argv
+    assert len(os.listdir("data/robot/episodes")) == 3 and len(os.listdir("data/floor/episodes")) == 2
+    assert os.path.isdir("runs/floor/last")

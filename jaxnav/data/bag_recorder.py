@@ -112,6 +112,7 @@ def record_bag(
     env = make_env(scene)
     refuse_unready_scene(env.scene)
     tmp = f"{path}.partial"
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)  # as every other --out
     written = [0]  # message bytes so far
     try:
         with _open_writer(tmp, storage) as writer:
