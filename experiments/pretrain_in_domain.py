@@ -6,20 +6,24 @@ count) on the image-text pairs of an office-real collection; both encoders are p
 state images and each trains a policy with the CLI's defaults on the same episodes, driven on
 held-out seeds. The table gives mean +- std over the seeds.
 
-    python experiments/pretrain_in_domain.py            # 150 episodes, 3 seeds, 30 evaluation episodes
+    python experiments/pretrain_in_domain.py            # --quick: 150 episodes, 3 seeds, 30 evaluation episodes
     python experiments/pretrain_in_domain.py --tiny     # the suite's size
+
+Sizes: jaxnav/configs/experiments/pretrain_in_domain.yaml.
 """
 
 import argparse
+import dataclasses
 import os
 import sys
 import tempfile
 import time
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import EVAL_SEED, save_json, save_table, train_fresh  # noqa: E402
+from common import EVAL_SEED, experiment_size, save_json, save_table, size_flags, train_fresh  # noqa: E402
 from token_probe import rate  # noqa: E402
 
 from jaxnav.data.episodes import collect  # noqa: E402
@@ -34,64 +38,68 @@ from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop  # noqa: E4
 ARMS = ("random", "pretrained")
 
 
-def closed_loop(encoder: str, data: str, run: str, episodes: int, tiny: bool) -> dict:
-    small = {"d_model": 32, "layers": 1, "heads": 2, "epochs": 6} if tiny else {}
-    trained = train_fresh(run, data=(data,), encoder=encoder, **small)
-    ev = EvalConfig(run=run, scene="office-real", episodes=episodes, seed=EVAL_SEED, workers=2, agents=("policy",),
-                    progress=False)  # fmt: skip
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/pretrain_in_domain.yaml)."""
+
+    preset: str  # the random encoder of each seed: random:<preset>:<seed>
+    episodes: int  # office-real episodes collected (the corpus and the policies' demonstrations)
+    seeds: tuple[int, ...]  # encoder, pretraining and policy seeds
+    probe_images: int  # state images the token probe compares prompts on
+    eval_episodes: int  # closed-loop episodes on held-out seeds
+    pretrain: dict[str, Any]  # PretrainConfig settings
+    run: dict[str, Any] = dataclasses.field(default_factory=dict)  # RunConfig settings of each policy
+
+
+def closed_loop(encoder: str, data: str, run: str, sized: Size) -> dict:
+    trained = train_fresh(run, data=(data,), encoder=encoder, **sized.run)
+    ev = EvalConfig(run=run, scene="office-real", episodes=sized.eval_episodes, seed=EVAL_SEED, workers=2,
+                    agents=("policy",), progress=False)  # fmt: skip
     by = evaluate_closed_loop(ev)["policy"]["by_template"]
     val = trained.fit.history[-1].get("val", {}).get("step_accuracy", float("nan"))
     return {"overall": rate(by, list(by)), "unconditional": rate(by, ["goto", "sequence"]),
             "conditional": rate(by, ["cone", "door"]), "val_step_accuracy": val, "by_template": by}  # fmt: skip
 
 
-def one_seed(seed: int, dataset, args, folder: str) -> dict:
-    preset = "vilt-tiny" if args.tiny else "vilt-small"
-    start = random_spec = f"random:{preset}:{seed}"
-    cfg = PretrainConfig(encoder=start, out=os.path.join(folder, f"pretrained-{seed}"), steps=args.steps,
-                         batch_size=4 if args.tiny else 16, warmup=1 if args.tiny else 20, seed=seed,
-                         eval_every=args.steps, progress=False)  # fmt: skip
+def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str) -> dict:
+    start = random_spec = f"random:{sized.preset}:{seed}"
+    cfg = PretrainConfig(encoder=start, out=os.path.join(folder, f"pretrained-{seed}"), seed=seed,
+                         eval_every=sized.pretrain["steps"], progress=False, **sized.pretrain)  # fmt: skip
     t0 = time.perf_counter()
     pretrained = pretrain_encoder(pretrain_pairs([dataset]), cfg)
     seconds = time.perf_counter() - t0
-    images, prompts = probe_inputs(dataset, 8 if args.tiny else 16)
+    images, prompts = probe_inputs(dataset, sized.probe_images)
     out = {"seed": seed, "pretrain_s": seconds}
     for arm, enc in (("random", random_spec), ("pretrained", pretrained)):
         probe = probe_encoder(load_encoder(enc, require_processor=True), images, prompts)
         out[arm] = {**probe.pair_ratio, "linear": probe.linear_accuracy}
-        if args.closed_loop:
-            run = os.path.join(folder, f"run-{arm}-{seed}")
-            out[arm].update(closed_loop(enc, dataset.root, run, args.eval_episodes, args.tiny))
+        if closed:
+            out[arm].update(closed_loop(enc, dataset.root, os.path.join(folder, f"run-{arm}-{seed}"), sized))
         print(seed, arm, {k: v for k, v in out[arm].items() if k != "by_template"}, flush=True)
     return out
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tiny", action="store_true", help="vilt-tiny, 4 episodes, one seed: the suite's size")
+    size_flags(parser, "pretrain_in_domain")
     parser.add_argument("--data", default="checkpoints/token_probe/real150", help="the office-real collection")
-    parser.add_argument("--episodes", type=int, default=150)
-    parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--steps", type=int, default=PretrainConfig.steps)
-    parser.add_argument("--eval-episodes", type=int, default=30)
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
     args = parser.parse_args(argv)
-    if args.tiny:
-        args.episodes, args.seeds, args.steps, args.eval_episodes = 4, "0", 3, 1
-    seeds = [int(s) for s in args.seeds.split(",")]
-    dataset = collect("office-real", args.episodes, args.data, seed=0, workers=2, progress=False)
+    size, sized = experiment_size("pretrain_in_domain", Size, args)
+    seeds = list(sized.seeds)
+    dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [one_seed(s, dataset, args, tmp) for s in seeds]
+        runs = [one_seed(s, dataset, sized, args.closed_loop, tmp) for s in seeds]
     keys = ["one_word", "order", "linear"] + (["val_step_accuracy", "overall", "unconditional", "conditional"]
                                               if args.closed_loop else [])  # fmt: skip
     summary = {arm: {k: (float(np.mean([r[arm][k] for r in runs])), float(np.std([r[arm][k] for r in runs])))
                      for k in keys} for arm in ARMS}  # fmt: skip
     gain = {k: float(np.mean([r["pretrained"][k] / r["random"][k] for r in runs])) for k in ("one_word", "order")}
     lines = [
-        f"office-real, {args.episodes} episodes; `random:vilt-{'tiny' if args.tiny else 'small'}:<seed>` and the "
-        f"same pretrained {args.steps} steps on the collection's pairs (all objectives), seeds {seeds}; mean +- std. "
+        f"office-real, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
+        f"{sized.pretrain['steps']} steps on the collection's pairs (all objectives), seeds {seeds}; mean +- std. "
         "Probe: token distance of one-word / reordered prompt pairs over the spread across views, and a linear "
-        f"probe's held-out accuracy; closed loop on {args.eval_episodes} held-out seeds from {EVAL_SEED}.",
+        f"probe's held-out accuracy; closed loop on {sized.eval_episodes} held-out seeds from {EVAL_SEED}.",
         "",
         "| encoder | " + " | ".join(keys) + " |",
         "|---|" + "---|" * len(keys),
@@ -101,10 +109,10 @@ def main(argv=None) -> dict:
         f"Pretraining took {np.mean([r['pretrain_s'] for r in runs]):.0f} s a seed (min "
         f"{np.min([r['pretrain_s'] for r in runs]):.0f} s).",
     ]
-    name = "pretrain_in_domain_tiny" if args.tiny else "pretrain_in_domain"
+    name = f"pretrain_in_domain_{size}"
     save_table(name, lines)
-    result = {"episodes": args.episodes, "steps": args.steps, "seeds": seeds, "runs": runs, "summary": summary,
-              "gain": gain}  # fmt: skip
+    result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"], "seeds": seeds,
+              "runs": runs, "summary": summary, "gain": gain}  # fmt: skip
     save_json(name, result)
     return result
 
