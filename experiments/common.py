@@ -95,6 +95,22 @@ def drive(run: str, scene: str, episodes: int, workers: int, agents: tuple[str, 
     return evaluate_closed_loop(config)
 
 
+def template_success(by_template: dict, templates: list[str] | None = None) -> float:
+    """Success over the episodes of `templates` (None: all) in a report's by_template."""
+    names = list(by_template) if templates is None else [t for t in templates if t in by_template]
+    n = sum(by_template[t]["episodes"] for t in names)
+    return sum(by_template[t]["success_rate"] * by_template[t]["episodes"] for t in names) / max(n, 1)
+
+
+def task_success(by_template: dict) -> dict[str, float]:
+    """Success overall, on the unconditional (goto, sequence) and on the conditional (cone, door) tasks."""
+    return {
+        "overall": template_success(by_template),
+        "unconditional": template_success(by_template, ["goto", "sequence"]),
+        "conditional": template_success(by_template, ["cone", "door"]),
+    }
+
+
 def size_flags(parser: argparse.ArgumentParser, script: str) -> None:
     """--tiny / --quick / --full ..., one flag per size the script's config file holds (its comment the help)."""
     sizes = _size_file(script)

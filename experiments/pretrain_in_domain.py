@@ -23,8 +23,16 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import EVAL_SEED, experiment_size, save_json, save_table, size_flags, train_fresh  # noqa: E402
-from token_probe import rate  # noqa: E402
+from common import (  # noqa: E402
+    EVAL_SEED,
+    drive,
+    experiment_size,
+    save_json,
+    save_table,
+    size_flags,
+    task_success,
+    train_fresh,  # noqa: E402
+)
 
 from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.pretrain_corpus import pretrain_pairs  # noqa: E402
@@ -33,7 +41,6 @@ from jaxnav.encoders import load_encoder  # noqa: E402
 from jaxnav.encoders.pretrain import PretrainConfig  # noqa: E402
 from jaxnav.encoders.pretrain_run import pretrain_encoder  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop  # noqa: E402
 
 ARMS = ("random", "pretrained")
 
@@ -53,12 +60,9 @@ class Size:
 
 def closed_loop(encoder: str, data: str, run: str, sized: Size) -> dict:
     trained = train_fresh(run, data=(data,), encoder=encoder, **sized.run)
-    ev = EvalConfig(run=run, scene="office-real", episodes=sized.eval_episodes, seed=EVAL_SEED, workers=2,
-                    agents=("policy",), progress=False)  # fmt: skip
-    by = evaluate_closed_loop(ev)["policy"]["by_template"]
+    by = drive(run, "office-real", sized.eval_episodes, workers=2)["policy"]["by_template"]
     val = trained.fit.history[-1].get("val", {}).get("step_accuracy", float("nan"))
-    return {"overall": rate(by, list(by)), "unconditional": rate(by, ["goto", "sequence"]),
-            "conditional": rate(by, ["cone", "door"]), "val_step_accuracy": val, "by_template": by}  # fmt: skip
+    return {**task_success(by), "val_step_accuracy": val, "by_template": by}
 
 
 def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str) -> dict:

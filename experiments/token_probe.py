@@ -6,8 +6,10 @@ and word-order prompt pairs of the scene's tasks (their token distance over the 
 the three reference pairs of notes/policy-training.md, and a linear probe's held-out accuracy over
 every prompt. The recipe `random:<preset>` builds (`Recipe()`) is the one this table chose.
 
-    python experiments/token_probe.py            # vilt-small and flava-small, 3 seeds, ~10 minutes
+    python experiments/token_probe.py            # --quick: vilt-small and flava-small, 3 seeds, ~10 minutes
     python experiments/token_probe.py --tiny     # the suite's size (vilt-tiny, 1 seed)
+
+Sizes: jaxnav/configs/experiments/token_probe.yaml.
 """
 
 import argparse
@@ -15,18 +17,27 @@ import dataclasses
 import os
 import sys
 import tempfile
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import EVAL_SEED, save_json, save_table, train_fresh  # noqa: E402
+from common import (  # noqa: E402
+    EVAL_SEED,
+    drive,
+    experiment_size,
+    save_json,
+    save_table,
+    size_flags,
+    task_success,
+    train_fresh,
+)
 
 from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
 from jaxnav.encoders.random_init import Recipe, write_random_encoder  # noqa: E402
-from jaxnav.eval.closed_loop import EvalConfig, evaluate_closed_loop  # noqa: E402
 from jaxnav.sim.tasks import builtin_scene_texts  # noqa: E402
 
 REFERENCE_PAIRS = [
@@ -46,12 +57,29 @@ VARIANTS = {
     "chars, unit tables, fan_in patch x0.2": Recipe(embedding_std="unit", image_gain=0.2),
     "chars, unit tables, HF's 0.02 kernels": Recipe(embedding_std="unit", kernel_std="hf"),
 }
-# The variants also trained and driven in closed loop (`--closed-loop`), beside the old default.
-CLOSED_LOOP = (
-    "words, unit tables, patch as a table (the old default)",
-    "chars, unit tables, fan_in patch",
-    "chars, unit tables, fan_in patch x0.5",
-)
+
+
+@dataclasses.dataclass(frozen=True)
+class Loop:
+    """The closed-loop arm (`--closed-loop`)."""
+
+    variants: tuple[str, ...]  # recipes trained and driven
+    seeds: tuple[int, ...]  # encoder seeds, one policy each
+    train_episodes: int  # office-real episodes the policies train on (0: the probe's collection)
+    eval_episodes: int  # closed-loop episodes on held-out seeds
+    run: dict[str, Any] = dataclasses.field(default_factory=dict)  # RunConfig settings of each policy
+
+
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One size of the experiment (its values: jaxnav/configs/experiments/token_probe.yaml)."""
+
+    presets: tuple[str, ...]  # random presets probed (the closed loop uses the first)
+    seeds: tuple[int, ...]  # encoder seeds per recipe
+    episodes: int  # office-real episodes collected for the probe's images
+    probe_images: int  # state images the probe compares prompts on
+    variants: tuple[str, ...] | None  # recipes probed (None: every one of VARIANTS)
+    loop: Loop
 
 
 def probe_variant(preset: str, recipe: Recipe, seed: int, images, prompts, folder: str) -> dict:
@@ -64,65 +92,38 @@ def probe_variant(preset: str, recipe: Recipe, seed: int, images, prompts, folde
     return {**scene.pair_ratio, "reference": reference.pair_ratio["ref"], "linear": scene.linear_accuracy}
 
 
-def rate(by: dict, templates: list[str]) -> float:
-    """Success over the episodes of `templates` in a report's by_template."""
-    n = sum(by[t]["episodes"] for t in templates if t in by)
-    return sum(by[t]["success_rate"] * by[t]["episodes"] for t in templates if t in by) / max(n, 1)
-
-
-def closed_loop(preset: str, name: str, seeds: list[int], data: str, folder: str, episodes: int, tiny: bool) -> dict:
-    """Policies trained with the CLI's defaults on the collection, one per encoder seed, each driven on
-    `episodes` held-out seeds: success overall, on the unconditional and on the conditional tasks."""
+def closed_loop(preset: str, name: str, loop: Loop, data: str, folder: str) -> dict:
+    """Policies trained on the collection, one per encoder seed, each driven on held-out seeds: success
+    overall, on the unconditional and on the conditional tasks."""
     runs = []
-    for seed in seeds:
+    for seed in loop.seeds:
         enc = write_random_encoder(
             preset, os.path.join(folder, f"enc-{seed}"), seed, builtin_scene_texts(), VARIANTS[name]
         )
         run = os.path.join(folder, f"run-{seed}")
-        small = {"d_model": 32, "layers": 1, "heads": 2, "epochs": 6} if tiny else {}
-        train_fresh(run, data=(data,), encoder=enc, **small)
-        ev = EvalConfig(
-            run=run,
-            scene="office-real",
-            episodes=episodes,
-            seed=EVAL_SEED,
-            workers=2,
-            agents=("policy",),
-            progress=False,
-        )
-        by = evaluate_closed_loop(ev)["policy"]["by_template"]
-
-        runs.append(
-            {
-                "seed": seed,
-                "overall": rate(by, list(by)),
-                "unconditional": rate(by, ["goto", "sequence"]),
-                "conditional": rate(by, ["cone", "door"]),
-                "by_template": by,
-            }
-        )
-    return {
-        "preset": preset,
-        "variant": name,
-        "runs": runs,
-        "mean_std": {
-            k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))
-            for k in ("overall", "unconditional", "conditional")
-        },
-    }
+        train_fresh(run, data=(data,), encoder=enc, **loop.run)
+        by = drive(run, "office-real", loop.eval_episodes, workers=2)["policy"]["by_template"]
+        runs.append({"seed": seed, **task_success(by), "by_template": by})
+    keys = ("overall", "unconditional", "conditional")
+    mean_std = {k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs]))) for k in keys}
+    return {"preset": preset, "variant": name, "runs": runs, "mean_std": mean_std}
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tiny", action="store_true", help="vilt-tiny, one seed, 8 episodes: the suite's size")
+    size_flags(parser, "token_probe")
     parser.add_argument("--data", default="checkpoints/token_probe/office-real", help="the office-real collection")
-    parser.add_argument("--closed-loop", action="store_true", help="also train and drive policies on CLOSED_LOOP")
-    parser.add_argument("--train-data", default="checkpoints/token_probe/real150", help="their 150 episodes")
+    parser.add_argument("--closed-loop", action="store_true", help="also train and drive policies (the size's loop)")
+    parser.add_argument("--train-data", default="checkpoints/token_probe/real150", help="their training episodes")
     args = parser.parse_args(argv)
-    presets, seeds, episodes = (["vilt-tiny"], [0], 4) if args.tiny else (["vilt-small", "flava-small"], [0, 1, 2], 40)
-    variants, loop_variants = (CLOSED_LOOP[::2], CLOSED_LOOP[2:]) if args.tiny else (list(VARIANTS), CLOSED_LOOP)
-    dataset = collect("office-real", episodes, args.data, seed=0, workers=2, progress=False)
-    images, prompts = probe_inputs(dataset, 8 if args.tiny else 16)
+    size, sized = experiment_size("token_probe", Size, args)
+    presets, seeds, loop = list(sized.presets), list(sized.seeds), sized.loop
+    unknown = sorted((set(sized.variants or ()) | set(loop.variants)) - set(VARIANTS))
+    if unknown:
+        raise SystemExit(f"token_probe.yaml ({size}): unknown variants {unknown}; the script's are {list(VARIANTS)}")
+    variants = list(sized.variants or VARIANTS)
+    dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
+    images, prompts = probe_inputs(dataset, sized.probe_images)
     rows, results = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for preset in presets:
@@ -157,20 +158,18 @@ def main(argv=None) -> dict:
     ]
     loops = []
     if args.closed_loop:
-        n_train, n_eval, loop_seeds = (4, 1, [0]) if args.tiny else (150, 30, [0, 1])
-        train_data = (
-            dataset
-            if args.tiny
-            else collect("office-real", n_train, args.train_data, seed=0, workers=2, progress=False)
-        )
+        train_data = dataset
+        if loop.train_episodes:
+            train_data = collect("office-real", loop.train_episodes, args.train_data, seed=0, workers=2, progress=False)
         with tempfile.TemporaryDirectory() as tmp:
-            for name in loop_variants:
-                loops.append(closed_loop(presets[0], name, loop_seeds, train_data.root, tmp, n_eval, args.tiny))
+            for name in loop.variants:
+                loops.append(closed_loop(presets[0], name, loop, train_data.root, tmp))
                 print(loops[-1]["mean_std"], flush=True)
         lines += [
             "",
-            f"Closed loop: {presets[0]}, a policy trained with the CLI's defaults on {n_train} office-real "
-            f"episodes per encoder seed {loop_seeds}, each driven on {n_eval} held-out seeds from {EVAL_SEED}; "
+            f"Closed loop: {presets[0]}, a policy trained with the CLI's defaults on {len(train_data.episodes)} "
+            f"office-real episodes per encoder seed {list(loop.seeds)}, each driven on {loop.eval_episodes} held-out "
+            f"seeds from {EVAL_SEED}; "
             "success mean +- std over the encoder seeds.",
             "",
             "| recipe | overall | unconditional | conditional |",
@@ -180,7 +179,7 @@ def main(argv=None) -> dict:
                 for r in loops
             ),
         ]
-    name = "token_probe_tiny" if args.tiny else "token_probe"
+    name = f"token_probe_{size}"
     save_table(name, lines)
     out = {
         "images": len(images),

@@ -77,7 +77,7 @@ PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
 class Recipe:
     """How a random encoder is built: its tokenizer and the init of each kind of weight. The default
     was chosen with the token probe (`experiments/token_probe.py`, results in
-    `experiments/results/token_probe.md`): the one that keeps one-word and word-order prompt pairs
+    `experiments/results/token_probe_quick.md`): the one that keeps one-word and word-order prompt pairs
     furthest apart relative to how far the view moves the token."""
 
     tokenizer: str = "chars"  # "chars": one WordPiece piece per character; "words": WordPiece trained on texts
