@@ -31,7 +31,7 @@ from common import (  # noqa: E402
     save_table,
     size_flags,
     task_success,
-    train_fresh,  # noqa: E402
+    train_fresh,
 )
 
 from jaxnav.data.episodes import collect  # noqa: E402
