@@ -22,7 +22,7 @@ from jaxnav.data.batching import TokenEpisode
 from jaxnav.data.episodes import read_dataset
 from jaxnav.data.tokens import TokenStats, encode_dataset
 from jaxnav.encoders import load_encoder
-from jaxnav.train.checkpoint import load_policy
+from jaxnav.train.checkpoint import load_policy, load_run_meta
 from jaxnav.train.config import RunConfig
 from jaxnav.train.finetune import finetune_model
 from jaxnav.train.loop import FitResult, check_run_folder, fit
@@ -50,12 +50,22 @@ def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, 
 COMMAND_PATHS = tuple(f"run.command.{name}" for name in RunConfig.PATHS)
 
 
+def resumed_stats(cfg: RunConfig, fresh: TokenStats | None) -> TokenStats | None:
+    """A resumed run keeps the token statistics it trained with (its config.json), so its tokens are
+    standardized as before. With the same data and encoder (the resume compares the run's data record
+    and encoder fingerprint) fresh ones differ only by float rounding, which varies between machines."""
+    if fresh is None or not cfg.resume or not os.path.isfile(os.path.join(cfg.out, "config.json")):
+        return fresh
+    stored = load_run_meta(cfg.out).get("token_stats")
+    return TokenStats.from_dict(stored) if stored else fresh
+
+
 def train_on_demonstrations(cfg: RunConfig, encoder: Any = None) -> RunResult:
     """Encode every dataset (cached), split, standardize and fit; the run folder is cfg.out."""
     encoder = encoder or load_encoder(cfg.encoder, require_processor=True)
     splits, data_meta, excluded = _encode_and_split(cfg, encoder)
     train_raw = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids)]
-    stats = TokenStats.of(train_raw) if cfg.standardize else None
+    stats = resumed_stats(cfg, TokenStats.of(train_raw) if cfg.standardize else None)
     train = [e for tokens, ids, _ in splits for e in tokens.token_episodes(ids, stats)]
     val = [e for tokens, _, ids in splits for e in tokens.token_episodes(ids, stats)]
     if cfg.train.progress:

@@ -136,3 +136,27 @@ def test_the_step_check_compares_xlas_total_with_what_is_free(tmp_path):
     refuse_unfit_step(figures, jax.devices(), available=figures["total"])  # exactly fits
     with pytest.raises(ArgumentError, match=r"batch of 4 rows x 8 steps"):
         refuse_unfit_step(figures, jax.devices(), available=figures["total"] - 1)
+
+
+@pytest.mark.slow
+def test_a_resume_keeps_the_runs_token_statistics(virtual_dataset_folder, tiny_encoder_folder, tmp_path, monkeypatch):
+    """Tokens encoded again on another machine differ by float rounding: a resume is accepted and goes on
+    with the statistics the run trained with, not the fresh ones."""
+    import dataclasses
+
+    import numpy as np
+
+    from jaxnav.data.tokens import TokenStats
+
+    cfg = _small(virtual_dataset_folder, tiny_encoder_folder, tmp_path)
+    train_on_demonstrations(cfg)
+    stored = json.load(open(tmp_path / "run" / "config.json"))["run"]["token_stats"]
+    real_of = TokenStats.of
+
+    def rounded_elsewhere(episodes):  # one float32 step away, as another CPU's or a GPU's encoder gives
+        s = real_of(episodes)
+        return TokenStats(np.nextafter(s.mean, np.inf), np.nextafter(s.std, np.inf))
+
+    monkeypatch.setattr(TokenStats, "of", staticmethod(rounded_elsewhere))
+    train_on_demonstrations(dataclasses.replace(cfg, resume=True))
+    assert json.load(open(tmp_path / "run" / "config.json"))["run"]["token_stats"] == stored
