@@ -75,8 +75,7 @@ def _encode(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from jaxnav.errors import ArgumentError
-    from jaxnav.settings import ConfigError, build, flag_names, given
+    from jaxnav.settings import build, flags_named, given
     from jaxnav.train.config import RunConfig
     from jaxnav.train.demonstrations import train_on_demonstrations, training_memory
     from jaxnav.train.sharding import initialize_distributed
@@ -84,10 +83,8 @@ def _train(args: argparse.Namespace) -> int:
     initialize_distributed()  # a multi-host launch sets JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID
 
     values = given(args, args.config_leaves)
-    try:
+    with flags_named(RunConfig):
         cfg = RunConfig.from_file(args.config, **values) if args.config else build(RunConfig, values)
-    except ConfigError as e:  # named as the flags that set it
-        raise ArgumentError(e.render(flag_names(RunConfig))) from None
     if args.memory:
         from jaxnav.train.memory import format_memory, free_memory
         from jaxnav.train.sharding import data_mesh
@@ -220,14 +217,11 @@ def _view(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     from jaxnav.demo import DemoConfig, run_demo
-    from jaxnav.errors import ArgumentError
-    from jaxnav.settings import ConfigError, build_from_file, flag_names, given
+    from jaxnav.settings import build_from_file, flags_named, given
 
     values = given(args, args.config_leaves)
-    try:
+    with flags_named(DemoConfig):
         cfg = build_from_file(DemoConfig, args.config, values) if args.config else DemoConfig.load(args.quick, **values)
-    except ConfigError as e:
-        raise ArgumentError(e.render(flag_names(DemoConfig))) from None
     run_demo(cfg)
     return 0
 
@@ -289,28 +283,6 @@ def image_size(text: str) -> tuple[int, int]:
     if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
         raise argparse.ArgumentTypeError(f"must be WIDTHxHEIGHT in pixels (e.g. 224x112), got {text!r}")
     return int(parts[0]), int(parts[1])
-
-
-def agent_list(text: str) -> tuple[str, ...]:
-    """An argparse type: a comma-separated, non-empty subset of the evaluation's agents."""
-    from jaxnav.errors import ArgumentError
-    from jaxnav.eval.closed_loop import check_agents
-
-    try:
-        return check_agents([a for a in text.split(",") if a])
-    except ArgumentError as e:
-        raise argparse.ArgumentTypeError(str(e).removeprefix("--agents ")) from None
-
-
-def add_logger(parser: argparse.ArgumentParser, default: str | None = None, help: str | None = None) -> None:
-    from jaxnav.tracking import LOGGERS
-
-    parser.add_argument(
-        "--logger",
-        choices=LOGGERS,
-        default=default,
-        help=help or "also write the metrics as TensorBoard event files or a W&B run (default none)",
-    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,6 +16,7 @@ A section checks its own fields in `__post_init__` with `check_int` / `check_num
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import inspect
 import json
@@ -318,13 +319,19 @@ def given(args: argparse.Namespace, made: list[Leaf]) -> dict[str, Any]:
     return {leaf.path: getattr(args, leaf.path) for leaf in made if getattr(args, leaf.path) is not None}
 
 
-def from_flags(cls: type, args: argparse.Namespace, made: list[Leaf]) -> Any:
-    """`cls` built from what the command line set (flags add_flags made), a ConfigError rendered as the
-    flags that set the field."""
+@contextlib.contextmanager
+def flags_named(cls: type) -> Iterator[None]:
+    """A ConfigError raised inside, rendered as an ArgumentError naming the flags that set the field."""
     try:
-        return build(cls, given(args, made))
+        yield
     except ConfigError as e:
         raise ArgumentError(e.render(flag_names(cls))) from None
+
+
+def from_flags(cls: type, args: argparse.Namespace, made: list[Leaf]) -> Any:
+    """`cls` built from what the command line set (flags add_flags made), errors named as flags."""
+    with flags_named(cls):
+        return build(cls, given(args, made))
 
 
 def flag_names(cls: type) -> Callable[[str], str]:
