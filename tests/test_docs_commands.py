@@ -10,10 +10,25 @@ import shlex
 import shutil
 
 import pytest
+from doc_blocks import bash_lines
 
 from jaxnav.cli import build_parser, main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def shell_lines(page: str, section: str | None = None) -> list[list[str]]:
+    """The words of each line bash_lines gives (comments cut), blank lines left out."""
+    return [w for w in (shlex.split(x, comments=True) for x in bash_lines(page, section)) if w]
+
+
+def write_waypoints(path: str, waypoints: list[dict]) -> None:
+    """The user's edit of a scene.yaml the guides show as `$EDITOR`: its waypoints set."""
+    import yaml
+
+    doc = yaml.safe_load(open(path))
+    doc["waypoints"] = waypoints
+    yaml.safe_dump(doc, open(path, "w"), sort_keys=False)
 
 
 def shown_commands() -> list[tuple[str, list[str]]]:
@@ -25,15 +40,10 @@ def shown_commands() -> list[tuple[str, list[str]]]:
             pages += sorted(os.path.join(folder, f) for f in files if f.endswith(".md"))
     found = []
     for page in pages:
-        for block in re.findall(r"```bash\n(.*?)```", open(page).read(), re.S):
-            for line in block.replace("\\\n", " ").splitlines():
-                line = line.strip()
-                if not line.startswith("jaxnav "):
-                    continue
-                words = shlex.split(line, comments=True)
-                if any("<" in w or w in ("...", "[...]") for w in words):
-                    continue
-                found.append((os.path.relpath(page, ROOT), words[1:]))
+        for words in shell_lines(os.path.relpath(page, ROOT)):
+            if words[0] != "jaxnav" or any("<" in w or w in ("...", "[...]") for w in words):
+                continue
+            found.append((os.path.relpath(page, ROOT), words[1:]))
     return found
 
 
@@ -56,70 +66,12 @@ def test_a_stale_flag_would_be_caught(capsys):
     assert "--n-layers" in capsys.readouterr().err
 
 
-def _mission() -> list[list[str]]:
-    readme = open(os.path.join(ROOT, "README.md")).read()
-    section = readme.split("## The mission in five commands", 1)[1]
-    block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
-    return [shlex.split(line, comments=True)[1:] for line in block.splitlines() if line.startswith("jaxnav ")]
-
-
 TINY = {  # the README's sizes, made tiny: flag -> value
     "--episodes": "3",
     "--encoder": "random:vilt-tiny",
     "--workers": "1",
 }
 
-
-@pytest.mark.slow
-def test_the_readmes_mission_runs(tmp_path, monkeypatch):
-    """The five commands as the README writes them, in a fresh folder, with tiny sizes swapped in (and a
-    short training); each exits 0 and leaves what the next one reads."""
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("JAXNAV_CACHE", str(tmp_path / "cache"))
-    commands = _mission()
-    assert [c[0] for c in commands] == ["collect", "encode", "train", "eval", "view"]
-    for argv in commands:
-        argv = [TINY.get(prev, word) for prev, word in zip(["", *argv[:-1]], argv, strict=True)]
-        if argv[0] == "train":
-            argv += ["--epochs", "2", "--warmup", "1", "--layers", "1", "--d-model", "16", "--heads", "2"]
-        if argv[0] == "eval":
-            argv += ["--no-pictures"]
-        assert main(argv) == 0, argv
-    assert os.path.getsize("episodes.rrd") > 0
-
-
-HOUSE = os.path.join(ROOT, "..", "shared", "maps", "aws_small_house", "map.yaml")
-
-
-@pytest.mark.slow
-def test_the_your_building_guide_runs(tmp_path, monkeypatch):
-    """docs/guides/your-building.md's commands on a real map, with two waypoints written where the
-    guide has the user edit scene.yaml, and a tiny collection."""
-    if not os.path.isfile(HOUSE):
-        pytest.skip("../shared/maps is not beside this checkout")
-    import yaml
-
-    monkeypatch.chdir(tmp_path)
-    guide = open(os.path.join(ROOT, "docs", "guides", "your-building.md")).read()
-    lines = re.search(r"```bash\n(.*?)```", guide, re.S).group(1).splitlines()
-    for line in lines:
-        words = shlex.split(line, comments=True)
-        if words[0] == "$EDITOR":  # the user's edit: two waypoints beside the start init chose
-            doc = yaml.safe_load(open(words[1]))
-            x, y, _ = doc["start"]
-            doc["waypoints"] = [
-                {"name": f"spot{i}", "description": f"the spot {i}", "pose": [x + dx, y, 0.0], "label": f"spot {i}"}
-                for i, dx in enumerate((0.3, -0.3))
-            ]
-            yaml.safe_dump(doc, open(words[1], "w"), sort_keys=False)
-            continue
-        argv = [{"my_floor.yaml": HOUSE, "100": "2"}.get(w, w) for w in words[1:]]
-        assert main(argv) == 0, argv
-    assert os.path.isfile("scenes/lab/check.png")
-    assert len(os.listdir("data/lab/episodes")) == 2
-
-
-# --- the guides' commands, at a tiny size --------------------------------------------------------
 
 TINY_TRAIN = ["--epochs", "2", "--warmup", "1", "--layers", "1", "--d-model", "16", "--heads", "2"]
 
@@ -128,15 +80,13 @@ def guide_commands(page: str) -> list[tuple[dict[str, str], list[str]]]:
     """(environment, argv) of each `jaxnav` line in the page's bash blocks, in order: `VAR=value`
     before the command is its environment."""
     found = []
-    for block in re.findall(r"```bash\n(.*?)```", open(os.path.join(ROOT, page)).read(), re.S):
-        for line in block.replace("\\\n", " ").splitlines():
-            words = shlex.split(line, comments=True)
-            env = {}
-            while words and re.fullmatch(r"[A-Z_]+=\S*", words[0]):
-                key, _, value = words.pop(0).partition("=")
-                env[key] = value
-            if words[:1] == ["jaxnav"]:
-                found.append((env, words[1:]))
+    for words in shell_lines(page):
+        env = {}
+        while words and re.fullmatch(r"[A-Z_]+=\S*", words[0]):
+            key, _, value = words.pop(0).partition("=")
+            env[key] = value
+        if words[:1] == ["jaxnav"]:
+            found.append((env, words[1:]))
     return found
 
 
@@ -152,6 +102,48 @@ def tiny(argv: list[str], swaps: dict[str, str]) -> list[str]:
     if out[0] == "eval":
         out += ["--no-pictures"] + ([] if "--episodes" in out else ["--episodes", "2"])
     return out
+
+
+@pytest.mark.slow
+def test_the_readmes_mission_runs(tmp_path, monkeypatch):
+    """The five commands as the README writes them, in a fresh folder, with tiny sizes swapped in (and a
+    short training); each exits 0 and leaves what the next one reads."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("JAXNAV_CACHE", str(tmp_path / "cache"))
+    commands = [w[1:] for w in shell_lines("README.md", "## The mission in five commands") if w[0] == "jaxnav"]
+    assert [c[0] for c in commands] == ["collect", "encode", "train", "eval", "view"]
+    for argv in commands:
+        assert main(tiny(argv, {})) == 0, argv
+    assert os.path.getsize("episodes.rrd") > 0
+
+
+HOUSE = os.path.join(ROOT, "..", "shared", "maps", "aws_small_house", "map.yaml")
+
+
+@pytest.mark.slow
+def test_the_your_building_guide_runs(tmp_path, monkeypatch):
+    """docs/guides/your-building.md's commands on a real map, with two waypoints written where the
+    guide has the user edit scene.yaml, and a tiny collection."""
+    if not os.path.isfile(HOUSE):
+        pytest.skip("../shared/maps is not beside this checkout")
+    import yaml
+
+    monkeypatch.chdir(tmp_path)
+    for words in shell_lines("docs/guides/your-building.md"):
+        if words[0] == "$EDITOR":  # the user's edit: two waypoints beside the start init chose
+            x, y, _ = yaml.safe_load(open(words[1]))["start"]
+            write_waypoints(words[1], [
+                {"name": f"spot{i}", "description": f"the spot {i}", "pose": [x + dx, y, 0.0], "label": f"spot {i}"}
+                for i, dx in enumerate((0.3, -0.3))
+            ])  # fmt: skip
+            continue
+        argv = [{"my_floor.yaml": HOUSE, "100": "2"}.get(w, w) for w in words[1:]]
+        assert main(argv) == 0, argv
+    assert os.path.isfile("scenes/lab/check.png")
+    assert len(os.listdir("data/lab/episodes")) == 2
+
+
+# --- the guides' commands, at a tiny size --------------------------------------------------------
 
 
 def collect_real(episodes: int = 3) -> None:
@@ -271,14 +263,9 @@ def test_the_readmes_robot_and_building_block_runs(in_tmp):
     shutil.copy(os.path.join(real, image), image)
     # three seeded episodes visit every office-real waypoint, so each gets its image from the recording
     assert main(["record-bag", "--scene", "office-real", "--episodes", "3", "--out", "robot_runs/a.bag"]) == 0
-    readme = open(os.path.join(ROOT, "README.md")).read().split("## Your robot, your building", 1)[1]
-    lines = re.search(r"```bash\n(.*?)```", readme, re.S).group(1).splitlines()
-    for line in lines:
-        words = shlex.split(line, comments=True)
+    for words in shell_lines("README.md", "## Your robot, your building"):
         if words[0] == "$EDITOR":
-            doc = yaml.safe_load(open(words[1]))
-            doc["waypoints"] = yaml.safe_load(open(os.path.join(real, "scene.yaml")))["waypoints"]
-            yaml.safe_dump(doc, open(words[1], "w"), sort_keys=False)
+            write_waypoints(words[1], yaml.safe_load(open(os.path.join(real, "scene.yaml")))["waypoints"])
             continue
         argv = [x for w in words[1:] for x in (sorted(glob.glob(w)) if "*" in w else [w])]
         assert main(tiny(argv, {"200": "2"})) == 0, argv

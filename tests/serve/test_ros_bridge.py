@@ -6,7 +6,6 @@ bridge publishes are the waypoints the in-process policy chooses on the same epi
 import json
 import math
 import os
-import re
 import shlex
 import shutil
 import socket
@@ -14,6 +13,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from doc_blocks import bash_lines
 
 from jaxnav.serve.process import ServerProcess
 from jaxnav.serve.ros_bridge import quaternion_from_yaw, scan_angles, yaw_from_quaternion
@@ -60,8 +60,7 @@ def reference_episode(run, seed):
 def serving_guide() -> dict[str, str]:
     """The serving guide's shell lines by what they start: the token's, `jaxnav serve`'s, the bridge's
     (continuations joined) and the task's (`rostopic pub`)."""
-    page = open(os.path.join(ROOT, "docs", "guides", "serving.md")).read()
-    lines = [x for b in re.findall(r"```bash\n(.*?)```", page, re.S) for x in b.replace("\\\n", " ").splitlines()]
+    lines = bash_lines("docs/guides/serving.md")
     starts = {"token": "head -c", "serve": "jaxnav serve", "bridge": "PYTHONPATH=", "task": "rostopic pub"}
     return {k: next(x for x in lines if x.startswith(v)) for k, v in starts.items()}
 
