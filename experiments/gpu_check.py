@@ -67,7 +67,7 @@ FULL = Size(
 DRY = Size(
     vilt="random:vilt-tiny",
     flava="random:flava-tiny",
-    batch=2,
+    batch=1,  # table 3's batch: its rows are then the rows above
     policies=(("tiny d32 L1", "random:vilt-tiny", 32, 1, 4),),
     table3=("random:vilt-tiny", 32, 1, 4),
     finetune_encoder="random:vilt-tiny",
@@ -245,31 +245,34 @@ def step_row(cfg, repeats: int) -> dict:
 def train_step_section(size: Size, data: str) -> dict:
     from jaxnav.train.config import RunConfig
 
+    measured: dict[tuple, dict] = {}  # a step measured once: the dry run's table 3 rows are its batch-1 rows
+
+    def measure(encoder: str, d: int, layers: int, heads: int, batch: int, finetune: bool, dtype: str) -> dict:
+        key = (encoder, d, layers, heads, batch, finetune, dtype)
+        if key not in measured:
+            cfg = RunConfig.of(
+                data=(data,), encoder=encoder, d_model=d, layers=layers, heads=heads, batch_size=batch,
+                finetune=finetune, dtype=dtype, progress=False,
+            )  # fmt: skip
+            measured[key] = step_row(cfg, size.repeats) | {"device": device_name()}
+        return measured[key]
+
     rows = []
     for name, encoder, d, layers, heads in size.policies:
         for finetune in (False, True):
             for dtype in ("float32", "bfloat16"):
-                cfg = RunConfig.of(
-                    data=(data,), encoder=encoder, d_model=d, layers=layers, heads=heads, batch_size=size.batch,
-                    finetune=finetune, dtype=dtype, progress=False,
-                )  # fmt: skip
                 rows.append(
                     {"policy": name, "encoder": encoder, "finetuned": finetune, "dtype": dtype, "batch": size.batch}
-                    | step_row(cfg, size.repeats)
-                    | {"device": device_name()}
+                    | measure(encoder, d, layers, heads, size.batch, finetune, dtype)
                 )
                 print(rows[-1], flush=True)
     encoder, d, layers, heads = size.table3
     table3 = []
     for finetune in (False, True):
-        cfg = RunConfig.of(
-            data=(data,), encoder=encoder, d_model=d, layers=layers, heads=heads, batch_size=1, finetune=finetune,
-            progress=False,
-        )  # fmt: skip
         table3.append(
             {"encoder": encoder, "layers": layers, "finetuned": finetune, "batch": 1}
-            | step_row(cfg, size.repeats)
-            | {"paper_gib": PAPER_GIB, "device": device_name()}
+            | measure(encoder, d, layers, heads, 1, finetune, "float32")
+            | {"paper_gib": PAPER_GIB}
         )
         print(table3[-1], flush=True)
     return {"rows": rows, "table3": table3}

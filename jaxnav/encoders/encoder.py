@@ -150,10 +150,17 @@ class Encoder:
         return arrays
 
     def embed(self, images: Sequence[Any], texts: Sequence[str], patch_key: jax.Array | None = None) -> jax.Array:
-        """One token [B, d] per (image, text) pair: the pooler output by default (the seed's choice)."""
-        return self._spec.embeddings[self.embedding](
-            self.forward(patch_key=patch_key, **self.preprocess(images, texts))
-        )
+        """One token [B, d] per (image, text) pair: the pooler output by default (the seed's choice).
+
+        Without a patch key the rows are padded (the last one repeated) to `batch_bucket(B)`, so a robot
+        whose waypoint count changes compiles once per bucket rather than once per count; rows do not
+        see each other, so the padding changes no real row's token. A patch key draws per row, so its
+        batch is left as given."""
+        arrays = self.preprocess(images, texts)
+        rows = len(texts)
+        if patch_key is None and rows:
+            arrays = {k: pad_rows(v, batch_bucket(rows)) for k, v in arrays.items()}
+        return self._spec.embeddings[self.embedding](self.forward(patch_key=patch_key, **arrays))[:rows]
 
     def save_pretrained(self, folder: str) -> str:
         """Write the (possibly fine-tuned) parameters as a transformers checkpoint: model.safetensors,
@@ -180,6 +187,17 @@ class Encoder:
             h.update("/".join(path).encode())
             h.update(np.ascontiguousarray(np.asarray(value)).tobytes())
         return h.hexdigest()
+
+
+def batch_bucket(rows: int) -> int:
+    """The batch a forward of `rows` rows runs at: the next power of two up to 64, then a multiple of 64."""
+    return 1 << max(rows - 1, 0).bit_length() if rows <= 64 else -(-rows // 64) * 64
+
+
+def pad_rows(array: np.ndarray, rows: int) -> np.ndarray:
+    """[B, ...] -> [rows, ...], the last row repeated (a real input, so no padding row is degenerate)."""
+    extra = rows - array.shape[0]
+    return np.concatenate([array, np.repeat(array[-1:], extra, axis=0)]) if extra > 0 else array
 
 
 def drop_hidden_states(out: dict[str, Any]) -> dict[str, Any]:

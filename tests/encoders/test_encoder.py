@@ -88,6 +88,26 @@ def test_one_compile_per_bucket_and_the_outputs_unchanged(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("kind", ["vilt", "flava"])
+def test_embed_pads_the_batch_to_its_bucket_without_changing_a_token(tmp_path, kind):
+    """Five to eight waypoints embed with one compile (bucket 8); each row is the token it has alone."""
+    from jaxnav.encoders.encoder import batch_bucket
+
+    SAVERS[kind](tmp_path)
+    enc = load_encoder(str(tmp_path))
+    pictures = images(sizes=((96, 96),) * 8)
+    texts = [f"go to the room {i} ." for i in range(8)]
+    alone = [np.asarray(enc.embed(pictures[i : i + 1], texts[i : i + 1]))[0] for i in range(8)]
+    compiled = enc.compiles()
+    for rows in (5, 6, 7, 8):
+        tokens = np.asarray(enc.embed(pictures[:rows], texts[:rows]))
+        assert tokens.shape == (rows, enc.dim)
+        np.testing.assert_allclose(tokens, np.stack(alone[:rows]), atol=1e-5)
+    assert enc.compiles() == compiled + 1
+    assert [batch_bucket(n) for n in (1, 2, 3, 5, 8, 9, 64, 65, 130)] == [1, 2, 4, 8, 8, 16, 64, 128, 192]
+
+
+@pytest.mark.slow
 @pytest.mark.usefixtures("identity_multinomial")
 def test_hf_defaults_for_missing_inputs_and_every_hidden_state(tmp_path):
     model = save_vilt(tmp_path)
