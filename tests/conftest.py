@@ -13,11 +13,6 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(tempfile.gettempdir(), "ja
 # the same small models: XLA's persistent cache, fresh for each session, compiles each of them once.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="jaxnav-xla-cache-"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-# The suite's programs are tiny and run a few times each, so XLA's compile time outweighs their run time:
-# LLVM's optimisation passes are turned down. They change the machine code, not the arithmetic (no fast
-# math), so every comparison against transformers or between runs holds as it does at the default level.
-# Tests that force CPU devices append to these flags instead of replacing them.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
 
 import sys  # noqa: E402
 

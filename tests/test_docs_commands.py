@@ -192,7 +192,7 @@ def test_the_training_at_scale_guide_runs(in_tmp):
     collect_real()
     commands = guide_commands("docs/guides/training-at-scale.md")
     assert len(commands) == 5 and all(argv[0] == "train" for _, argv in commands)
-    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4", "PYTHONPATH": ROOT}
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "PYTHONPATH": ROOT}
     for _, argv in commands:
         if "--devices" not in argv:
             assert main(tiny(argv, {})) == 0, argv

@@ -61,6 +61,7 @@ class EpisodeRecord:
     state_paths: tuple[str, ...]
     hidden: dict[str, Any]
     success: bool
+    captions: tuple[str, ...] = ()  # per state: what the simulator saw in it ("" none); a bag has none
 
     def image(self, t: int) -> Image.Image:
         """The state image before action t."""
@@ -249,7 +250,7 @@ def refuse_unfit_collection(out: str, written: int, remaining: int, episodes: in
 def expert_episode(env, i: int, seed: int) -> tuple[dict[str, Any], list[np.ndarray]]:
     """Drive episode i (seed + i) with the expert: its record and its state images [224, 224, 3] uint8."""
     obs, info = env.reset(seed=seed + i)
-    images, actions, poses = [obs["image"]], [], [info["pose"].tolist()]
+    images, actions, poses, captions = [obs["image"]], [], [info["pose"].tolist()], [info["caption"]]
     while True:
         action = info["expert_action"]
         obs, _, terminated, truncated, info = env.step(action)
@@ -258,6 +259,7 @@ def expert_episode(env, i: int, seed: int) -> tuple[dict[str, Any], list[np.ndar
             break
         images.append(obs["image"])
         poses.append(info["pose"].tolist())
+        captions.append(info["caption"])
     record = {
         "id": i,
         "seed": seed + i,
@@ -265,6 +267,7 @@ def expert_episode(env, i: int, seed: int) -> tuple[dict[str, Any], list[np.ndar
         "template": env.task.template,
         "actions": actions,
         "poses": poses,
+        "captions": captions,
         "hidden": info["hidden"],
         "success": bool(info["success"]),
     }
@@ -282,7 +285,8 @@ def check_resumable(env, out: str, i: int, seed: int) -> None:
     folder = os.path.join(out, "episodes", f"{i:06d}")
     stored = _read_json(os.path.join(folder, "episode.json"))
     record, images = expert_episode(env, i, seed)
-    differ = [key for key, value in record.items() if stored.get(key) != value]
+    # Captions are optional (a folder collected before them has none): compared only where stored.
+    differ = [k for k, v in record.items() if stored.get(k) != v and (k != "captions" or k in stored)]
     names = stored.get("states", [])
     if len(names) != len(images) or any(
         not np.array_equal(np.asarray(Image.open(os.path.join(folder, n)).convert("RGB")), image)
@@ -308,6 +312,14 @@ def _init_collector(scene: str) -> None:
 
 def _collect_in_worker(i: int, out: str, seed: int) -> None:
     write_expert_episode(_COLLECTOR["env"], out, i, seed)
+
+
+def _captions(doc: dict, n: int, path: str) -> tuple[str, ...]:
+    """The optional field 'captions': one string per state, or none at all."""
+    captions = doc.get("captions", [])
+    if captions and (len(captions) != n or any(not isinstance(c, str) for c in captions)):
+        raise DatasetError(f"{path}: field 'captions' must be one string per state ({n}), got {captions!r}")
+    return tuple(captions)
 
 
 def read_dataset(root: str) -> Dataset:
@@ -367,6 +379,7 @@ def read_dataset(root: str) -> Dataset:
                 paths,
                 _field(doc, "hidden", dict, path),
                 _field(doc, "success", bool, path),
+                _captions(doc, len(states), path),
             )
         )
     return Dataset(root, scene, options, episodes)

@@ -4,8 +4,9 @@
 
 Every state image with its episode's prompt ("state", grouped by episode, so held-out metrics are on
 unseen episodes), and every waypoint image of each vocabulary with its sentence ("option": a text that
-describes its image, the pairs image-text matching trains on). An imported ROS bag gives the same two
-kinds; no captions are needed.
+describes its image, the pairs image-text matching trains on), and each state image of a simulated
+episode with its caption, where it has one ("caption": what the simulator saw, jaxnav.sim.captions;
+also a matching pair). An imported ROS bag gives the first two kinds; no captions are needed.
 """
 
 from __future__ import annotations
@@ -23,9 +24,9 @@ def pretrain_pairs(datasets: Sequence[Dataset]) -> list[PretrainPair]:
         if not any(e.prompt.strip() for e in ds.episodes) and not any(o.description.strip() for o in ds.options):
             raise DatasetError(f"{ds.root}: no episode has a prompt and no waypoint a sentence; nothing to pretrain on")
         for e in ds.episodes:
-            pairs += [
-                PretrainPair(e.image(t), e.prompt, "state", f"{ds.root}#{e.id}") for t in range(len(e.state_paths))
-            ]
+            group = f"{ds.root}#{e.id}"
+            pairs += [PretrainPair(e.image(t), e.prompt, "state", group) for t in range(len(e.state_paths))]
+            pairs += [PretrainPair(e.image(t), c, "caption", group) for t, c in enumerate(e.captions) if c.strip()]
         seen = set()
         for o in ds.options:
             if o.description.strip() and o.description not in seen:

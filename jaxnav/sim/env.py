@@ -5,7 +5,8 @@
     obs, info = env.reset(seed=0)               # obs["image"] uint8 [224, 224, 3], obs["prompt"] str
     obs, reward, terminated, truncated, info = env.step(k)   # k == len(env.unwrapped.options) is EOS
 
-Reward is 1 at EOS when the expert judges the task done, else 0; info carries the expert's action at
+Reward is 1 at EOS when the expert judges the task done, else 0; info carries the expert's action and
+the state image's caption (`info["caption"]`, what is in the camera's view: jaxnav.sim.captions) at
 every state, after a navigation its outcome (`info["nav"]`: reached, reason, time, path length,
 collisions, recoveries, trajectory [N, 3]) and, at the end, "success". Stepping an ended episode raises.
 
@@ -31,6 +32,7 @@ from jaxnav.nav.costmap import CostmapConfig
 from jaxnav.nav.navigator import Navigator, NavigatorConfig, NavResult
 from jaxnav.nav.planner import PlannerConfig
 from jaxnav.nav.robot import KinematicRobot
+from jaxnav.sim.captions import caption
 from jaxnav.sim.scene import Scene, load_scene, yaw_towards
 from jaxnav.sim.tasks import Expert, Task, sample_task
 from jaxnav.sim.world import HiddenState, World, drawn_roles, forced_roles, sample_hidden
@@ -223,6 +225,7 @@ class NavEnv(gym.Env):
             "plan": [self.scene.waypoints[i].name for i in self.expert.plan],
             "pose": self.robot.pose(),
             "hidden": self.hidden.to_dict(),
+            "caption": caption(self._world, self.robot.pose()),  # what the state image shows (captions.py)
         }
 
 

@@ -49,6 +49,8 @@ def test_corrupted_files_name_file_and_field(dataset, tmp_path):
     expect({**doc, "poses": [*doc["poses"], doc["poses"][-1]]}, "poses for")
     expect({**doc, "actions": [*doc["actions"][:-1], 3]}, "field 'actions' must be option ids in 0..2")
     expect({**doc, "actions": [-1, *doc["actions"][1:]]}, "field 'actions' must be option ids in 0..2")
+    expect({**doc, "captions": doc["captions"][:-1]}, "field 'captions' must be one string per state")
+    expect({**doc, "captions": [1] * len(doc["states"])}, "field 'captions' must be one string per state")
     open(path, "w").write("{not json")
     with pytest.raises(DatasetError, match="not valid JSON"):
         read_dataset(root)
@@ -60,6 +62,37 @@ def test_corrupted_files_name_file_and_field(dataset, tmp_path):
     json.dump({"format": "other"}, open(manifest, "w"))
     with pytest.raises(DatasetError, match="manifest.json: field 'format'"):
         read_dataset(root)
+
+
+def test_each_state_keeps_the_caption_of_what_the_simulator_saw_there(dataset):
+    """The caption stored with a state is the one the scene gives at its stored pose; the corpus pairs
+    each non-empty one with its image."""
+    from jaxnav.data.pretrain_corpus import pretrain_pairs
+    from jaxnav.sim import make_env
+    from jaxnav.sim.captions import caption
+
+    env = make_env("office-virtual")
+    for e in dataset.episodes:
+        env.reset(seed=e.seed)
+        assert len(e.captions) == len(e.state_paths)
+        assert list(e.captions) == [caption(env._world, pose) for pose in e.poses]
+    assert any("In view: " in c for e in dataset.episodes for c in e.captions)
+    captioned = [p for p in pretrain_pairs([dataset]) if p.kind == "caption"]
+    assert len(captioned) == sum(bool(c) for e in dataset.episodes for c in e.captions)
+    assert captioned[0].text == next(c for c in dataset.episodes[0].captions if c)
+
+
+def test_a_folder_collected_before_captions_reads_and_resumes(dataset, tmp_path):
+    root = str(tmp_path / "old")
+    shutil.copytree(dataset.root, root)
+    for i in range(3):
+        path = os.path.join(root, "episodes", f"{i:06d}", "episode.json")
+        doc = json.load(open(path))
+        del doc["captions"]
+        json.dump(doc, open(path, "w"))
+    assert all(e.captions == () for e in read_dataset(root).episodes)
+    grown = collect("office-virtual", 4, root, seed=10, progress=False)  # not refused as another version's
+    assert [len(e.captions) > 0 for e in grown.episodes] == [False, False, False, True]
 
 
 @pytest.mark.slow

@@ -135,6 +135,9 @@ def test_the_corpus_holds_every_state_and_each_waypoint_sentence_once(corpus, vi
     assert len(states) == sum(len(e.state_paths) for e in ds.episodes)
     assert sorted(p.text for p in corpus if p.kind == "option") == sorted({o.description for o in ds.options})
     assert all(p.group == "" for p in corpus if p.kind == "option")
+    captions = [p for p in corpus if p.kind == "caption"]  # the simulator's, grouped with their episode
+    assert len(captions) == sum(bool(c) for e in ds.episodes for c in e.captions) > 0
+    assert {p.group for p in captions} <= {p.group for p in states}
 
 
 @pytest.mark.slow

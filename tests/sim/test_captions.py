@@ -1,0 +1,98 @@
+"""The simulator's captions name exactly the things a brute-force line of sight finds in the camera's
+view (each line of sight against every occupied cell, not the raycaster's cell walk), each on its side."""
+
+import math
+
+import numpy as np
+import pytest
+
+from jaxnav.sim import make_env
+from jaxnav.sim.captions import AHEAD, AT, MAX_RANGE, caption, seen
+
+MARGIN = 0.03  # metres / radians: a thing this near a boundary of the test is left out as ambiguous
+
+
+def segment_hits(world, start, angle: float, length: float, grow: float) -> bool:
+    """Does the segment cross an occupied cell grown by `grow` metres (negative: shrunk)? Every cell
+    against the segment exactly (slab intersection), not the raycaster's walk from cell to cell."""
+    grid = world.grid
+    assert grid.origin[2] == 0
+    rows, cols = np.nonzero(grid.occupied)
+    x0 = grid.origin[0] + cols * grid.resolution - grow
+    y0 = grid.origin[1] + rows * grid.resolution - grow
+    x1, y1 = x0 + grid.resolution + 2 * grow, y0 + grid.resolution + 2 * grow
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux, uy = math.cos(angle), math.sin(angle)
+        tx = np.sort(np.stack([(x0 - start[0]) / ux, (x1 - start[0]) / ux]), 0) if abs(ux) > 1e-12 else None
+        ty = np.sort(np.stack([(y0 - start[1]) / uy, (y1 - start[1]) / uy]), 0) if abs(uy) > 1e-12 else None
+    inside_x = (x0 <= start[0]) & (start[0] <= x1)
+    inside_y = (y0 <= start[1]) & (start[1] <= y1)
+    low = np.maximum(tx[0] if tx is not None else np.where(inside_x, -np.inf, np.inf),
+                     ty[0] if ty is not None else np.where(inside_y, -np.inf, np.inf))  # fmt: skip
+    high = np.minimum(tx[1] if tx is not None else np.inf, ty[1] if ty is not None else np.inf)
+    return bool(np.any((low <= high) & (high >= 0) & (low <= length)))
+
+
+def brute_force(world, pose) -> tuple[set[str], set[str]]:
+    """(phrases surely in view, names that are borderline): each line of sight against every occupied
+    cell, a thing borderline where cells grown or shrunk by MARGIN disagree."""
+    x, y, yaw = pose
+    things = [(o.center, math.hypot(*o.size) / 2 if o.kind == "box" else o.radius, f"the {o.name}")
+              for o in world.visible_objects]  # fmt: skip
+    things += [(w.pose[:2], 0.0, w.label) for w in world.scene.waypoints if w.label]
+    half = world.camera.fov / 2
+    sure, borderline = set(), set()
+    for (px, py), reach, name in things:
+        if any(p.startswith(name + " ") for p in sure) or name in borderline:
+            continue  # an object and a waypoint of one name ("the fridge"): the first seen is named
+        d = math.hypot(px - x, py - y)
+        bearing = (math.atan2(py - y, px - x) - yaw + math.pi) % (2 * math.pi) - math.pi
+        if d > MAX_RANGE + MARGIN or abs(bearing) > half + MARGIN:
+            continue
+        length = max(d - reach, 0.0)
+        grown, shrunk = (segment_hits(world, (x, y), yaw + bearing, length, g) for g in (MARGIN, -MARGIN))
+        edges = (abs(d - MAX_RANGE), abs(abs(bearing) - half), abs(abs(bearing) - AHEAD * half))
+        if min(edges) < MARGIN or grown != shrunk:
+            borderline.add(name)
+        elif not grown:
+            where = "ahead" if abs(bearing) <= AHEAD * half else ("on the left" if bearing > 0 else "on the right")
+            sure.add(f"{name} {where}")
+    return sure, borderline
+
+
+@pytest.mark.parametrize("scene", ["office-real", "office-virtual"])
+def test_captions_name_what_a_brute_force_line_of_sight_sees(scene):
+    env = make_env(scene)
+    rng = np.random.default_rng(0)
+    checked = named = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        world = env._world
+        free = np.argwhere(~world.costmap.in_collision())  # where the robot's centre can be
+        for r, c in free[rng.choice(len(free), 40)]:
+            xy = world.grid.cell_to_world(np.array([r + 0.5, c + 0.5]))
+            pose = (float(xy[0]), float(xy[1]), float(rng.uniform(-math.pi, math.pi)))
+            sure, borderline = brute_force(world, pose)
+            got = {p for _, p in seen(world, pose)}
+            ambiguous = {p for p in got if any(p.startswith(b + " ") for b in borderline)}
+            assert got - ambiguous == sure, (pose, got, sure)
+            checked += 1
+            named += len(sure)
+    assert checked == 240 and named > 100  # the poses see many things, not none
+
+
+def test_a_caption_places_things_left_ahead_and_right_and_names_where_the_robot_is():
+    env = make_env("office-real")
+    env.reset(seed=0)
+    world = env._world
+    fridge = next(o for o in world.visible_objects if o.name == "fridge")
+    at = next(w for w in world.scene.waypoints if w.label == "the fridge")
+    x, y = at.pose[:2]
+    towards = math.atan2(fridge.center[1] - y, fridge.center[0] - x)
+    for turn, where in ((0.0, "ahead"), (-0.6, "on the left"), (0.6, "on the right")):
+        text = caption(world, (x, y, towards + turn))
+        assert text.startswith("At the fridge. In view: ") and f"the fridge {where}" in text, text
+    away = caption(world, (x, y, towards + math.pi))
+    assert "the fridge" not in away.split("At the fridge.")[1]
+    far = (x + 2 * AT * math.cos(towards + math.pi), y + 2 * AT * math.sin(towards + math.pi), towards)
+    assert not caption(world, far).startswith("At ")
