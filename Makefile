@@ -6,9 +6,10 @@ BIN := $(VENV)/bin
 # What a robot's computer holds (the client's packages only), and a robot's Python over Debian's ROS 1.
 CLIENT_VENV ?= .venv-client
 ROBOT_VENV ?= .venv-robot
-# Test processes (pytest-xdist): two keep both cores of a 2-core machine busy through the suite's many
-# single-threaded stretches (simulation, planning, compiling); `make test TEST_WORKERS=0` runs it in one.
-TEST_WORKERS ?= 2
+# Test processes (pytest-xdist): three on a 2-core machine, so that while one waits on a subprocess or
+# a single-threaded stretch (simulation, planning, compiling) the other two keep both cores busy;
+# `make test TEST_WORKERS=0` runs it in one.
+TEST_WORKERS ?= 3
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)

@@ -62,3 +62,13 @@ def server(served_run):
     served = ServerProcess(served_run)
     yield served
     assert served.stop() == 0, served.errors()  # SIGTERM: a clean stop
+
+
+def pytest_collection_modifyitems(config, items):
+    """Modules by their count of slow tests, most first, each module's tests kept together (for its
+    fixtures): the workers start the long tests early and the short ones fill the end, instead of one
+    long test running alone on a core while the other waits."""
+    slow: dict[str, int] = {}
+    for item in items:
+        slow[item.fspath.strpath] = slow.get(item.fspath.strpath, 0) + bool(item.get_closest_marker("slow"))
+    items.sort(key=lambda item: -slow[item.fspath.strpath])
