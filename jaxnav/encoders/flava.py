@@ -74,6 +74,10 @@ class FlavaConfig:
         return self.text.max_position_embeddings
 
     @property
+    def vocab_size(self) -> int:
+        return self.text.vocab_size
+
+    @property
     def image_shape(self) -> tuple[int, int]:
         return self.image.image_shape
 
@@ -252,6 +256,13 @@ def random_processor(config: FlavaConfig, tokenizer):
     return FlavaProcessor(image_processor=FlavaImageProcessorPil(size=size, crop_size=size), tokenizer=tokenizer)
 
 
+def pretrain_model(config: FlavaConfig):
+    """FLAVA with FlavaForPreTraining's masked-text and matching heads (jaxnav.encoders.pretrain_heads)."""
+    from jaxnav.encoders.pretrain_heads import FlavaPretrainModel  # the heads build on this module
+
+    return FlavaPretrainModel(config)
+
+
 FLAVA = ModelKind(
     name="flava",
     config_from_hf=FlavaConfig.from_hf_dict,
@@ -270,4 +281,5 @@ FLAVA = ModelKind(
     random_config=random_config,
     vocab_size=lambda hf_config: hf_config.text_config.vocab_size,
     random_processor=random_processor,
+    pretrain_model=pretrain_model,
 )

@@ -1,18 +1,20 @@
-"""In-domain pretraining of a ViLT encoder on a robot's own image-text pairs, self-supervised only.
+"""In-domain pretraining of a ViLT or FLAVA encoder on a robot's own image-text pairs, self-supervised only.
 
     pairs = [PretrainPair(image, "Go to the left hall.", "state", group="ep3"), ...]   # jaxnav.data builds them
     folder = pretrain_encoder(pairs, PretrainConfig(encoder="random:vilt-small", out="encoders/office"))
-    load_encoder(folder)          # or transformers.ViltForMaskedLM.from_pretrained(folder)
+    load_encoder(folder)          # or transformers.ViltForMaskedLM / FlavaForPreTraining.from_pretrained(folder)
 
-No demonstration labels are used: the objectives see only which image came with which text.
-- `mlm`: ViLT's masked language modelling, whole words masked (text_objectives), predicted by HF's
-  `ViltForMaskedLM` head from the text rows of the last hidden state.
+No demonstration labels are used: the objectives see only which image came with which text. Each is the
+family's own (pretrain_heads): ViLT's `ViltForMaskedLM` / `ViltForImageAndTextRetrieval` heads, FLAVA's
+`FlavaForPreTraining` heads.
+- `mlm`: masked language modelling, whole words masked (text_objectives): ViLT predicts them from the
+  text rows of its last hidden state, FLAVA from the text rows of its multimodal encoder (HF's MMM text).
 - `itm`: image-text matching on the pairs whose text describes the image (waypoint sentences,
   captions): half the rows get a hard negative (one word or the clause order changed, or another
-  waypoint's sentence), scored by `ViltForImageAndTextRetrieval`'s `rank_output` on the pooled token.
+  waypoint's sentence), scored by ViLT's `rank_output` on the pooled token or FLAVA's `itm_head`.
   A prompt does not describe the state image it came with, so prompt pairs take no part in it.
-- `pooled_text`: every text piece rebuilt from the pooled token alone (pretrain_heads.PooledTextHead),
-  since the policy sees nothing else of the encoder.
+- `pooled_text`: every text piece rebuilt from the token alone (pretrain_heads.PooledTextHead), since
+  the policy sees nothing else of the encoder.
 
 Each step runs one forward over 2B rows: B masked texts for `mlm`, then the same B images with their
 texts unmasked (or a negative) for `pooled_text` and `itm`. Step s draws its batch from
@@ -35,9 +37,7 @@ import numpy as np
 import optax
 
 from jaxnav.encoders.encoder import Encoder
-from jaxnav.encoders.pretrain_heads import ViltPretrainModel
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
-from jaxnav.encoders.vilt import vilt_inputs
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
 
@@ -63,7 +63,7 @@ class PretrainPair:
 
 @dataclasses.dataclass(frozen=True)
 class PretrainConfig:
-    encoder: str = "random:vilt-small"  # random:<preset>, a save_pretrained folder or a hub id (ViLT)
+    encoder: str = "random:vilt-small"  # random:<preset>, a save_pretrained folder or a hub id (ViLT or FLAVA)
     out: str = "encoders/pretrained"  # the folder to write (transformers' layout, plus pretrain/)
     objectives: tuple[str, ...] = OBJECTIVES  # any of mlm, itm, pooled_text
     steps: int = 300  # optimizer steps
@@ -210,15 +210,12 @@ def objective_losses(out: dict[str, Any], batch: dict[str, Any], b: int) -> dict
     }
 
 
-MODEL_KEYS = ("input_ids", "attention_mask", "token_type_ids", "pixel_values", "pixel_mask")
-
-
-def make_step(model: ViltPretrainModel, config: Any, tx: optax.GradientTransformation, objectives: Sequence[str]):
+def make_step(model: Any, spec: Any, config: Any, tx: optax.GradientTransformation, objectives: Sequence[str]):
     """The jitted pure step (params, opt_state, batch) -> (params, opt_state, metrics), and the
-    jitted metrics of a batch without an update."""
+    jitted metrics of a batch without an update. `spec`: the encoder family (its inputs)."""
 
     def loss_fn(params, batch):
-        inputs = vilt_inputs(config, {k: batch[k] for k in MODEL_KEYS if k in batch}, None)  # ViLT's objectives
+        inputs = spec.prepare(config, {k: batch[k] for k in spec.input_keys if k in batch}, None)
         out = model.apply({"params": params}, **inputs)
         losses = objective_losses(out, batch, batch["itm_labels"].shape[0])
         metrics = {f"{k}_loss": v[0] for k, v in losses.items()} | {f"{k}_accuracy": v[1] for k, v in losses.items()}

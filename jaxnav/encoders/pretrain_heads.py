@@ -1,30 +1,38 @@
-"""ViLT with its pretraining heads, in transformers' own layout, plus jaxnav's pooled-text head.
+"""ViLT and FLAVA with their pretraining heads, in transformers' own layouts, plus jaxnav's pooled-text head.
 
-    model = ViltPretrainModel(config)
-    out = model.apply({"params": params}, **vilt_inputs)   # mlm_logits [B, T, V], itm_logits [B], ...
+    model = ViltPretrainModel(config)      # or FlavaPretrainModel(config)
+    out = model.apply({"params": params}, **inputs)   # mlm_logits [B, T, V], itm_logits [B], ...
 
-Parameter names follow the HF classes, so `write_checkpoint` puts them where transformers looks:
+Both return the same three outputs, so one step trains either (pretrain.py). Parameter names follow the
+HF classes, so `write_checkpoint` puts them where transformers looks. ViLT (`vilt.*`):
 - `mlm_score.*`: `ViltForMaskedLM`'s head (dense -> gelu -> LayerNorm, then a decoder whose weight is
   the word-embedding table, tied as HF ties it, and whose bias is `mlm_score.decoder.bias`);
 - `rank_output.*`: `ViltForImageAndTextRetrieval`'s image-text score (one logit from the pooled token),
-  the head image-text matching trains;
+  the head image-text matching trains.
+FLAVA (`flava.*`, `FlavaForPreTraining`'s heads):
+- `mmm_text_head.*`: masked multimodal modelling of text (HF's `mmm_text_logits`: the text rows of the
+  multimodal encoder, dense -> gelu -> LayerNorm -> its own decoder), FLAVA's MLM once an image is there;
+- `itm_head.*`: image-text matching (a pooler on the multimodal CLS row, then two classes); the logit
+  trained is class 1's minus class 0's, so its sigmoid is HF's softmax probability of a match.
+Both:
 - `pooled_text.*`: jaxnav's own. The policy sees only the pooled token, so this head rebuilds every
-  text token from the pooled token alone (a learned query per position, no attention to the sequence):
-  its loss is low only when the pooled token holds the whole prompt. transformers ignores its keys.
+  text token from that token alone (a learned query per position, no attention to the sequence): its
+  loss is low only when the token holds the whole prompt. transformers ignores its keys.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from jaxnav.encoders.flava import FlavaConfig, FlavaModel
 from jaxnav.encoders.layers import matmul_precision
 from jaxnav.encoders.vilt import ViltConfig, ViltModel
 
-HEADS = ("mlm_score", "rank_output", "pooled_text")
+HF_INIT = nn.initializers.normal(0.02)  # transformers' initializer_range, for FLAVA's heads as HF draws them
 
 
 class PredictionTransform(nn.Module):
@@ -87,6 +95,9 @@ class ViltPretrainModel(nn.Module):
     config: ViltConfig
     dtype: Any = jnp.float32
     precision: str | None = "highest"
+    base: ClassVar[str] = "vilt"  # the encoder's parameters, and its checkpoint prefix
+    heads: ClassVar[tuple[str, ...]] = ("mlm_score", "rank_output", "pooled_text")
+    architecture: ClassVar[str] = "ViltForMaskedLM"  # what the saved folder's config.json names
 
     @nn.compact
     def __call__(self, **inputs: Any) -> dict[str, Any]:
@@ -99,3 +110,70 @@ class ViltPretrainModel(nn.Module):
             itm = nn.Dense(1, name="rank_output")(out["pooler_output"])[:, 0]
             rebuilt = PooledTextHead(cfg, name="pooled_text")(out["pooler_output"], t, table)
         return {**out, "mlm_logits": mlm, "itm_logits": itm, "pooled_text_logits": rebuilt}
+
+
+class FlavaPredictionTransform(nn.Module):
+    """HF's FlavaPredictionHeadTransform: dense -> exact gelu -> LayerNorm, as HF initialises it."""
+
+    config: Any  # the text tower's FlavaTowerConfig
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        c = self.config
+        x = jax.nn.gelu(nn.Dense(c.hidden_size, kernel_init=HF_INIT, name="dense")(x), approximate=False)
+        return nn.LayerNorm(epsilon=c.layer_norm_eps, name="LayerNorm")(x)
+
+
+class FlavaMaskedPredictionHead(nn.Module):
+    """HF's FlavaMaskedPredictionHead: the transform, then its own decoder (weight and bias) [.., V]."""
+
+    config: Any
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        x = FlavaPredictionTransform(self.config, name="transform")(x)
+        return nn.Dense(self.config.vocab_size, kernel_init=HF_INIT, name="decoder")(x)
+
+
+class FlavaPooler(nn.Module):
+    hidden_size: int
+
+    @nn.compact
+    def __call__(self, rows: jax.Array) -> jax.Array:
+        return jnp.tanh(nn.Dense(self.hidden_size, kernel_init=HF_INIT, name="dense")(rows[:, 0]))
+
+
+class FlavaITMHead(nn.Module):
+    """HF's FlavaITMHead: the pooler on the multimodal CLS row, then two classes [B, 2]."""
+
+    hidden_size: int
+
+    @nn.compact
+    def __call__(self, multimodal: jax.Array) -> jax.Array:
+        pooled = FlavaPooler(self.hidden_size, name="pooler")(multimodal)
+        return nn.Dense(2, kernel_init=HF_INIT, name="seq_relationship")(pooled)
+
+
+class FlavaPretrainModel(nn.Module):
+    """`flava` (the encoder) and the heads; the same outputs as ViltPretrainModel. The pooled-text head
+    reads the multimodal CLS row, FLAVA's token (the `multimodal_cls` embedding)."""
+
+    config: FlavaConfig
+    dtype: Any = jnp.float32
+    precision: str | None = "highest"
+    base: ClassVar[str] = "flava"
+    heads: ClassVar[tuple[str, ...]] = ("mmm_text_head", "itm_head", "pooled_text")
+    architecture: ClassVar[str] = "FlavaForPreTraining"
+
+    @nn.compact
+    def __call__(self, **inputs: Any) -> dict[str, Any]:
+        cfg = self.config
+        out = FlavaModel(cfg, self.dtype, self.precision, name="flava")(**inputs)
+        table = self.variables["params"]["flava"]["text_model"]["embeddings"]["word_embeddings"]["embedding"]
+        t = inputs["input_ids"].shape[1]
+        multimodal = out["multimodal_embeddings"]  # [B, 1 + 1 + P + T, d]: the text rows are the last T
+        with matmul_precision(self.precision):
+            mlm = FlavaMaskedPredictionHead(cfg.text, name="mmm_text_head")(multimodal[:, -t:])
+            pair = FlavaITMHead(cfg.multimodal.hidden_size, name="itm_head")(multimodal)
+            rebuilt = PooledTextHead(cfg.text, name="pooled_text")(multimodal[:, 0], t, table)
+        return {**out, "mlm_logits": mlm, "itm_logits": pair[:, 1] - pair[:, 0], "pooled_text_logits": rebuilt}

@@ -34,24 +34,25 @@ from jaxnav.encoders.pretrain import (
     make_optimizer,
     make_step,
 )
-from jaxnav.encoders.pretrain_heads import HEADS, ViltPretrainModel
 from jaxnav.tracking import open_tracker, system_stats
 
 # What a resume may change: everything else must equal the stored run's settings.
 RESUMABLE = ("resume", "progress", "eval_every", "logger")
 
 
-def init_params(encoder: Encoder, model: ViltPretrainModel, sample: dict[str, np.ndarray], seed: int) -> dict:
-    """The encoder's weights under `vilt`, and heads from the encoder's folder when it holds them
-    (a folder this wrote, or HF's ViltForMaskedLM), else freshly drawn with `seed`."""
+def init_params(encoder: Encoder, model: Any, sample: dict[str, np.ndarray], seed: int) -> dict:
+    """The encoder's weights under `model.base` ("vilt", "flava"), and heads from the encoder's folder
+    when it holds them (a folder this wrote, HF's ViltForMaskedLM or FlavaForPreTraining), else freshly
+    drawn with `seed`."""
     inputs = KINDS[encoder.kind].prepare(encoder.config, sample, None)
     fresh = jax.eval_shape(lambda: model.init(jax.random.key(seed), **inputs)["params"])
     params = jax.jit(lambda: model.init(jax.random.key(seed), **inputs)["params"])()
-    params = {**params, "vilt": encoder.params}
+    params = {**params, model.base: encoder.params}
     if encoder.folder:
         state = TensorStore(encoder.folder)  # lazily: only the heads' tensors are read
-        for head in HEADS:
-            tied = head + ".decoder.weight"  # the word-embedding table again, when HF wrote it
+        for head in model.heads:
+            # ViLT's decoder weight is the word-embedding table again, when HF wrote it; FLAVA's is its own.
+            tied = head + ".decoder.weight" if "kernel" not in fresh[head].get("decoder", {}) else None
             keys = {k: k for k in state if k.startswith(head + ".") and k != tied}
             if keys:
                 params[head] = params_from_state_dict(state, {head: fresh[head]}, (), keys)[head]
@@ -183,7 +184,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
         with_heads = sorted(k for k, s in KINDS.items() if s.pretrain_model is not None)
         raise PretrainError(
             f"--encoder {cfg.encoder}: a {encoder.kind} encoder has no pretraining heads here yet (the families "
-            f"with them: {', '.join(with_heads)}, e.g. ViLT's ViltForMaskedLM and ViltForImageAndTextRetrieval)"
+            f"with them: {', '.join(with_heads)})"
         )
     run = os.path.join(cfg.out, "pretrain")
     key = corpus_key(pairs)
@@ -210,7 +211,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
     params = init_params(encoder, model, {k: first[k] for k in first if k in spec.input_keys}, cfg.seed)
     tx = make_optimizer(cfg)
     opt_state = tx.init(params)
-    step_fn, evaluate = make_step(model, encoder.config, tx, cfg.objectives)
+    step_fn, evaluate = make_step(model, spec, encoder.config, tx, cfg.objectives)
     checkpoints = PretrainCheckpoints(os.path.join(run, "checkpoints"))
     start = 0
     if cfg.resume:
@@ -246,14 +247,17 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
         bar.close()
         checkpoints.close()
         tracker.close()
-    save_pretrained(encoder, params, cfg.out)
+    save_pretrained(encoder, model, params, cfg.out)
     plot_pretrain_curves(rows, os.path.join(run, "curves.png"))
     return cfg.out
 
 
-def save_pretrained(encoder: Encoder, params: dict, folder: str) -> None:
-    """The encoder and its heads as transformers writes ViltForMaskedLM: `vilt.*` + the heads."""
-    hf_config = {**(encoder.hf_config or {}), "architectures": ["ViltForMaskedLM"]}
+def save_pretrained(encoder: Encoder, model: Any, params: dict, folder: str) -> None:
+    """The encoder and its heads as transformers writes the model's class (ViltForMaskedLM: `vilt.*`
+    + the heads; FlavaForPreTraining: `flava.*` + the heads, no image codebook: MIM is not trained)."""
+    hf_config = {**(encoder.hf_config or {}), "architectures": [model.architecture]}
+    if model.base == "flava":
+        hf_config["init_codebook"] = False
     write_checkpoint(folder, jax.device_get(params), hf_config)
     encoder.processor.save_pretrained(folder)
 

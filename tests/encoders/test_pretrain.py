@@ -168,6 +168,52 @@ def test_heads_equal_transformers_own_classes(pretrained, corpus):
     )
 
 
+@pytest.fixture(scope="module")
+def pretrained_flava(corpus, tmp_path_factory):
+    pytest.importorskip("transformers")
+    from jaxnav.encoders.pretrain_run import pretrain_encoder
+
+    out = str(tmp_path_factory.mktemp("pretrain") / "flava")
+    fields = {**TINY, "encoder": "random:flava-tiny", "steps": 6, "eval_every": 3}
+    return pretrain_encoder(corpus, PretrainConfig(out=out, **fields))
+
+
+@pytest.mark.slow
+def test_flava_heads_equal_flava_for_pre_training(pretrained_flava, corpus):
+    """FLAVA's MLM is HF's masked multimodal text head (`mmm_text_logits`), its ITM HF's two-class head
+    (ours: class 1's logit minus class 0's), both as FlavaForPreTraining computes them from our folder."""
+    import torch
+    import transformers
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.encoder import KINDS
+    from jaxnav.encoders.pretrain_heads import FlavaPretrainModel
+    from jaxnav.encoders.pretrain_run import init_params
+
+    enc = load_encoder(pretrained_flava, require_processor=True)
+    assert enc.kind == "flava"
+    texts = ["Go to the [MASK] hall.", corpus[0].text, "position in the right hall"]
+    inputs = enc.preprocess([p.image for p in corpus[:3]], texts)
+    model = FlavaPretrainModel(enc.config)
+    params = init_params(enc, model, inputs, seed=123)  # the heads come from the folder, not the seed
+    ours = model.apply({"params": params}, **KINDS["flava"].prepare(enc.config, inputs, None))
+    hf = transformers.FlavaForPreTraining.from_pretrained(pretrained_flava).eval()
+    ids = torch.from_numpy(np.asarray(inputs["input_ids"]))
+    with torch.no_grad():
+        out = hf(
+            input_ids=ids, input_ids_masked=ids, pixel_values=torch.from_numpy(np.asarray(inputs["pixel_values"])),
+            attention_mask=torch.from_numpy(np.asarray(inputs["attention_mask"])),
+            token_type_ids=torch.from_numpy(np.asarray(inputs["token_type_ids"])), return_loss=False,
+        )  # fmt: skip
+    np.testing.assert_allclose(np.asarray(ours["mlm_logits"]), out.mmm_text_logits.numpy(), atol=1e-5, rtol=1e-5)
+    pair = out.itm_logits.numpy()
+    np.testing.assert_allclose(np.asarray(ours["itm_logits"]), pair[:, 1] - pair[:, 0], atol=1e-5, rtol=1e-5)
+    trained = [r["train"]["loss"] for r in map(json.loads, open(f"{pretrained_flava}/pretrain/metrics.jsonl"))]
+    assert len(trained) == 2 and all(np.isfinite(trained))
+    token = np.asarray(enc.embed([corpus[1].image], [texts[1]]))  # the policy's token, pretrained
+    np.testing.assert_allclose(token[0], np.asarray(ours["multimodal_embeddings"])[1, 0], atol=1e-5)
+
+
 @pytest.mark.slow
 def test_the_folder_records_metrics_per_objective_and_trains(pretrained):
     import os
@@ -235,8 +281,16 @@ def test_bad_corpora_and_encoders_are_clear_errors(corpus, tmp_path):
     states = [p for p in corpus if p.kind == "state"]
     with pytest.raises(PretrainError, match="objective itm"):
         pretrain_encoder(states, PretrainConfig(out=str(tmp_path / "b"), **TINY))
-    with pytest.raises(PretrainError, match="a flava encoder has no pretraining heads"):
-        pretrain_encoder(corpus, PretrainConfig(out=str(tmp_path / "c"), **{**TINY, "encoder": "random:flava-tiny"}))
+    import dataclasses
+
+    from jaxnav.encoders.families import KINDS
+
+    headless = dataclasses.replace(KINDS["flava"], pretrain_model=None)  # a family registered without heads
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(KINDS, "flava", headless)
+        with pytest.raises(PretrainError, match="a flava encoder has no pretraining heads here yet"):
+            flava = PretrainConfig(out=str(tmp_path / "c"), **{**TINY, "encoder": "random:flava-tiny"})
+            pretrain_encoder(corpus, flava)
     no_text = [PretrainPair(p.image, "  ", p.kind, p.group) for p in corpus]
     with pytest.raises(PretrainError, match="pairs with text"):
         pretrain_encoder(no_text, PretrainConfig(out=str(tmp_path / "d"), **TINY))
