@@ -4,11 +4,13 @@
     <root>/vocabulary/options.json          [{"name", "description", "pose": [x, y, yaw], "image": "option_00.png"}]
     <root>/vocabulary/option_00.png ...     the state image taken at each waypoint
     <root>/episodes/000000/episode.json     {"id", "seed", "prompt", "template", "actions": [...], "poses": [...],
-                                             "states": ["state_00.png", ...], "hidden": {...}, "success": bool}
+                                             "captions": [...], "states": ["state_00.png", ...], "hidden": {...},
+                                             "success": bool}
     <root>/episodes/000000/state_00.png ... one 224x224 RGB state image before each action
 
 actions[t] is the option chosen at state t (len(options) = EOS, the last action); poses[t] is where
-state t was taken. Every episode folder is written under a temporary name and renamed when complete,
+state t was taken; captions[t], optional (a folder collected before them, an imported bag), what the
+simulator saw in it (jaxnav.sim.captions). Every episode folder is written under a temporary name and renamed when complete,
 so a killed collection resumes where it stopped without duplicating or half-written episodes.
 """
 
