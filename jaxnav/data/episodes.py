@@ -10,8 +10,9 @@
 
 actions[t] is the option chosen at state t (len(options) = EOS, the last action); poses[t] is where
 state t was taken; captions[t], optional (a folder collected before them, an imported bag), what the
-simulator saw in it (jaxnav.sim.captions). Every episode folder is written under a temporary name and renamed when complete,
-so a killed collection resumes where it stopped without duplicating or half-written episodes.
+simulator saw in it (jaxnav.sim.captions). Every episode folder is written under a temporary name
+and renamed when complete, so a killed collection resumes where it stopped without duplicating or
+half-written episodes.
 """
 
 from __future__ import annotations
