@@ -98,6 +98,7 @@ class ViltPretrainModel(nn.Module):
     base: ClassVar[str] = "vilt"  # the encoder's parameters, and its checkpoint prefix
     heads: ClassVar[tuple[str, ...]] = ("mlm_score", "rank_output", "pooled_text")
     architecture: ClassVar[str] = "ViltForMaskedLM"  # what the saved folder's config.json names
+    saved_config: ClassVar[dict[str, Any]] = {}  # fields the saved config.json sets beside the encoder's
 
     @nn.compact
     def __call__(self, **inputs: Any) -> dict[str, Any]:
@@ -164,6 +165,7 @@ class FlavaPretrainModel(nn.Module):
     base: ClassVar[str] = "flava"
     heads: ClassVar[tuple[str, ...]] = ("mmm_text_head", "itm_head", "pooled_text")
     architecture: ClassVar[str] = "FlavaForPreTraining"
+    saved_config: ClassVar[dict[str, Any]] = {"init_codebook": False}  # no image codebook: MIM is not trained
 
     @nn.compact
     def __call__(self, **inputs: Any) -> dict[str, Any]:

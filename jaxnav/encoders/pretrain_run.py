@@ -255,9 +255,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
 def save_pretrained(encoder: Encoder, model: Any, params: dict, folder: str) -> None:
     """The encoder and its heads as transformers writes the model's class (ViltForMaskedLM: `vilt.*`
     + the heads; FlavaForPreTraining: `flava.*` + the heads, no image codebook: MIM is not trained)."""
-    hf_config = {**(encoder.hf_config or {}), "architectures": [model.architecture]}
-    if model.base == "flava":
-        hf_config["init_codebook"] = False
+    hf_config = {**(encoder.hf_config or {}), "architectures": [model.architecture], **model.saved_config}
     write_checkpoint(folder, jax.device_get(params), hf_config)
     encoder.processor.save_pretrained(folder)
 

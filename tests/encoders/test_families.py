@@ -41,4 +41,4 @@ def test_a_kind_names_every_field_it_needs():
     for kind in KINDS.values():
         assert all(getattr(kind, name) is not None for name in required)
         assert kind.default_embedding in kind.embeddings
-    assert KINDS["vilt"].pretrain_model is not None and KINDS["flava"].pretrain_model is None
+    assert all(kind.pretrain_model is not None for kind in KINDS.values())  # both pretrain (pretrain_heads)
