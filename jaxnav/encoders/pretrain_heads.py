@@ -36,18 +36,20 @@ HF_INIT = nn.initializers.normal(0.02)  # transformers' initializer_range, for F
 
 
 class PredictionTransform(nn.Module):
-    """HF's ViltPredictionHeadTransform: dense -> exact gelu -> LayerNorm. Its LayerNorm starts at a
-    scale of 1/sqrt(d): the decoder is the word-embedding table, whose rows a random encoder draws with
-    unit entries, so a unit scale would start the logits sqrt(d) wide and the loss far above log(V)."""
+    """HF's Vilt/FlavaPredictionHeadTransform: dense -> exact gelu -> LayerNorm. Before a tied decoder
+    (the word-embedding table, whose rows a random encoder draws with unit entries) its LayerNorm starts
+    at a scale of 1/sqrt(d), as a unit scale would start the logits sqrt(d) wide and the loss far above
+    log(V); before a decoder of its own (FLAVA's) it starts as HF draws it."""
 
-    config: ViltConfig
+    config: Any  # ViltConfig, or FLAVA's text FlavaTowerConfig
+    tied: bool = True
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         d = self.config.hidden_size
-        x = nn.Dense(d, name="dense")(x)
+        x = nn.Dense(d, name="dense", **({} if self.tied else {"kernel_init": HF_INIT}))(x)
         x = jax.nn.gelu(x, approximate=False)
-        scale = nn.initializers.constant(d**-0.5)
+        scale = nn.initializers.constant(d**-0.5 if self.tied else 1.0)
         return nn.LayerNorm(epsilon=self.config.layer_norm_eps, scale_init=scale, name="LayerNorm")(x)
 
 
@@ -78,7 +80,7 @@ class PooledTextHead(nn.Module):
     """Every text position's token from the pooled token alone: position t's logits come from
     transform(dense(pooled) + query_t) through the tied decoder; nothing else of the sequence is seen."""
 
-    config: ViltConfig
+    config: Any  # ViltConfig, or FLAVA's text FlavaTowerConfig
 
     @nn.compact
     def __call__(self, pooled: jax.Array, length: int, table: jax.Array) -> jax.Array:
@@ -113,18 +115,6 @@ class ViltPretrainModel(nn.Module):
         return {**out, "mlm_logits": mlm, "itm_logits": itm, "pooled_text_logits": rebuilt}
 
 
-class FlavaPredictionTransform(nn.Module):
-    """HF's FlavaPredictionHeadTransform: dense -> exact gelu -> LayerNorm, as HF initialises it."""
-
-    config: Any  # the text tower's FlavaTowerConfig
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        c = self.config
-        x = jax.nn.gelu(nn.Dense(c.hidden_size, kernel_init=HF_INIT, name="dense")(x), approximate=False)
-        return nn.LayerNorm(epsilon=c.layer_norm_eps, name="LayerNorm")(x)
-
-
 class FlavaMaskedPredictionHead(nn.Module):
     """HF's FlavaMaskedPredictionHead: the transform, then its own decoder (weight and bias) [.., V]."""
 
@@ -132,7 +122,7 @@ class FlavaMaskedPredictionHead(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        x = FlavaPredictionTransform(self.config, name="transform")(x)
+        x = PredictionTransform(self.config, tied=False, name="transform")(x)
         return nn.Dense(self.config.vocab_size, kernel_init=HF_INIT, name="decoder")(x)
 
 
