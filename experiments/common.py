@@ -2,9 +2,12 @@
 writing results under experiments/results/."""
 
 import argparse
+import dataclasses
 import os
 import shutil
 import time
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import yaml
@@ -83,6 +86,25 @@ def train_fresh(run: str, **fields):
 
     shutil.rmtree(run, ignore_errors=True)
     return train_on_demonstrations(RunConfig.of(out=run, progress=False, **fields))
+
+
+def in_domain_encoder(
+    encoder: str, data: Sequence[str], out: str, pretrain: dict[str, Any], episodes: int | None = None, seed: int = 0
+) -> str:
+    """`encoder` pretrained in-domain (`jaxnav encoder pretrain`, `pretrain` over its defaults) on the pairs of
+    the first `episodes` episodes (None: all) of each collection in `data`, with all their waypoints, written
+    to `out`; a finished run there of the same settings and corpus is reused. Returns the folder."""
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.pretrain_corpus import pretrain_pairs
+    from jaxnav.encoders.pretrain import PretrainConfig
+    from jaxnav.encoders.pretrain_run import pretrain_or_reuse
+
+    datasets = [read_dataset(d) for d in data]
+    if episodes is not None:
+        datasets = [dataclasses.replace(ds, episodes=ds.episodes[:episodes]) for ds in datasets]
+    fields = {"eval_every": pretrain.get("steps", PretrainConfig.steps), **pretrain}  # held-out metrics at the end
+    cfg = PretrainConfig(encoder=encoder, out=out, seed=seed, progress=False, **fields)
+    return pretrain_or_reuse(pretrain_pairs(datasets), cfg)
 
 
 def drive(run: str, scene: str, episodes: int, workers: int, agents: tuple[str, ...] = ("policy",)) -> dict:

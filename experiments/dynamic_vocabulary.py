@@ -17,7 +17,9 @@ variants of the scene it never trained on:
 - distractors +1/+2/+3: options no task names: a real place under another sentence, the desk, the shelf.
 
 Order invariance is also checked exactly on the training tokens: permuting the options permutes the
-logits (max abs difference reported).
+logits (max abs difference reported). Every head also runs on the "in-domain" encoder: the same one
+first pretrained (`jaxnav encoder pretrain`, self-supervised) on the collection's own image-text pairs
+and the scene's five waypoints, so the desk and the shelf stay unseen by pretraining too.
 """
 
 import argparse
@@ -28,7 +30,7 @@ from typing import Any
 
 import jax
 import numpy as np
-from common import drive, experiment_size, save_json, save_table, size_flags, train_fresh
+from common import drive, experiment_size, in_domain_encoder, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 from jaxnav.sim.scene import Waypoint, load_scene
@@ -130,6 +132,7 @@ class Size:
     episodes: int  # office-real demonstrations collected
     eval_episodes: int  # closed-loop episodes on held-out seeds, per variant
     run: dict[str, Any]  # RunConfig settings of every head's run
+    pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arm (None: no such arm)
 
 
 def main() -> None:
@@ -154,38 +157,38 @@ def main() -> None:
         name: write_variant(scene, name, wps, tasks, os.path.join(args.out, "scenes", name.replace(" ", "_")))
         for name, (wps, tasks) in variants(scene).items()
     }
+    arms = {"random": args.encoder}
+    if sized.pretrain is not None:
+        folder = os.path.join(args.out, "encoder-in-domain")
+        arms["in-domain"] = in_domain_encoder(args.encoder, [data], folder, sized.pretrain, args.episodes)
     rows, expert = [], {}  # the expert's success on a variant's seeds, driven once (no head changes it)
-    for head, fields in HEADS.items():
-        run = os.path.join(args.out, "runs", fields["head"])
-        train_fresh(
-            run,
-            data=(data,),
-            encoder=args.encoder,
-            max_episodes=args.episodes,
-            **sized.run,
-            **fields,
-        )
-        invariance = order_invariance(run, data, args.encoder)
-        for name, folder in folders.items():
-            agents = ("policy",) if name in expert else ("policy", "expert")
-            report = drive(run, folder, args.eval_episodes, args.workers, agents=agents)
-            if "expert" in report:
-                expert[name] = report["expert"]["success_rate"]
-            rows.append(
-                {
-                    "head": head,
-                    "variant": name,
-                    "options": len(variants(scene)[name][0]),
-                    "success_rate": report["policy"]["success_rate"],
-                    "by_template": report["policy"]["by_template"],
-                    "order_invariance_max_abs": invariance,
-                    "expert_success_rate": expert[name],  # the variant is drivable
-                }
-            )
-            print(rows[-1], flush=True)
+    for arm, weights in arms.items():
+        for head, fields in HEADS.items():
+            run = os.path.join(args.out, "runs", f"{arm}-{fields['head']}")
+            train_fresh(run, data=(data,), encoder=weights, max_episodes=args.episodes, **sized.run, **fields)
+            invariance = order_invariance(run, data, weights)
+            for name, folder in folders.items():
+                agents = ("policy",) if name in expert else ("policy", "expert")
+                report = drive(run, folder, args.eval_episodes, args.workers, agents=agents)
+                if "expert" in report:
+                    expert[name] = report["expert"]["success_rate"]
+                rows.append(
+                    {
+                        "encoder": arm,
+                        "head": head,
+                        "variant": name,
+                        "options": len(variants(scene)[name][0]),
+                        "success_rate": report["policy"]["success_rate"],
+                        "by_template": report["policy"]["by_template"],
+                        "order_invariance_max_abs": invariance,
+                        "expert_success_rate": expert[name],  # the variant is drivable
+                    }
+                )
+                print(rows[-1], flush=True)
     setting = {
         "scene": "office-real",
         "encoder": args.encoder,
+        "in-domain pretraining": sized.pretrain,
         "episodes": args.episodes,
         "epochs": sized.run["epochs"],
         "policy": f"d {sized.run['d_model']}, {sized.run['layers']} layers, standardized tokens",
@@ -202,13 +205,16 @@ def main() -> None:
 def table(rows: list[dict], setting: dict) -> list[str]:
     """Success per head and variant, the order-invariance check, and the expert on the same seeds."""
     names = list(dict.fromkeys(r["variant"] for r in rows))
-    lines = ["| head | order invariance (max abs) | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
-    for head in HEADS:
-        by = {r["variant"]: r for r in rows if r["head"] == head}
+    lines = [
+        "| encoder | head | order invariance (max abs) | " + " | ".join(names) + " |",
+        "|---|---|---|" + "---|" * len(names),
+    ]
+    for arm, head in dict.fromkeys((r["encoder"], r["head"]) for r in rows):
+        by = {r["variant"]: r for r in rows if (r["encoder"], r["head"]) == (arm, head)}
         cells = " | ".join(f"{by[n]['success_rate']:.2f} (K={by[n]['options']})" for n in names)
-        lines.append(f"| {head} | {by[names[0]]['order_invariance_max_abs']:.1e} | {cells} |")
+        lines.append(f"| {arm} | {head} | {by[names[0]]['order_invariance_max_abs']:.1e} | {cells} |")
     expert = {r["variant"]: r["expert_success_rate"] for r in rows}
-    lines.append("| expert (same seeds) | - | " + " | ".join(f"{expert[n]:.2f}" for n in names) + " |")
+    lines.append("| expert (same seeds) | - | - | " + " | ".join(f"{expert[n]:.2f}" for n in names) + " |")
     setting_text = "; ".join(f"{k}: {v}" for k, v in setting.items())
     return [*lines, "", f"Closed-loop success; K = options. Setting: {setting_text}."]
 

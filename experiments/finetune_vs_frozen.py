@@ -8,7 +8,9 @@ episodes of one collection (80/20 split) with the demo's policy settings and is 
 held-out seeds (10000...). The encoder is a random-init vilt-tiny (no weights can be downloaded here,
 and a larger one is too slow to fine-tune on 2 cores). The conditional tasks (a cone, a closed door)
 need the state token to show what the camera sees: the question is whether training the encoder
-makes it look.
+makes it look. The "in-domain" arms start from the same encoder pretrained first (`jaxnav encoder
+pretrain`, self-supervised) on the same episodes' image-text pairs: does pretraining alone, without
+the policy's labels, do what fine-tuning does?
 """
 
 import argparse
@@ -20,7 +22,17 @@ import time
 from typing import Any
 
 import jax
-from common import RESULTS, drive, experiment_size, line_plot, save_json, save_table, size_flags, train_fresh
+from common import (
+    RESULTS,
+    drive,
+    experiment_size,
+    in_domain_encoder,
+    line_plot,
+    save_json,
+    save_table,
+    size_flags,
+    train_fresh,
+)
 
 from jaxnav.data.episodes import collect
 
@@ -29,6 +41,8 @@ ARMS = {
     "frozen, bf16": {"dtype": "bfloat16"},
     "fine-tuned, fp32": {"finetune": True},
     "fine-tuned, bf16": {"finetune": True, "dtype": "bfloat16"},
+    "in-domain, frozen, fp32": {"in_domain": True},
+    "in-domain, fine-tuned, fp32": {"in_domain": True, "finetune": True},
 }
 CONDITIONAL = ("cone", "door")
 
@@ -41,6 +55,7 @@ class Size:
     episodes: int  # demonstrations collected, the first N of one collection
     eval_episodes: int  # closed-loop episodes on held-out seeds
     run: dict[str, Any]  # RunConfig settings of every arm's run
+    pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arms (None: no such arms)
 
 
 def main() -> None:
@@ -59,18 +74,19 @@ def main() -> None:
     args.eval_episodes = args.eval_episodes or sized.eval_episodes
     data = os.path.join(args.out, "data", args.scene)
     collect(args.scene, args.episodes, data, seed=0, workers=args.workers, progress=False)
+    in_domain = None
+    if sized.pretrain is not None:
+        folder = os.path.join(args.out, "encoder-in-domain")
+        in_domain = in_domain_encoder(args.encoder, [data], folder, sized.pretrain, args.episodes)
     rows, histories = [], {}
     for arm, changes in ARMS.items():
+        changes = dict(changes)
+        if changes.pop("in_domain", False) and in_domain is None:
+            continue
+        encoder = in_domain if arm.startswith("in-domain") else args.encoder
         run = os.path.join(args.out, arm.replace(", ", "-").replace(" ", "_"))
         t0 = time.perf_counter()
-        trained = train_fresh(
-            run,
-            data=(data,),
-            encoder=args.encoder,
-            max_episodes=args.episodes,
-            **sized.run,
-            **changes,
-        )
+        trained = train_fresh(run, data=(data,), encoder=encoder, max_episodes=args.episodes, **sized.run, **changes)
         train_s = time.perf_counter() - t0
         report = drive(run, args.scene, args.eval_episodes, args.workers)["policy"]
         by = report["by_template"]
@@ -98,6 +114,7 @@ def main() -> None:
     setting = {
         "scene": args.scene,
         "encoder": args.encoder,
+        "in-domain pretraining": sized.pretrain,
         "episodes": args.episodes,
         "epochs": sized.run["epochs"],
         "encoder_lr": sized.run["encoder_lr"],

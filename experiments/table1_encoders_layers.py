@@ -8,7 +8,9 @@ Writes experiments/results/table1_encoders_layers[_quick|_tiny].{md,json}. Each 
 policy on the same frozen-encoder tokens of one collection (80/20 split by episode) and reports what the
 paper reports, train and validation accuracy per step and per whole episode, and what it did not:
 closed-loop success on held-out seeds. --quick uses random-init tiny encoders (no hub here), so it
-measures the pipeline and the trend with depth, not what pretrained weights give.
+measures the pipeline and the trend with depth, not what pretrained weights give; each encoder also
+runs as "<name>, in-domain": first pretrained (`jaxnav encoder pretrain`, self-supervised) on the
+collection's own image-text pairs.
 """
 
 import argparse
@@ -18,7 +20,7 @@ import platform
 from typing import Any
 
 import jax
-from common import drive, experiment_size, save_json, save_table, size_flags, train_fresh
+from common import drive, experiment_size, in_domain_encoder, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 
@@ -32,6 +34,7 @@ class Size:
     episodes: int  # office-real episodes collected (80/20 split)
     eval_episodes: int  # closed-loop episodes on held-out seeds
     run: dict[str, Any]  # RunConfig settings of every run
+    pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arms (None: no such arms)
 
 
 def main() -> None:
@@ -50,10 +53,17 @@ def main() -> None:
     data = args.data or os.path.join(args.out, "data", "office-real")
     if not args.data:
         collect("office-real", episodes, data, seed=0, workers=args.workers, progress=False)
+    if sized.pretrain is not None:
+        encoders |= {
+            f"{name}, in-domain": in_domain_encoder(
+                weights, [data], os.path.join(args.out, f"encoder-{name}-in-domain"), sized.pretrain, episodes
+            )
+            for name, weights in encoders.items()
+        }
     rows = []
     for name, encoder in encoders.items():
         for layers in depths:
-            run = os.path.join(args.out, f"{name}-{layers}")
+            run = os.path.join(args.out, f"{name.replace(', ', '-')}-{layers}")
             trained = train_fresh(
                 run,
                 data=(data,),
@@ -79,6 +89,7 @@ def main() -> None:
     setting = {
         "size": size,
         "encoders": encoders,
+        "in-domain pretraining": sized.pretrain,
         "layers": list(depths),
         "episodes": episodes,
         "epochs": sized.run["epochs"],

@@ -9,7 +9,8 @@ with trainable projections), "cosine (raw)" (raw cosines as logits, as the paper
 (learned temperature)" (the fair baseline). Each (scene, head, seed) trains on the same frozen-encoder
 tokens (the token cache) with the seed deciding the split, the init and the order, and is scored
 teacher-forced on its validation episodes (the paper's accuracy) and in closed loop on held-out seeds.
-Mean and standard deviation over the seeds.
+Mean and standard deviation over the seeds. Every head also runs on the "in-domain" encoder: the same
+one first pretrained (`jaxnav encoder pretrain`, self-supervised) on the scene's own image-text pairs.
 """
 
 import argparse
@@ -20,7 +21,7 @@ from typing import Any
 
 import jax
 import numpy as np
-from common import drive, experiment_size, save_json, save_table, size_flags, train_fresh
+from common import drive, experiment_size, in_domain_encoder, save_json, save_table, size_flags, train_fresh
 
 from jaxnav.data.episodes import collect
 
@@ -40,6 +41,7 @@ class Size:
     seeds: int  # training seeds per (scene, head): each decides the split, the init and the order
     eval_episodes: int  # closed-loop episodes on held-out seeds
     run: dict[str, Any]  # RunConfig settings of every run
+    pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arm (None: no such arm)
 
 
 def main() -> None:
@@ -56,33 +58,33 @@ def main() -> None:
     for scene, n in episodes.items():
         data = os.path.join(args.out, "data", scene)
         collect(scene, n, data, seed=0, workers=args.workers, progress=False)
-        for head, fields in HEADS.items():
-            for seed in range(seeds):
-                run = os.path.join(args.out, f"{scene}-{fields['head']}-{len(fields)}-seed{seed}")
-                trained = train_fresh(
-                    run,
-                    data=(data,),
-                    encoder=encoder,
-                    seed=seed,
-                    **sized.run,
-                    **fields,
-                )
-                val = trained.fit.history[-1].get("val", {})
-                report = drive(run, scene, eval_episodes, args.workers)["policy"]
-                rows.append(
-                    {
-                        "scene": scene,
-                        "head": head,
-                        "seed": seed,
-                        "val_step_accuracy": val.get("step_accuracy"),
-                        "val_episode_accuracy": val.get("episode_accuracy"),
-                        "success_rate": report["success_rate"],
-                    }
-                )
-                print(rows[-1], flush=True)
+        arms = {"random": encoder}
+        if sized.pretrain is not None:
+            folder = os.path.join(args.out, f"encoder-{scene}-in-domain")
+            arms["in-domain"] = in_domain_encoder(encoder, [data], folder, sized.pretrain)
+        for arm, weights in arms.items():
+            for head, fields in HEADS.items():
+                for seed in range(seeds):
+                    run = os.path.join(args.out, f"{scene}-{arm}-{fields['head']}-{len(fields)}-seed{seed}")
+                    trained = train_fresh(run, data=(data,), encoder=weights, seed=seed, **sized.run, **fields)
+                    val = trained.fit.history[-1].get("val", {})
+                    report = drive(run, scene, eval_episodes, args.workers)["policy"]
+                    rows.append(
+                        {
+                            "scene": scene,
+                            "encoder": arm,
+                            "head": head,
+                            "seed": seed,
+                            "val_step_accuracy": val.get("step_accuracy"),
+                            "val_episode_accuracy": val.get("episode_accuracy"),
+                            "success_rate": report["success_rate"],
+                        }
+                    )
+                    print(rows[-1], flush=True)
     setting = {
         "size": size,
         "encoder": encoder,
+        "in-domain pretraining": sized.pretrain,
         "episodes": episodes,
         "epochs": sized.run["epochs"],
         "seeds": seeds,
@@ -95,16 +97,13 @@ def main() -> None:
     name = "table4_heads" + ("" if size == "full" else f"_{size}")
     save_json(name, {"setting": setting, "rows": rows})
     lines = [
-        "| scene | head | val step accuracy | val episode accuracy | closed-loop success |",
-        "|---|---|---|---|---|",
+        "| scene | encoder | head | val step accuracy | val episode accuracy | closed-loop success |",
+        "|---|---|---|---|---|---|",
     ]
-    for scene in episodes:
-        for head in HEADS:
-            rs = [r for r in rows if r["scene"] == scene and r["head"] == head]
-            cells = [
-                _mean_std([r[k] for r in rs]) for k in ("val_step_accuracy", "val_episode_accuracy", "success_rate")
-            ]
-            lines.append(f"| {scene} | {head} | " + " | ".join(cells) + " |")
+    for scene, arm, head in dict.fromkeys((r["scene"], r["encoder"], r["head"]) for r in rows):
+        rs = [r for r in rows if (r["scene"], r["encoder"], r["head"]) == (scene, arm, head)]
+        cells = [_mean_std([r[k] for r in rs]) for k in ("val_step_accuracy", "val_episode_accuracy", "success_rate")]
+        lines.append(f"| {scene} | {arm} | {head} | " + " | ".join(cells) + " |")
     lines += ["", "Mean +- std over seeds. Setting: " + "; ".join(f"{k}: {v}" for k, v in setting.items()) + "."]
     save_table(name, lines)
 

@@ -22,7 +22,7 @@ from jaxnav.data.episodes import collect, read_dataset
 from jaxnav.data.pretrain_corpus import pretrain_pairs
 from jaxnav.encoders import load_encoder
 from jaxnav.encoders.pretrain import PretrainConfig
-from jaxnav.encoders.pretrain_run import corpus_key, finished_with, pretrain_encoder
+from jaxnav.encoders.pretrain_run import pretrain_or_reuse
 from jaxnav.eval.closed_loop import EvalConfig, draw_episodes, evaluate_closed_loop, format_report, save_report
 from jaxnav.settings import build_from_file, check_int, config_file, refuse
 from jaxnav.train.config import RunConfig
@@ -74,11 +74,7 @@ def pretrained_encoder(cfg: DemoConfig, data: list[str]) -> str:
     pairs = pretrain_pairs([read_dataset(d) for d in data])
     warmup = min(PretrainConfig.warmup, cfg.pretrain_steps - 1)
     pcfg = PretrainConfig(encoder=cfg.encoder, out=folder, steps=cfg.pretrain_steps, warmup=warmup)
-    if finished_with(pcfg, corpus_key(pairs)):
-        print(f"reusing the in-domain encoder in {folder}")
-        return folder
-    shutil.rmtree(folder, ignore_errors=True)
-    return pretrain_encoder(pairs, pcfg)
+    return pretrain_or_reuse(pairs, pcfg)
 
 
 def train_and_evaluate(

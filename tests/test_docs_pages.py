@@ -40,7 +40,7 @@ def _tables(text: str) -> set[str]:
 
 def test_no_result_is_copied_into_a_page_by_hand():
     """A result's rows live in experiments/results/ (or are rendered from its JSON); a docs page or the
-    README includes them, and the README's demo table is the one tools/docs_pages.py writes."""
+    README includes them, and the README's generated tables are the ones tools/docs_pages.py writes."""
     results = set()
     for name in os.listdir(os.path.join(ROOT, "experiments", "results")):
         if name.endswith(".md"):
@@ -54,13 +54,14 @@ def test_no_result_is_copied_into_a_page_by_hand():
         if os.path.basename(folder) != "results":  # docs/results/ is generated
             pages += [os.path.join(folder, f) for f in files if f.endswith(".md")]
     readme = open(os.path.join(ROOT, "README.md")).read()
-    start, end = tools["README_MARKS"]
-    generated = readme[readme.index(start) : readme.index(end)]
+    generated = [readme[readme.index(start) : readme.index(end)] for (start, end), _ in tools["README_BLOCKS"].values()]
     for page in pages:
-        text = open(page).read().replace(generated, "") if page.endswith("README.md") else open(page).read()
+        text = open(page).read()
+        for block in generated if page.endswith("README.md") else []:
+            text = text.replace(block, "")
         copied = _tables(text) & results
         assert not copied, (page, sorted(copied)[:3])
-    assert tools["readme_with_demo_table"](readme) == readme  # the README's table is up to date
+    assert tools["readme_with_tables"](readme) == readme  # the README's tables are up to date
 
 
 def test_no_two_pages_share_an_address():

@@ -6,8 +6,8 @@ those tables and their pictures into docs/results/ (ignored by git: the results 
 source) and writes an index naming every result, so no number is ever copied into the docs by hand.
 
 A result that is JSON only gets its table rendered here (`TABLES`: docs/results/<name>_table.md, which
-the pages include), and the README's demo table is rewritten between its markers from the demo's JSON;
-`--check` fails instead of writing when the README is out of date.
+the pages include), and the README's tables (the demo's, and #25's targets) are rewritten between their
+markers from their JSON (README_BLOCKS); `--check` fails instead of writing when the README is out of date.
 
     python tools/docs_pages.py            # then: mkdocs build --strict
 """
@@ -79,24 +79,72 @@ def expert_table(scenes: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def targets_table(result: dict) -> str:
+    """#25's targets that experiments/pretrain_in_domain.py measures, each beside its measurement (mean +- std
+    over the seeds): the token probe, pretraining's gain on it, closed loop at its episodes, and time."""
+    arms, runs = result["summary"], result["runs"]
+    n, seeds = result["episodes"], len(result["seeds"])
+
+    def cell(arm: str, key: str) -> str:
+        mean, std = arms[arm][key]
+        return f"{mean:.2f} +- {std:.2f}"
+
+    def gain(key: str) -> tuple[float, float]:
+        ratios = [r["pretrained"][key] / r["random"][key] for r in runs]
+        return sum(ratios) / len(ratios), min(ratios)
+
+    seconds = [r["pretrain_s"] for r in runs]
+    lines = [f"| target ({seeds} seeds; office-real, {n} episodes) | random encoder | in-domain pretrained | goal |",
+             "|---|---|---|---|",  # fmt: skip
+             f"| token probe, one-word pairs | {cell('random', 'one_word')} | {cell('pretrained', 'one_word')} "
+             "| random >= 0.4 |",
+             f"| token probe, reordered pairs | {cell('random', 'order')} | {cell('pretrained', 'order')} "
+             "| random >= 0.4 |"]  # fmt: skip
+    for key, what in (("one_word", "one-word"), ("order", "reordered")):
+        mean, low = gain(key)
+        lines.append(f"| pretrained / random, {what} pairs | | {mean:.1f}x (lowest seed {low:.1f}x) | >= 5x |")
+    if "overall" in arms["random"]:
+        goals = {"overall": ">= 0.75 pretrained", "unconditional": "", "conditional": ""}
+        for key, goal in goals.items():
+            lines.append(f"| closed loop, {key} | {cell('random', key)} | {cell('pretrained', key)} | {goal} |")
+    lines.append(f"| pretraining {result['steps']} steps, seconds a seed (2 CPU cores) | | "
+                 f"{sum(seconds) / len(seconds):.0f} (min {min(seconds):.0f}) | <= 180 |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 # Results kept as JSON only, and the table each page includes (docs/results/<name>_table.md).
 TABLES = {"demo_summary": demo_table, "synthetic_task": synthetic_table, "expert_success": expert_table}
 README = os.path.join(ROOT, "README.md")
-README_MARKS = (
-    "<!-- the demo's table: written by tools/docs_pages.py from experiments/results/demo_summary.json -->\n",
-    "<!-- end of the demo's table -->\n",
-)
+# README.md's generated blocks: result -> (its start and end markers, the table written between them).
+README_BLOCKS = {
+    "demo_summary": (
+        (
+            "<!-- the demo's table: written by tools/docs_pages.py from experiments/results/demo_summary.json -->\n",
+            "<!-- end of the demo's table -->\n",
+        ),
+        demo_table,
+    ),
+    "pretrain_in_domain_quick": (
+        (
+            "<!-- the targets' table: written by tools/docs_pages.py from "
+            "experiments/results/pretrain_in_domain_quick.json -->\n",
+            "<!-- end of the targets' table -->\n",
+        ),
+        targets_table,
+    ),
+}
 
 
-def readme_with_demo_table(text: str, results: str = RESULTS) -> str:
-    """README.md's text with the block between README_MARKS rendered afresh."""
-    start, end = README_MARKS
-    if start not in text or end not in text:
-        raise ValueError(f"README.md lacks the demo table's markers {README_MARKS}")
-    with open(os.path.join(results, "demo_summary.json")) as f:
-        table = demo_table(json.load(f))
-    head, rest = text.split(start, 1)
-    return head + start + table + end + rest.split(end, 1)[1]
+def readme_with_tables(text: str, results: str = RESULTS) -> str:
+    """README.md's text with the block between each pair of README_BLOCKS' markers rendered afresh."""
+    for stem, ((start, end), render) in README_BLOCKS.items():
+        if start not in text or end not in text:
+            raise ValueError(f"README.md lacks the markers of {stem}'s table: {start.strip()} ... {end.strip()}")
+        with open(os.path.join(results, f"{stem}.json")) as f:
+            table = render(json.load(f))
+        head, rest = text.split(start, 1)
+        text = head + start + table + end + rest.split(end, 1)[1]
+    return text
 
 
 def json_page(path: str) -> str:
@@ -152,19 +200,19 @@ def main(results: str = RESULTS, out: str = OUT, changelog: str = os.path.join(R
 
 
 def update_readme(check: bool = False) -> int:
-    """Rewrite README.md's demo table (atomically); with `check`, return 1 when it is out of date."""
+    """Rewrite README.md's generated tables (atomically); with `check`, return 1 when one is out of date."""
     with open(README) as f:
         text = f.read()
-    new = readme_with_demo_table(text)
+    new = readme_with_tables(text)
     if new == text:
         return 0
     if check:
-        print("README.md's demo table differs from experiments/results/demo_summary.json: run tools/docs_pages.py")
+        print("README.md's generated tables differ from experiments/results/: run tools/docs_pages.py")
         return 1
     with open(README + ".tmp", "w") as f:
         f.write(new)
     os.replace(README + ".tmp", README)
-    print("README.md: the demo's table rewritten")
+    print("README.md: its generated tables rewritten")
     return 0
 
 

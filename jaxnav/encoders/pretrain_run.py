@@ -1,6 +1,7 @@
 """`pretrain_encoder`: the loop around pretrain.py's step: init, held-out metrics, checkpoints, resume, save.
 
 folder = pretrain_encoder(pairs, PretrainConfig(encoder="random:vilt-small", out="encoders/office"))
+folder = pretrain_or_reuse(pairs, cfg)   # the same, or the finished run already in cfg.out
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -34,6 +36,7 @@ from jaxnav.encoders.pretrain import (
     make_optimizer,
     make_step,
 )
+from jaxnav.encoders.text_objectives import IGNORE
 from jaxnav.tracking import open_tracker, system_stats
 
 # What a resume may change: everything else must equal the stored run's settings.
@@ -80,12 +83,30 @@ def validation_batches(encoder: Encoder, corpus: Corpus, cfg: PretrainConfig) ->
     return batches
 
 
-def evaluate_held_out(evaluate, params, batches: list[dict]) -> dict[str, float]:
-    totals: dict[str, float] = {}
+def scored(batch: dict[str, np.ndarray]) -> dict[str, float]:
+    """How much of a batch each objective scores: labelled pieces (mlm, pooled_text), weighted rows (itm)."""
+    return {
+        "mlm": float((batch["mlm_labels"] != IGNORE).sum()),
+        "pooled_text": float((batch["pooled_text_labels"] != IGNORE).sum()),
+        "itm": float(batch["itm_weights"].sum()),
+    }
+
+
+def evaluate_held_out(evaluate, params, batches: list[dict], objectives: Sequence[str]) -> dict[str, float]:
+    """Each objective's loss and accuracy over all the held-out batches, each batch weighed by what the
+    objective scores in it (a batch of prompts holds no matching row, and must not count as ITM's
+    zeros), and `loss`, the sum of the trained objectives' losses."""
+    sums: dict[str, float] = {}
+    weight: dict[str, float] = {}
     for batch in batches:
-        for k, v in evaluate(params, batch).items():
-            totals[k] = totals.get(k, 0.0) + float(v) / len(batches)
-    return totals
+        metrics = evaluate(params, batch)
+        for name, n in scored(batch).items():
+            weight[name] = weight.get(name, 0.0) + n
+            for what in ("loss", "accuracy"):
+                key = f"{name}_{what}"
+                sums[key] = sums.get(key, 0.0) + float(metrics[key]) * n
+    out = {key: total / max(weight[key.rsplit("_", 1)[0]], 1.0) for key, total in sums.items()}
+    return {**out, "loss": sum(out[f"{name}_loss"] for name in objectives)}
 
 
 class PretrainCheckpoints:
@@ -171,6 +192,16 @@ def corpus_key(pairs: Sequence[PretrainPair]) -> str:
     return h.hexdigest()[:16]
 
 
+def pretrain_or_reuse(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
+    """pretrain_encoder(pairs, cfg), unless cfg.out already holds a finished run of the same settings on
+    the same corpus, which is reused; any other content of cfg.out (an unfinished or different run) is
+    replaced. For callers that own cfg.out (the demo, the experiment scripts); the CLI refuses instead."""
+    if finished_with(cfg, corpus_key(pairs)):
+        return cfg.out
+    shutil.rmtree(cfg.out, ignore_errors=True)
+    return pretrain_encoder(pairs, cfg)
+
+
 def _metrics_rows(path: str, upto: int) -> list[dict]:
     """metrics.jsonl's rows up to a step (a cut last line, from a kill, is dropped)."""
     return [row for row in read_jsonl(path) if row["step"] <= upto]
@@ -235,7 +266,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
                     "lr": float(schedule(step - 1)),  # the rate this step was taken with
                     "train": {k: float(v) for k, v in metrics.items()},  # pulled to the host: steps done
                     "system": system_stats((time.perf_counter() - started) / (step - since)),
-                    "val": evaluate_held_out(evaluate, params, val),
+                    "val": evaluate_held_out(evaluate, params, val, cfg.objectives),
                 }
                 rows.append(row)
                 bar.set_postfix(loss=f"{row['train']['loss']:.3f}")

@@ -45,6 +45,25 @@ def test_matching_loss_is_the_weighted_binary_cross_entropy():
     assert float(acc) == pytest.approx(2 / 3)
 
 
+def test_held_out_metrics_weigh_each_batch_by_what_each_objective_scores():
+    from jaxnav.encoders.pretrain_run import evaluate_held_out
+
+    def batch(mlm_pieces: int, text_pieces: int, itm_rows: int, value: float) -> dict:
+        mlm, text = np.full((2, 8), IGNORE), np.full((2, 8), IGNORE)
+        mlm.flat[:mlm_pieces], text.flat[:text_pieces] = 7, 7
+        weights = np.r_[np.ones(itm_rows), np.zeros(4 - itm_rows)]
+        names = [f"{o}_{m}" for o in ("mlm", "pooled_text", "itm") for m in ("loss", "accuracy")]
+        metrics = {k: (0.0 if k.startswith("itm") and not itm_rows else value) for k in names}
+        return {"mlm_labels": mlm, "pooled_text_labels": text, "itm_weights": weights, "metrics": metrics}
+
+    prompts, matching = batch(3, 10, 0, 0.2), batch(1, 6, 4, 0.6)  # the prompts' batch has no matching row
+    out = evaluate_held_out(lambda params, b: b["metrics"], None, [prompts, matching], ("mlm", "itm"))
+    assert out["itm_accuracy"] == pytest.approx(0.6) and out["itm_loss"] == pytest.approx(0.6)
+    assert out["mlm_accuracy"] == pytest.approx((3 * 0.2 + 1 * 0.6) / 4)
+    assert out["pooled_text_loss"] == pytest.approx((10 * 0.2 + 6 * 0.6) / 16)
+    assert out["loss"] == pytest.approx(out["mlm_loss"] + out["itm_loss"])  # the trained objectives only
+
+
 def test_whole_word_masks_cover_whole_words_and_never_special_pieces():
     # vocabulary: 0 [PAD], 1 [CLS], 2 [SEP], 3 [MASK], then pieces; ids 10.. continue a word ("##x").
     vocab = 20
@@ -225,6 +244,37 @@ def test_the_folder_records_metrics_per_objective_and_trains(pretrained):
         assert all(np.isfinite(r["val"][key]) for r in rows)
     assert rows[-1]["train"]["loss"] < rows[0]["train"]["loss"]
     assert os.path.getsize(os.path.join(run, "curves.png")) > 0
+
+
+@pytest.mark.slow
+def test_a_finished_run_of_the_same_settings_and_corpus_is_reused_and_any_other_replaced(
+    corpus, pretrained, tmp_path, monkeypatch
+):
+    import os
+    import shutil
+
+    from jaxnav.encoders import pretrain_run
+
+    def finished_copy() -> str:  # the fixture's run, as if it had been written to tmp_path/enc
+        out = str(tmp_path / "enc")
+        shutil.rmtree(out, ignore_errors=True)
+        shutil.copytree(pretrained, out)
+        stored = json.load(open(f"{out}/pretrain/config.json"))
+        json.dump({**stored, "out": out}, open(f"{out}/pretrain/config.json", "w"))
+        return out
+
+    calls = []  # (steps, whether the old folder was still there) of each real pretraining asked for
+    monkeypatch.setattr(
+        pretrain_run, "pretrain_encoder", lambda pairs, cfg: calls.append((cfg.steps, os.path.exists(cfg.out)))
+    )
+    out = finished_copy()
+    assert pretrain_run.pretrain_or_reuse(corpus, PretrainConfig(out=out, **TINY)) == out
+    assert calls == [] and os.path.isfile(f"{out}/model.safetensors")
+    pretrain_run.pretrain_or_reuse(corpus[:-1], PretrainConfig(out=finished_copy(), **TINY))  # another corpus
+    pretrain_run.pretrain_or_reuse(corpus, PretrainConfig(out=finished_copy(), **{**TINY, "steps": 13}))
+    os.remove(f"{finished_copy()}/model.safetensors")  # killed before the end
+    pretrain_run.pretrain_or_reuse(corpus, PretrainConfig(out=out, **TINY))
+    assert calls == [(12, False), (13, False), (12, False)]
 
 
 @pytest.mark.slow

@@ -59,17 +59,48 @@ def accuracy(x) -> bool:
     return x is None or 0.0 <= x <= 1.0
 
 
+def pretrained_on(folder, start: str, data, episodes: int | None = None) -> bool:
+    """Whether `folder` holds a finished pretraining of `start` on the pairs of data's first `episodes`
+    episodes (None: all) and its waypoints (the tiny sizes pretrain 3 steps)."""
+    import dataclasses
+
+    from jaxnav.data.episodes import read_dataset
+    from jaxnav.data.pretrain_corpus import pretrain_pairs
+    from jaxnav.encoders.pretrain_run import corpus_key
+
+    ds = read_dataset(str(data))
+    ds = dataclasses.replace(ds, episodes=ds.episodes[:episodes] if episodes else ds.episodes)
+    stored = json.load(open(os.path.join(folder, "pretrain", "config.json")))
+    rows = [json.loads(line) for line in open(os.path.join(folder, "pretrain", "metrics.jsonl"))]
+    finished = os.path.isfile(os.path.join(folder, "model.safetensors")) and rows[-1]["step"] == 3
+    return finished and stored["encoder"] == start and stored["corpus"] == corpus_key(pretrain_pairs([ds]))
+
+
+def run_encoder(run) -> str:
+    return json.load(open(os.path.join(run, "config.json")))["run"]["encoder"]
+
+
 @pytest.mark.slow
 def test_table1_trains_and_drives_each_depth(tmp_path):
     result = run_tiny("table1_encoders_layers", tmp_path)
-    assert [(r["encoder"], r["layers"]) for r in result["rows"]] == [("ViLT", 1), ("ViLT", 2)]
+    assert [(r["encoder"], r["layers"]) for r in result["rows"]] == [
+        ("ViLT", 1),
+        ("ViLT", 2),
+        ("ViLT, in-domain", 1),
+        ("ViLT, in-domain", 2),
+    ]
     for r in result["rows"]:
         assert all(accuracy(r[k]) for k in ("train_step_accuracy", "val_step_accuracy", "success_rate"))
         assert sum(t["episodes"] for t in r["by_template"].values()) == result["setting"]["closed_loop_episodes"]
     assert "random-init encoders (tiny)" in result["setting"]["differs from the paper"]
-    for layers in (1, 2):  # each row's policy really has its depth
-        config = json.load(open(tmp_path / "out" / f"ViLT-{layers}" / "config.json"))
-        assert config["policy_config"]["n_layers"] == layers
+    out = tmp_path / "out"
+    for name in ("ViLT", "ViLT-in-domain"):
+        for layers in (1, 2):  # each row's policy really has its depth
+            config = json.load(open(out / f"{name}-{layers}" / "config.json"))
+            assert config["policy_config"]["n_layers"] == layers
+    assert run_encoder(out / "ViLT-1") == "random:vilt-tiny"
+    assert run_encoder(out / "ViLT-in-domain-1") == str(out / "encoder-ViLT-in-domain")
+    assert pretrained_on(out / "encoder-ViLT-in-domain", "random:vilt-tiny", out / "data" / "office-real", 4)
 
 
 @pytest.mark.slow
@@ -86,17 +117,29 @@ def test_table2_starts_the_pretrained_arm_from_the_virtual_run(tmp_path):
 @pytest.mark.slow
 def test_table4_scores_every_head(tmp_path):
     result = run_tiny("table4_heads", tmp_path)
-    assert sorted(r["head"] for r in result["rows"]) == sorted(
-        ["attention", "cosine (raw)", "cosine (learned temperature)"]
-    )
+    heads = ["attention", "cosine (raw)", "cosine (learned temperature)"]
+    expected = [(e, h) for e in ("random", "in-domain") for h in heads]
+    assert [(r["encoder"], r["head"]) for r in result["rows"]] == expected
+    out, encoder = tmp_path / "out", tmp_path / "out" / "encoder-office-virtual-in-domain"
+    assert pretrained_on(encoder, "random:vilt-tiny", out / "data" / "office-virtual")
+    assert run_encoder(out / "office-virtual-in-domain-attention-1-seed0") == str(encoder)
     assert all(accuracy(r["success_rate"]) and accuracy(r["val_step_accuracy"]) for r in result["rows"])
 
 
 @pytest.mark.slow
 def test_data_scaling_trains_on_the_first_n_episodes(tmp_path):
     result = run_tiny("data_scaling", tmp_path)
-    assert [r["episodes"] for r in result["rows"]] == [2, 4]
-    assert [r["train_episodes"] for r in result["rows"]] == [2, 3]  # an 80/20 split of 2 and of 4 episodes
+    assert [(r["encoder"], r["episodes"]) for r in result["rows"]] == [
+        ("random", 2),
+        ("in-domain", 2),
+        ("random", 4),
+        ("in-domain", 4),
+    ]
+    assert [r["train_episodes"] for r in result["rows"]] == [2, 2, 3, 3]  # an 80/20 split of 2 and of 4 episodes
+    out = tmp_path / "out"
+    for n in (2, 4):  # each size's encoder is pretrained on its own n episodes, no more
+        assert pretrained_on(out / f"encoder-in-domain-{n}", "random:vilt-tiny", out / "data" / "office-real", n)
+        assert run_encoder(out / f"run-in-domain-{n}") == str(out / f"encoder-in-domain-{n}")
     assert all(accuracy(r["success_rate"]) and accuracy(r["unconditional_success"]) for r in result["rows"])
 
 
@@ -116,11 +159,16 @@ def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
     result = run_tiny("dynamic_vocabulary", tmp_path)
     heads = {r["head"] for r in result["rows"]}
     variants = {r["variant"] for r in result["rows"]}
-    assert len(result["rows"]) == len(heads) * len(variants) and len(heads) == 3
+    arms = {r["encoder"] for r in result["rows"]}
+    assert len(result["rows"]) == len(arms) * len(heads) * len(variants) and len(heads) == 3
+    assert arms == {"random", "in-domain"}
+    out = tmp_path / "out"
+    assert pretrained_on(out / "encoder-in-domain", "random:vilt-tiny", out / "data" / "office-real", 6)
     assert {"base", "new waypoint", "removed waypoint", "shuffled", "paraphrased"} <= variants
     assert all(r["expert_success_rate"] == 1.0 for r in result["rows"])  # every variant is drivable
-    by_head = {r["head"]: r["order_invariance_max_abs"] for r in result["rows"]}
-    assert by_head["attention"] < 1e-4 and by_head["fixed classes (MLP)"] > 1e-3  # only the fixed head sees order
+    for arm in arms:
+        by_head = {r["head"]: r["order_invariance_max_abs"] for r in result["rows"] if r["encoder"] == arm}
+        assert by_head["attention"] < 1e-4 and by_head["fixed classes (MLP)"] > 1e-3  # only the fixed head sees order
 
 
 @pytest.mark.slow

@@ -1,14 +1,18 @@
 # experiments/dynamic_vocabulary.py: change the vocabulary after training and drive, no retraining.
 # run: RunConfig settings of every head's run (short names or dotted paths); each head adds its own.
+# pretrain: PretrainConfig settings of the in-domain arm (over `jaxnav encoder pretrain`'s defaults); leave
+# it out for no such arm.
 quick:
   about: office-real, vilt-small tokens, 300 episodes (about 20 minutes on 2 cores)
   encoder: "random:vilt-small"
   episodes: 300
   eval_episodes: 30
   run: {epochs: 120, d_model: 128, layers: 3}
+  pretrain: {steps: 300}
 tiny:
   about: seconds-long, for the test suite
   encoder: "random:vilt-tiny"
   episodes: 6
   eval_episodes: 1
   run: {epochs: 6, d_model: 32, layers: 1}
+  pretrain: {steps: 3, batch_size: 4, warmup: 1}

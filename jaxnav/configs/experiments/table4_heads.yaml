@@ -1,5 +1,7 @@
 # experiments/table4_heads.py: the attention-score head against the cosine head, several seeds.
 # run: RunConfig settings of every run (short names or dotted paths); each head and seed adds its own.
+# pretrain: PretrainConfig settings of the in-domain arm (over `jaxnav encoder pretrain`'s defaults); leave
+# it out for no such arm.
 tiny:
   about: office-virtual, 4 episodes, 1 seed (seconds; the test suite's size)
   encoder: "random:vilt-tiny"
@@ -7,6 +9,7 @@ tiny:
   seeds: 1
   eval_episodes: 1
   run: {epochs: 3, warmup: 1, d_model: 32, layers: 1, heads: 4}
+  pretrain: {steps: 3, batch_size: 4, warmup: 1}
 quick:
   about: vilt-tiny, 40/20 episodes, 3 seeds (about 10 minutes on 2 cores)
   encoder: "random:vilt-tiny"
@@ -14,6 +17,7 @@ quick:
   seeds: 3
   eval_episodes: 10
   run: {epochs: 40, warmup: 1, d_model: 64, layers: 2, heads: 4}
+  pretrain: {steps: 300}
 full:
   about: the paper's sizes (a GPU; --encoder a folder where no hub is reachable)
   encoder: "random:vilt-small"
@@ -21,3 +25,4 @@ full:
   seeds: 5
   eval_episodes: 40
   run: {epochs: 120, warmup: 5, d_model: 768, layers: 7, heads: 12}
+  pretrain: {steps: 300}
