@@ -8,6 +8,7 @@ held-out seeds. The table gives mean +- std over the seeds.
 
     python experiments/pretrain_in_domain.py            # --quick: 150 episodes, 3 seeds, 30 evaluation episodes
     python experiments/pretrain_in_domain.py --tiny     # the suite's size
+    python experiments/pretrain_in_domain.py --objectives mlm,itm --no-closed-loop   # without pooled_text
 
 Sizes: jaxnav/configs/experiments/pretrain_in_domain.yaml.
 """
@@ -38,7 +39,7 @@ from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.pretrain_corpus import pretrain_pairs  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
-from jaxnav.encoders.pretrain import PretrainConfig  # noqa: E402
+from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig  # noqa: E402
 from jaxnav.encoders.pretrain_run import pretrain_encoder  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
 
@@ -65,10 +66,11 @@ def closed_loop(encoder: str, data: str, run: str, sized: Size) -> dict:
     return {**task_success(by), "val_step_accuracy": val, "by_template": by}
 
 
-def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str) -> dict:
+def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str, objectives: tuple[str, ...]) -> dict:
     start = random_spec = f"random:{sized.preset}:{seed}"
     cfg = PretrainConfig(encoder=start, out=os.path.join(folder, f"pretrained-{seed}"), seed=seed,
-                         eval_every=sized.pretrain["steps"], progress=False, **sized.pretrain)  # fmt: skip
+                         objectives=objectives, eval_every=sized.pretrain["steps"], progress=False,
+                         **sized.pretrain)  # fmt: skip
     t0 = time.perf_counter()
     pretrained = pretrain_encoder(pretrain_pairs([dataset]), cfg)
     seconds = time.perf_counter() - t0
@@ -88,12 +90,14 @@ def main(argv=None) -> dict:
     size_flags(parser, "pretrain_in_domain")
     parser.add_argument("--data", default="checkpoints/token_probe/real150", help="the office-real collection")
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
+    parser.add_argument("--objectives", default=",".join(OBJECTIVES), help="the pretraining objectives (an ablation)")
     args = parser.parse_args(argv)
+    objectives = tuple(o for o in args.objectives.split(",") if o)
     size, sized = experiment_size("pretrain_in_domain", Size, args)
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [one_seed(s, dataset, sized, args.closed_loop, tmp) for s in seeds]
+        runs = [one_seed(s, dataset, sized, args.closed_loop, tmp, objectives) for s in seeds]
     keys = ["one_word", "order", "linear"] + (["val_step_accuracy", "overall", "unconditional", "conditional"]
                                               if args.closed_loop else [])  # fmt: skip
     summary = {arm: {k: (float(np.mean([r[arm][k] for r in runs])), float(np.std([r[arm][k] for r in runs])))
@@ -101,7 +105,8 @@ def main(argv=None) -> dict:
     gain = {k: float(np.mean([r["pretrained"][k] / r["random"][k] for r in runs])) for k in ("one_word", "order")}
     lines = [
         f"office-real, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
-        f"{sized.pretrain['steps']} steps on the collection's pairs (all objectives), seeds {seeds}; mean +- std. "
+        f"{sized.pretrain['steps']} steps on the collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
+        "mean +- std. "
         "Probe: token distance of one-word / reordered prompt pairs over the spread across views, and a linear "
         f"probe's held-out accuracy; closed loop on {sized.eval_episodes} held-out seeds from {EVAL_SEED}.",
         "",
@@ -113,9 +118,10 @@ def main(argv=None) -> dict:
         f"Pretraining took {np.mean([r['pretrain_s'] for r in runs]):.0f} s a seed (min "
         f"{np.min([r['pretrain_s'] for r in runs]):.0f} s).",
     ]
-    name = f"pretrain_in_domain_{size}"
+    name = f"pretrain_in_domain_{size}" + ("" if objectives == OBJECTIVES else "_" + "-".join(objectives))
     save_table(name, lines)
     result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"], "seeds": seeds,
+              "objectives": list(objectives),
               "runs": runs, "summary": summary, "gain": gain}  # fmt: skip
     save_json(name, result)
     return result
