@@ -84,32 +84,8 @@ def main() -> None:
         if changes.pop("in_domain", False) and in_domain is None:
             continue
         encoder = in_domain if arm.startswith("in-domain") else args.encoder
-        run = os.path.join(args.out, arm.replace(", ", "-").replace(" ", "_"))
-        t0 = time.perf_counter()
-        trained = train_fresh(run, data=(data,), encoder=encoder, max_episodes=args.episodes, **sized.run, **changes)
-        train_s = time.perf_counter() - t0
-        report = drive(run, args.scene, args.eval_episodes, args.workers)["policy"]
-        by = report["by_template"]
-        conditional = [t for t in CONDITIONAL if t in by]
-        n_cond = sum(by[t]["episodes"] for t in conditional)
-        last = trained.fit.history[-1]
-        histories[arm] = [r["train"]["loss"] for r in trained.fit.history]
-        rows.append(
-            {
-                "arm": arm,
-                "train_episodes": trained.train_episodes,
-                "train_loss": last["train"]["loss"],
-                "val_loss": last.get("val", {}).get("loss"),
-                "val_step_accuracy": last.get("val", {}).get("step_accuracy"),
-                "success_rate": report["success_rate"],
-                "conditional_success": (
-                    sum(by[t]["success_rate"] * by[t]["episodes"] for t in conditional) / n_cond if n_cond else None
-                ),
-                "by_template": by,
-                "train_seconds": train_s,
-                "memory_total_mib": json.load(open(os.path.join(run, "memory.json")))["total"] / 2**20,
-            }
-        )
+        rows.append(one_arm(args, sized, data, arm, encoder, changes))
+        histories[arm] = rows[-1].pop("train_loss_curve")
         print(rows[-1], flush=True)
     setting = {
         "scene": args.scene,
@@ -142,6 +118,34 @@ def main() -> None:
         )
     lines += ["", "Setting: " + "; ".join(f"{k} {v}" for k, v in setting.items()) + "."]
     save_table(name, lines)
+
+
+def one_arm(args: argparse.Namespace, sized: Size, data: str, arm: str, encoder: str, changes: dict) -> dict:
+    """One arm trained on the first episodes and driven on the held-out seeds: its row (and its loss curve)."""
+    run = os.path.join(args.out, arm.replace(", ", "-").replace(" ", "_"))
+    t0 = time.perf_counter()
+    trained = train_fresh(run, data=(data,), encoder=encoder, max_episodes=args.episodes, **sized.run, **changes)
+    train_s = time.perf_counter() - t0
+    report = drive(run, args.scene, args.eval_episodes, args.workers)["policy"]
+    by = report["by_template"]
+    conditional = [t for t in CONDITIONAL if t in by]
+    n_cond = sum(by[t]["episodes"] for t in conditional)
+    last = trained.fit.history[-1]
+    return {
+        "arm": arm,
+        "train_episodes": trained.train_episodes,
+        "train_loss": last["train"]["loss"],
+        "val_loss": last.get("val", {}).get("loss"),
+        "val_step_accuracy": last.get("val", {}).get("step_accuracy"),
+        "success_rate": report["success_rate"],
+        "conditional_success": (
+            sum(by[t]["success_rate"] * by[t]["episodes"] for t in conditional) / n_cond if n_cond else None
+        ),
+        "by_template": by,
+        "train_seconds": train_s,
+        "memory_total_mib": json.load(open(os.path.join(run, "memory.json")))["total"] / 2**20,
+        "train_loss_curve": [r["train"]["loss"] for r in trained.fit.history],
+    }
 
 
 def _num(x: float | None) -> str:
