@@ -105,13 +105,14 @@ def one_size(args: argparse.Namespace, sized: Size, data: str, encoder: str, n: 
         run=run, scene=args.scene, episodes=sized.eval_episodes, seed=10_000, workers=args.workers, progress=False
     )
     by = evaluate_closed_loop(ev)["policy"]["by_template"]
+    success = task_success(by)
     return {
         "episodes": n,
         "weights": encoder,
         "train_episodes": trained.train_episodes,
         "val_step_accuracy": trained.fit.history[-1].get("val", {}).get("step_accuracy"),
-        "success_rate": task_success(by)["overall"],
-        "unconditional_success": task_success(by)["unconditional"] if {"goto", "sequence"} & set(by) else None,
+        "success_rate": success["overall"],
+        "unconditional_success": success["unconditional"] if {"goto", "sequence"} & set(by) else None,
         "by_template": by,
     }
 

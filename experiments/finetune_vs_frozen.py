@@ -31,6 +31,7 @@ from common import (
     save_json,
     save_table,
     size_flags,
+    template_success,
     train_fresh,
 )
 
@@ -81,9 +82,10 @@ def main() -> None:
     rows, histories = [], {}
     for arm, changes in ARMS.items():
         changes = dict(changes)
-        if changes.pop("in_domain", False) and in_domain is None:
+        pretrained = changes.pop("in_domain", False)
+        if pretrained and in_domain is None:
             continue
-        encoder = in_domain if arm.startswith("in-domain") else args.encoder
+        encoder = in_domain if pretrained else args.encoder
         rows.append(one_arm(args, sized, data, arm, encoder, changes))
         histories[arm] = rows[-1].pop("train_loss_curve")
         print(rows[-1], flush=True)
@@ -128,8 +130,6 @@ def one_arm(args: argparse.Namespace, sized: Size, data: str, arm: str, encoder:
     train_s = time.perf_counter() - t0
     report = drive(run, args.scene, args.eval_episodes, args.workers)["policy"]
     by = report["by_template"]
-    conditional = [t for t in CONDITIONAL if t in by]
-    n_cond = sum(by[t]["episodes"] for t in conditional)
     last = trained.fit.history[-1]
     return {
         "arm": arm,
@@ -138,9 +138,7 @@ def one_arm(args: argparse.Namespace, sized: Size, data: str, arm: str, encoder:
         "val_loss": last.get("val", {}).get("loss"),
         "val_step_accuracy": last.get("val", {}).get("step_accuracy"),
         "success_rate": report["success_rate"],
-        "conditional_success": (
-            sum(by[t]["success_rate"] * by[t]["episodes"] for t in conditional) / n_cond if n_cond else None
-        ),
+        "conditional_success": template_success(by, list(CONDITIONAL)) if set(CONDITIONAL) & set(by) else None,
         "by_template": by,
         "train_seconds": train_s,
         "memory_total_mib": json.load(open(os.path.join(run, "memory.json")))["total"] / 2**20,

@@ -28,6 +28,7 @@ from common import (  # noqa: E402
     EVAL_SEED,
     drive,
     experiment_size,
+    in_domain_encoder,
     save_json,
     save_table,
     size_flags,
@@ -36,11 +37,9 @@ from common import (  # noqa: E402
 )
 
 from jaxnav.data.episodes import collect  # noqa: E402
-from jaxnav.data.pretrain_corpus import pretrain_pairs  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
-from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig  # noqa: E402
-from jaxnav.encoders.pretrain_run import pretrain_encoder  # noqa: E402
+from jaxnav.encoders.pretrain import OBJECTIVES  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
 
 ARMS = ("random", "pretrained")
@@ -67,12 +66,10 @@ def closed_loop(encoder: str, data: str, run: str, sized: Size) -> dict:
 
 
 def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str, objectives: tuple[str, ...]) -> dict:
-    start = random_spec = f"random:{sized.preset}:{seed}"
-    cfg = PretrainConfig(encoder=start, out=os.path.join(folder, f"pretrained-{seed}"), seed=seed,
-                         objectives=objectives, eval_every=sized.pretrain["steps"], progress=False,
-                         **sized.pretrain)  # fmt: skip
+    random_spec = f"random:{sized.preset}:{seed}"
+    out, pretrain = os.path.join(folder, f"pretrained-{seed}"), {**sized.pretrain, "objectives": objectives}
     t0 = time.perf_counter()
-    pretrained = pretrain_encoder(pretrain_pairs([dataset]), cfg)
+    pretrained = in_domain_encoder(random_spec, [dataset.root], out, pretrain, seed=seed)
     seconds = time.perf_counter() - t0
     images, prompts = probe_inputs(dataset, sized.probe_images)
     out = {"seed": seed, "pretrain_s": seconds}

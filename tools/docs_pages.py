@@ -89,9 +89,8 @@ def targets_table(result: dict) -> str:
         mean, std = arms[arm][key]
         return f"{mean:.2f} +- {std:.2f}"
 
-    def gain(key: str) -> tuple[float, float]:
-        ratios = [r["pretrained"][key] / r["random"][key] for r in runs]
-        return sum(ratios) / len(ratios), min(ratios)
+    def gain(key: str) -> tuple[float, float]:  # the script's mean ratio over seeds, and the lowest seed's
+        return result["gain"][key], min(r["pretrained"][key] / r["random"][key] for r in runs)
 
     seconds = [r["pretrain_s"] for r in runs]
     lines = [f"| target ({seeds} seeds; office-real, {n} episodes) | random encoder | in-domain pretrained | goal |",
