@@ -133,6 +133,7 @@ class Size:
     eval_episodes: int  # closed-loop episodes on held-out seeds, per variant
     run: dict[str, Any]  # RunConfig settings of every head's run
     pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arm (None: no such arm)
+    variants: tuple[str, ...] | None = None  # the variants driven (None: every one)
 
 
 def main() -> None:
@@ -153,9 +154,14 @@ def main() -> None:
     if not args.data:
         collect("office-real", args.episodes, data, seed=0, workers=args.workers, progress=False)
     scene = load_scene("office-real")
+    every = variants(scene)
+    unknown = sorted(set(sized.variants or ()) - set(every))
+    if unknown:
+        parser.error(f"dynamic_vocabulary.yaml, {size}: unknown variants {unknown}; choose from {list(every)}")
+    chosen = {k: v for k, v in every.items() if sized.variants is None or k in sized.variants}
     folders = {
         name: write_variant(scene, name, wps, tasks, os.path.join(args.out, "scenes", name.replace(" ", "_")))
-        for name, (wps, tasks) in variants(scene).items()
+        for name, (wps, tasks) in chosen.items()
     }
     arms = {"random": args.encoder}
     if sized.pretrain is not None:
@@ -177,7 +183,7 @@ def main() -> None:
                         "encoder": arm,
                         "head": head,
                         "variant": name,
-                        "options": len(variants(scene)[name][0]),
+                        "options": len(chosen[name][0]),
                         "success_rate": report["policy"]["success_rate"],
                         "by_template": report["policy"]["by_template"],
                         "order_invariance_max_abs": invariance,

@@ -45,6 +45,19 @@ PROCESSOR_FILES = (*TOKENIZER_FILES, *IMAGE_PROCESSOR_FILES, "special_tokens_map
 log = logging.getLogger("jaxnav.encoders")
 
 
+@functools.lru_cache(maxsize=8)
+def compiled_forward(module: Any) -> Any:
+    """The jitted forward of every Encoder whose module (config, dtype, precision) equals `module`:
+    an evaluation that loads the same run again, or a sweep over checkpoints of one size, compiles
+    nothing new. (params [tree], arrays {name: [B, ...]}, output_hidden_states) -> outputs."""
+
+    def apply(params, arrays, output_hidden_states):
+        out = module.apply({"params": params}, **arrays)
+        return out if output_hidden_states else drop_hidden_states(out)
+
+    return jax.jit(apply, static_argnums=(2,))
+
+
 class Encoder:
     """A loaded encoder: `module`, `params`, `processor`, `config`, and jitted `forward` / `embed`."""
 
@@ -73,6 +86,7 @@ class Encoder:
         if self.embedding not in spec.embeddings:
             raise ValueError(f"{kind} embeddings are {sorted(spec.embeddings)}, got {self.embedding!r}")
         self._spec = spec
+        self._shapes: set[tuple] = set()  # the input signatures forward has met (compiles())
 
     def with_params(self, params: Any, dtype: Any = None) -> Encoder:
         """This encoder with other weights (a fine-tuned run's) and, given, another compute dtype (the
@@ -92,17 +106,10 @@ class Encoder:
         """The HF input names `forward` takes."""
         return self._spec.input_keys
 
-    @functools.cached_property
-    def _apply(self):
-        def apply(params, arrays, output_hidden_states):
-            out = self.module.apply({"params": params}, **arrays)
-            return out if output_hidden_states else drop_hidden_states(out)
-
-        return jax.jit(apply, static_argnums=(2,))
-
     def compiles(self) -> int:
-        """How many input shapes the jitted forward has been compiled for."""
-        return self._apply._cache_size()
+        """How many input shapes this encoder's jitted forward has met: each compiles once a process for
+        every encoder of the same architecture (`compiled_forward`)."""
+        return len(self._shapes)
 
     def forward(
         self, patch_key: jax.Array | None = None, params: Any = None, output_hidden_states: bool = False, **inputs: Any
@@ -115,7 +122,9 @@ class Encoder:
         if unknown:
             raise TypeError(f"unexpected inputs {sorted(unknown)}; {self.kind} takes {list(self._spec.input_keys)}")
         arrays = self._spec.prepare(self.config, inputs, patch_key)
-        out = self._apply(self.params if params is None else params, arrays, output_hidden_states)
+        signature = ((k, None if v is None else (v.shape, str(v.dtype))) for k, v in sorted(arrays.items()))
+        self._shapes.add((output_hidden_states, *signature))
+        out = compiled_forward(self.module)(self.params if params is None else params, arrays, output_hidden_states)
         return as_model_output(self._spec.trim(self.config, arrays, out))
 
     def preprocess(
@@ -255,6 +264,23 @@ def load_processor(folder: str, kind: str, require: bool = False):
     return KINDS[kind].processor(folder, AutoTokenizer.from_pretrained(folder))
 
 
+def pretraining_heads(spec: Any, config: Any) -> tuple[str, ...]:
+    """The checkpoint prefixes of the heads `jaxnav encoder pretrain` saves beside a family's encoder."""
+    return spec.pretrain_model(config).heads if spec.pretrain_model else ()
+
+
+def _report_ignored(folder: str, kind: str, ignored: list[str], heads: tuple[str, ...]) -> None:
+    """Keys of our own pretraining heads are expected in a pretrained folder (info); any other key not
+    part of the encoder may be a mistake, e.g. the wrong folder (a warning naming each key)."""
+    known = [k for k in ignored if k.split(".")[0] in heads]
+    other = [k for k in ignored if k.split(".")[0] not in heads]
+    if known:
+        log.info("%s: the pretraining heads' %d keys (%s) are not part of %s and were ignored",
+                 folder, len(known), ", ".join(sorted({k.split(".")[0] for k in known})), kind)  # fmt: skip
+    if other:
+        log.warning("%s: %d checkpoint keys are not part of %s and were ignored: %s", folder, len(other), kind, other)
+
+
 def load_encoder(
     name_or_path: str,
     embedding: str | None = None,
@@ -264,9 +290,9 @@ def load_encoder(
 ) -> Encoder:
     """A save_pretrained folder, a hub id, or 'random:<preset>[:<seed>]' (see `random_init`) -> Encoder.
     The checkpoint may be the bare model or a task model (e.g. ViltForQuestionAnswering); the task heads'
-    keys are ignored and listed in a warning. `precision` is the matmul precision the model traces
-    under ("highest": fp32 matmuls stay fp32 on accelerators, as in torch; None: JAX's default, TF32 on
-    recent GPUs)."""
+    keys are ignored and listed in a warning (the heads `jaxnav encoder pretrain` saves: in an info line).
+    `precision` is the matmul precision the model traces under ("highest": fp32 matmuls stay fp32 on
+    accelerators, as in torch; None: JAX's default, TF32 on recent GPUs)."""
     if name_or_path.startswith("random:"):
 
         name_or_path = random_encoder_folder(name_or_path)
@@ -279,10 +305,7 @@ def load_encoder(
     config = spec.config_from_hf(hf_config)
     store = TensorStore(folder)
     keys, ignored = strip_prefix(store, spec.prefixes)
-    if ignored:
-        log.warning(
-            "%s: %d checkpoint keys are not part of %s and were ignored: %s", folder, len(ignored), kind, ignored
-        )
+    _report_ignored(folder, kind, ignored, pretraining_heads(spec, config))
     abstract = jax.eval_shape(lambda: init_params(kind, config))
     params = params_from_state_dict(store, abstract, spec.ignore, keys)
     processor = load_processor(folder, kind, require_processor)

@@ -85,6 +85,17 @@ def test_one_compile_per_bucket_and_the_outputs_unchanged(tmp_path):
             np.asarray(ours.last_hidden_state)[:, :n_text], ref.last_hidden_state[:, :n_text].numpy(), atol=1e-5
         )
     assert enc.compiles() == 1
+    # The same architecture loaded again (an evaluation reloading its run) runs the compiled program;
+    # other weights change the tokens, not the program.
+    from jaxnav.encoders.encoder import compiled_forward
+
+    programs = compiled_forward(enc.module)._cache_size()
+    again = load_encoder(str(tmp_path))
+    other = again.with_params(jax.tree.map(lambda p: p * 0.5, again.params))
+    inputs = enc.preprocess(*batches[0])
+    np.testing.assert_array_equal(np.asarray(again.embed(*batches[0])), np.asarray(enc.embed(*batches[0])))
+    assert not np.allclose(np.asarray(other.forward(**inputs).pooler_output), enc.forward(**inputs).pooler_output)
+    assert compiled_forward(enc.module)._cache_size() == programs and again.compiles() == 1
 
 
 @pytest.mark.slow

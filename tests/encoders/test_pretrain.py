@@ -160,7 +160,9 @@ def test_the_corpus_holds_every_state_and_each_waypoint_sentence_once(corpus, vi
 
 
 @pytest.mark.slow
-def test_heads_equal_transformers_own_classes(pretrained, corpus):
+def test_heads_equal_transformers_own_classes(pretrained, corpus, caplog):
+    import logging
+
     import torch
     import transformers
 
@@ -169,7 +171,11 @@ def test_heads_equal_transformers_own_classes(pretrained, corpus):
     from jaxnav.encoders.pretrain_heads import ViltPretrainModel
     from jaxnav.encoders.pretrain_run import init_params
 
-    enc = load_encoder(pretrained, require_processor=True)
+    with caplog.at_level(logging.INFO, logger="jaxnav.encoders"):
+        enc = load_encoder(pretrained, require_processor=True)
+    # Our own heads in our own folder are expected: one info line naming them, no warning.
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert "pretraining heads' " in caplog.text and "mlm_score, pooled_text, rank_output" in caplog.text
     texts = ["Go to the [MASK] hall.", corpus[0].text, "position in the right hall"]
     inputs = enc.preprocess([p.image for p in corpus[:3]], texts)
     model = ViltPretrainModel(enc.config)

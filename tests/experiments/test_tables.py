@@ -164,7 +164,8 @@ def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
     assert arms == {"random", "in-domain"}
     out = tmp_path / "out"
     assert pretrained_on(out / "encoder-in-domain", "random:vilt-tiny", out / "data" / "office-real", 6)
-    assert {"base", "new waypoint", "removed waypoint", "shuffled", "paraphrased"} <= variants
+    # The tiny size drives the shifts of the quick table, less two of the three distractor counts.
+    assert variants == {"base", "new waypoint", "removed waypoint", "shuffled", "paraphrased", "distractors +3"}
     assert all(r["expert_success_rate"] == 1.0 for r in result["rows"])  # every variant is drivable
     for arm in arms:
         by_head = {r["head"]: r["order_invariance_max_abs"] for r in result["rows"] if r["encoder"] == arm}

@@ -1,7 +1,7 @@
 # experiments/dynamic_vocabulary.py: change the vocabulary after training and drive, no retraining.
 # run: RunConfig settings of every head's run (short names or dotted paths); each head adds its own.
 # pretrain: PretrainConfig settings of the in-domain arm (over `jaxnav encoder pretrain`'s defaults); leave
-# it out for no such arm.
+# it out for no such arm. variants: the variants driven (leave it out for every one).
 quick:
   about: office-real, vilt-small tokens, 300 episodes (about 20 minutes on 2 cores)
   encoder: "random:vilt-small"
@@ -16,3 +16,4 @@ tiny:
   eval_episodes: 1
   run: {epochs: 6, d_model: 32, layers: 1}
   pretrain: {steps: 3, batch_size: 4, warmup: 1}
+  variants: [base, new waypoint, removed waypoint, shuffled, paraphrased, distractors +3]
