@@ -9,6 +9,7 @@ held-out seeds. The table gives mean +- std over the seeds.
     python experiments/pretrain_in_domain.py            # --quick: 150 episodes, 3 seeds, 30 evaluation episodes
     python experiments/pretrain_in_domain.py --tiny     # the suite's size
     python experiments/pretrain_in_domain.py --objectives mlm,itm --no-closed-loop   # without pooled_text
+    python experiments/pretrain_in_domain.py --steps 100     # fewer pretraining steps than the size's
 
 Sizes: jaxnav/configs/experiments/pretrain_in_domain.yaml.
 """
@@ -82,15 +83,30 @@ def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str, objecti
     return out
 
 
+def result_name(size: str, objectives: tuple[str, ...], steps: int | None, closed: bool) -> str:
+    """pretrain_in_domain_<size>, plus what a run changed from the size: a rerun of other settings never
+    overwrites another's results."""
+    parts = [f"pretrain_in_domain_{size}"]
+    parts += [] if objectives == OBJECTIVES else ["-".join(objectives)]
+    parts += [] if steps is None else [f"steps{steps}"]
+    parts += [] if closed else ["probe"]
+    return "_".join(parts)
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     size_flags(parser, "pretrain_in_domain")
     parser.add_argument("--data", default="checkpoints/token_probe/real150", help="the office-real collection")
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
     parser.add_argument("--objectives", default=",".join(OBJECTIVES), help="the pretraining objectives (an ablation)")
+    parser.add_argument("--steps", type=int, help="pretraining steps (default: the size's)")
     args = parser.parse_args(argv)
     objectives = tuple(o for o in args.objectives.split(",") if o)
     size, sized = experiment_size("pretrain_in_domain", Size, args)
+    if args.steps is not None:
+        if args.steps < 1:
+            parser.error(f"--steps must be >= 1, got {args.steps}")
+        sized = dataclasses.replace(sized, pretrain={**sized.pretrain, "steps": args.steps})
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
@@ -105,7 +121,8 @@ def main(argv=None) -> dict:
         f"{sized.pretrain['steps']} steps on the collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
         "mean +- std. "
         "Probe: token distance of one-word / reordered prompt pairs over the spread across views, and a linear "
-        f"probe's held-out accuracy; closed loop on {sized.eval_episodes} held-out seeds from {EVAL_SEED}.",
+        "probe's held-out accuracy"
+        + (f"; closed loop on {sized.eval_episodes} held-out seeds from {EVAL_SEED}." if args.closed_loop else "."),
         "",
         "| encoder | " + " | ".join(keys) + " |",
         "|---|" + "---|" * len(keys),
@@ -115,7 +132,7 @@ def main(argv=None) -> dict:
         f"Pretraining took {np.mean([r['pretrain_s'] for r in runs]):.0f} s a seed (min "
         f"{np.min([r['pretrain_s'] for r in runs]):.0f} s).",
     ]
-    name = f"pretrain_in_domain_{size}" + ("" if objectives == OBJECTIVES else "_" + "-".join(objectives))
+    name = result_name(size, objectives, args.steps, args.closed_loop)
     save_table(name, lines)
     result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"], "seeds": seeds,
               "objectives": list(objectives),

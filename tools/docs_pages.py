@@ -111,6 +111,24 @@ def targets_table(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def probe_table(result: dict) -> str:
+    """A probe-only run of experiments/pretrain_in_domain.py (another step count): each arm's probe, the
+    gain and the pretraining time, mean +- std over the seeds."""
+    arms, runs = result["summary"], result["runs"]
+    cell = {arm: {k: f"{m:.2f} +- {s:.2f}" for k, (m, s) in arms[arm].items()} for arm in arms}
+    seconds = [r["pretrain_s"] for r in runs]
+    lines = [f"| {result['steps']} pretraining steps ({len(result['seeds'])} seeds) | random encoder "
+             "| in-domain pretrained |", "|---|---|---|"]  # fmt: skip
+    for key, what in (("one_word", "one-word"), ("order", "reordered")):
+        low = min(r["pretrained"][key] / r["random"][key] for r in runs)
+        lines.append(f"| token probe, {what} pairs | {cell['random'][key]} | {cell['pretrained'][key]} "
+                     f"({result['gain'][key]:.1f}x, lowest seed {low:.1f}x) |")  # fmt: skip
+    lines.append(f"| linear probe, held-out accuracy | {cell['random']['linear']} | {cell['pretrained']['linear']} |")
+    lines.append(f"| pretraining, seconds a seed (2 CPU cores) | | {sum(seconds) / len(seconds):.0f} "
+                 f"(min {min(seconds):.0f}) |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 # Results kept as JSON only, and the table each page includes (docs/results/<name>_table.md).
 TABLES = {"demo_summary": demo_table, "synthetic_task": synthetic_table, "expert_success": expert_table}
 README = os.path.join(ROOT, "README.md")
@@ -130,6 +148,14 @@ README_BLOCKS = {
             "<!-- end of the targets' table -->\n",
         ),
         targets_table,
+    ),
+    "pretrain_in_domain_quick_steps100_probe": (
+        (
+            "<!-- the shorter pretraining's table: written by tools/docs_pages.py from "
+            "experiments/results/pretrain_in_domain_quick_steps100_probe.json -->\n",
+            "<!-- end of the shorter pretraining's table -->\n",
+        ),
+        probe_table,
     ),
 }
 

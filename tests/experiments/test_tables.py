@@ -12,7 +12,8 @@ pytest.importorskip("transformers")
 EXPERIMENTS = os.path.join(os.path.dirname(__file__), "..", "..", "experiments")
 
 
-def run_script(name: str, tmp_path, *args: str, size: str = "quick") -> dict:
+def run_script(name: str, tmp_path, *args: str, size: str = "quick", result: str = "") -> dict:
+    """Run experiments/<name>.py at `size`: the JSON it wrote (<name>_<size><result>.json)."""
     env = {**os.environ, "JAXNAV_RESULTS": str(tmp_path / "results"), "JAXNAV_CACHE": str(tmp_path / "cache")}
     subprocess.run(
         [sys.executable, os.path.join(EXPERIMENTS, f"{name}.py"), f"--{size}", *args],
@@ -21,8 +22,8 @@ def run_script(name: str, tmp_path, *args: str, size: str = "quick") -> dict:
         check=True,
         capture_output=True,
     )
-    assert (tmp_path / "results" / f"{name}_{size}.md").is_file()
-    return json.load(open(tmp_path / "results" / f"{name}_{size}.json"))
+    assert (tmp_path / "results" / f"{name}_{size}{result}.md").is_file()
+    return json.load(open(tmp_path / "results" / f"{name}_{size}{result}.json"))
 
 
 @pytest.mark.slow
@@ -191,8 +192,9 @@ def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
 @pytest.mark.slow
 def test_pretrain_in_domain_probes_both_arms(tmp_path):
     # The closed-loop arm trains and drives as token_probe's does (tested above); the probe is what is new.
-    args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop")
-    result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny")
+    args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop", "--steps", "2")
+    result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny", result="_steps2_probe")
+    assert result["steps"] == 2 and not (tmp_path / "results" / "pretrain_in_domain_tiny.json").exists()
     (run,) = result["runs"]
     for arm in ("random", "pretrained"):
         assert run[arm]["one_word"] > 0 and run[arm]["order"] > 0 and 0 <= run[arm]["linear"] <= 1
