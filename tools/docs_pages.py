@@ -79,20 +79,27 @@ def expert_table(scenes: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def seed_gain(result: dict, key: str) -> tuple[float, float]:
+    """Pretrained over random on a probe key: the script's mean ratio over seeds, and the lowest seed's."""
+    return result["gain"][key], min(r["pretrained"][key] / r["random"][key] for r in result["runs"])
+
+
+def pretrain_seconds(result: dict) -> str:
+    """The pretraining's seconds a seed: "mean (min m)"."""
+    seconds = [r["pretrain_s"] for r in result["runs"]]
+    return f"{sum(seconds) / len(seconds):.0f} (min {min(seconds):.0f})"
+
+
 def targets_table(result: dict) -> str:
     """#25's targets that experiments/pretrain_in_domain.py measures, each beside its measurement (mean +- std
     over the seeds): the token probe, pretraining's gain on it, closed loop at its episodes, and time."""
-    arms, runs = result["summary"], result["runs"]
+    arms = result["summary"]
     n, seeds = result["episodes"], len(result["seeds"])
 
     def cell(arm: str, key: str) -> str:
         mean, std = arms[arm][key]
         return f"{mean:.2f} +- {std:.2f}"
 
-    def gain(key: str) -> tuple[float, float]:  # the script's mean ratio over seeds, and the lowest seed's
-        return result["gain"][key], min(r["pretrained"][key] / r["random"][key] for r in runs)
-
-    seconds = [r["pretrain_s"] for r in runs]
     lines = [f"| target ({seeds} seeds; office-real, {n} episodes) | random encoder | in-domain pretrained | goal |",
              "|---|---|---|---|",  # fmt: skip
              f"| token probe, one-word pairs | {cell('random', 'one_word')} | {cell('pretrained', 'one_word')} "
@@ -100,32 +107,30 @@ def targets_table(result: dict) -> str:
              f"| token probe, reordered pairs | {cell('random', 'order')} | {cell('pretrained', 'order')} "
              "| random >= 0.4 |"]  # fmt: skip
     for key, what in (("one_word", "one-word"), ("order", "reordered")):
-        mean, low = gain(key)
+        mean, low = seed_gain(result, key)
         lines.append(f"| pretrained / random, {what} pairs | | {mean:.1f}x (lowest seed {low:.1f}x) | >= 5x |")
     if "overall" in arms["random"]:
         goals = {"overall": ">= 0.75 pretrained", "unconditional": "", "conditional": ""}
         for key, goal in goals.items():
             lines.append(f"| closed loop, {key} | {cell('random', key)} | {cell('pretrained', key)} | {goal} |")
     lines.append(f"| pretraining {result['steps']} steps, seconds a seed (2 CPU cores) | | "
-                 f"{sum(seconds) / len(seconds):.0f} (min {min(seconds):.0f}) | <= 180 |")  # fmt: skip
+                 f"{pretrain_seconds(result)} | <= 180 |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
 def probe_table(result: dict) -> str:
     """A probe-only run of experiments/pretrain_in_domain.py (another step count): each arm's probe, the
     gain and the pretraining time, mean +- std over the seeds."""
-    arms, runs = result["summary"], result["runs"]
+    arms = result["summary"]
     cell = {arm: {k: f"{m:.2f} +- {s:.2f}" for k, (m, s) in arms[arm].items()} for arm in arms}
-    seconds = [r["pretrain_s"] for r in runs]
     lines = [f"| {result['steps']} pretraining steps ({len(result['seeds'])} seeds) | random encoder "
              "| in-domain pretrained |", "|---|---|---|"]  # fmt: skip
     for key, what in (("one_word", "one-word"), ("order", "reordered")):
-        low = min(r["pretrained"][key] / r["random"][key] for r in runs)
+        mean, low = seed_gain(result, key)
         lines.append(f"| token probe, {what} pairs | {cell['random'][key]} | {cell['pretrained'][key]} "
-                     f"({result['gain'][key]:.1f}x, lowest seed {low:.1f}x) |")  # fmt: skip
+                     f"({mean:.1f}x, lowest seed {low:.1f}x) |")  # fmt: skip
     lines.append(f"| linear probe, held-out accuracy | {cell['random']['linear']} | {cell['pretrained']['linear']} |")
-    lines.append(f"| pretraining, seconds a seed (2 CPU cores) | | {sum(seconds) / len(seconds):.0f} "
-                 f"(min {min(seconds):.0f}) |")  # fmt: skip
+    lines.append(f"| pretraining, seconds a seed (2 CPU cores) | | {pretrain_seconds(result)} |")
     return "\n".join(lines) + "\n"
 
 

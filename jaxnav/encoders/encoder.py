@@ -86,6 +86,7 @@ class Encoder:
         if self.embedding not in spec.embeddings:
             raise ValueError(f"{kind} embeddings are {sorted(spec.embeddings)}, got {self.embedding!r}")
         self._spec = spec
+        self._forward = compiled_forward(self.module)  # shared with every encoder of this architecture
         self._shapes: set[tuple] = set()  # the input signatures forward has met (compiles())
 
     def with_params(self, params: Any, dtype: Any = None) -> Encoder:
@@ -124,7 +125,7 @@ class Encoder:
         arrays = self._spec.prepare(self.config, inputs, patch_key)
         signature = ((k, None if v is None else (v.shape, str(v.dtype))) for k, v in sorted(arrays.items()))
         self._shapes.add((output_hidden_states, *signature))
-        out = compiled_forward(self.module)(self.params if params is None else params, arrays, output_hidden_states)
+        out = self._forward(self.params if params is None else params, arrays, output_hidden_states)
         return as_model_output(self._spec.trim(self.config, arrays, out))
 
     def preprocess(
