@@ -10,6 +10,7 @@ held-out seeds. The table gives mean +- std over the seeds.
     python experiments/pretrain_in_domain.py --tiny     # the suite's size
     python experiments/pretrain_in_domain.py --objectives mlm,itm --no-closed-loop   # without pooled_text
     python experiments/pretrain_in_domain.py --steps 100     # fewer pretraining steps than the size's
+    python experiments/pretrain_in_domain.py --lr 1e-4       # another peak learning rate
 
 Sizes: jaxnav/configs/experiments/pretrain_in_domain.yaml.
 """
@@ -40,7 +41,7 @@ from common import (  # noqa: E402
 from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
-from jaxnav.encoders.pretrain import OBJECTIVES  # noqa: E402
+from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
 
 ARMS = ("random", "pretrained")
@@ -83,12 +84,12 @@ def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str, objecti
     return out
 
 
-def result_name(size: str, objectives: tuple[str, ...], steps: int | None, closed: bool) -> str:
-    """pretrain_in_domain_<size>, plus what a run changed from the size: a rerun of other settings never
-    overwrites another's results."""
+def result_name(size: str, objectives: tuple[str, ...], overrides: dict[str, Any], closed: bool) -> str:
+    """pretrain_in_domain_<size>, plus what a run changed from the size (`overrides`: PretrainConfig fields
+    set by a flag): a rerun of other settings never overwrites another's results."""
     parts = [f"pretrain_in_domain_{size}"]
     parts += [] if objectives == OBJECTIVES else ["-".join(objectives)]
-    parts += [] if steps is None else [f"steps{steps}"]
+    parts += [f"{k}{v:g}" for k, v in overrides.items()]
     parts += [] if closed else ["probe"]
     return "_".join(parts)
 
@@ -100,13 +101,16 @@ def main(argv=None) -> dict:
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
     parser.add_argument("--objectives", default=",".join(OBJECTIVES), help="the pretraining objectives (an ablation)")
     parser.add_argument("--steps", type=int, help="pretraining steps (default: the size's)")
+    parser.add_argument("--lr", type=float, help="pretraining's peak learning rate (default: the size's)")
     args = parser.parse_args(argv)
     objectives = tuple(o for o in args.objectives.split(",") if o)
     size, sized = experiment_size("pretrain_in_domain", Size, args)
-    if args.steps is not None:
-        if args.steps < 1:
-            parser.error(f"--steps must be >= 1, got {args.steps}")
-        sized = dataclasses.replace(sized, pretrain={**sized.pretrain, "steps": args.steps})
+    if args.steps is not None and args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    if args.lr is not None and not 0 < args.lr <= 1:
+        parser.error(f"--lr must be in (0, 1], got {args.lr}")
+    overrides = {k: v for k, v in (("steps", args.steps), ("lr", args.lr)) if v is not None}
+    sized = dataclasses.replace(sized, pretrain={**sized.pretrain, **overrides})
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,7 +122,8 @@ def main(argv=None) -> dict:
     gain = {k: float(np.mean([r["pretrained"][k] / r["random"][k] for r in runs])) for k in ("one_word", "order")}
     lines = [
         f"office-real, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
-        f"{sized.pretrain['steps']} steps on the collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
+        f"{sized.pretrain['steps']} steps (peak lr {sized.pretrain.get('lr', PretrainConfig.lr):g}) on the "
+        f"collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
         "mean +- std. "
         "Probe: token distance of one-word / reordered prompt pairs over the spread across views, and a linear "
         "probe's held-out accuracy"
@@ -132,9 +137,10 @@ def main(argv=None) -> dict:
         f"Pretraining took {np.mean([r['pretrain_s'] for r in runs]):.0f} s a seed (min "
         f"{np.min([r['pretrain_s'] for r in runs]):.0f} s).",
     ]
-    name = result_name(size, objectives, args.steps, args.closed_loop)
+    name = result_name(size, objectives, overrides, args.closed_loop)
     save_table(name, lines)
-    result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"], "seeds": seeds,
+    result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"],
+              "lr": sized.pretrain.get("lr", PretrainConfig.lr), "seeds": seeds,
               "objectives": list(objectives),
               "runs": runs, "summary": summary, "gain": gain}  # fmt: skip
     save_json(name, result)

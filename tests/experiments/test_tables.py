@@ -192,9 +192,9 @@ def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
 @pytest.mark.slow
 def test_pretrain_in_domain_probes_both_arms(tmp_path):
     # The closed-loop arm trains and drives as token_probe's does (tested above); the probe is what is new.
-    args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop", "--steps", "2")
-    result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny", result="_steps2_probe")
-    assert result["steps"] == 2 and not (tmp_path / "results" / "pretrain_in_domain_tiny.json").exists()
+    args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop", "--steps", "2", "--lr", "0.001")
+    result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny", result="_steps2_lr0.001_probe")
+    assert result["steps"] == 2 and result["lr"] == 0.001 and not (tmp_path / "results" / "pretrain_in_domain_tiny.json").exists()
     (run,) = result["runs"]
     for arm in ("random", "pretrained"):
         assert run[arm]["one_word"] > 0 and run[arm]["order"] > 0 and 0 <= run[arm]["linear"] <= 1
