@@ -194,7 +194,8 @@ def test_pretrain_in_domain_probes_both_arms(tmp_path):
     # The closed-loop arm trains and drives as token_probe's does (tested above); the probe is what is new.
     args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop", "--steps", "2", "--lr", "0.001")
     result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny", result="_steps2_lr0.001_probe")
-    assert result["steps"] == 2 and result["lr"] == 0.001 and not (tmp_path / "results" / "pretrain_in_domain_tiny.json").exists()
+    assert result["steps"] == 2 and result["lr"] == 0.001
+    assert not (tmp_path / "results" / "pretrain_in_domain_tiny.json").exists()
     (run,) = result["runs"]
     for arm in ("random", "pretrained"):
         assert run[arm]["one_word"] > 0 and run[arm]["order"] > 0 and 0 <= run[arm]["linear"] <= 1
