@@ -19,6 +19,7 @@ import os
 import shutil
 import sys
 
+from jaxnav.encoders.pretrain import PretrainConfig  # a result's lr where it ran before the JSON held it
 from jaxnav.eval.closed_loop import wilson_interval  # the interval `jaxnav eval` reports
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -119,12 +120,13 @@ def targets_table(result: dict) -> str:
 
 
 def probe_table(result: dict) -> str:
-    """A probe-only run of experiments/pretrain_in_domain.py (another step count): each arm's probe, the
-    gain and the pretraining time, mean +- std over the seeds."""
+    """A probe-only run of experiments/pretrain_in_domain.py (another step count or lr): each arm's probe,
+    the gain and the pretraining time, mean +- std over the seeds."""
     arms = result["summary"]
     cell = {arm: {k: f"{m:.2f} +- {s:.2f}" for k, (m, s) in arms[arm].items()} for arm in arms}
-    lines = [f"| {result['steps']} pretraining steps ({len(result['seeds'])} seeds) | random encoder "
-             "| in-domain pretrained |", "|---|---|---|"]  # fmt: skip
+    lr = result.get("lr", PretrainConfig.lr)
+    lines = [f"| {result['steps']} pretraining steps, peak lr {lr:g} ({len(result['seeds'])} seeds) "
+             "| random encoder | in-domain pretrained |", "|---|---|---|"]  # fmt: skip
     for key, what in (("one_word", "one-word"), ("order", "reordered")):
         mean, low = seed_gain(result, key)
         lines.append(f"| token probe, {what} pairs | {cell['random'][key]} | {cell['pretrained'][key]} "
@@ -159,6 +161,14 @@ README_BLOCKS = {
             "<!-- the shorter pretraining's table: written by tools/docs_pages.py from "
             "experiments/results/pretrain_in_domain_quick_steps100_probe.json -->\n",
             "<!-- end of the shorter pretraining's table -->\n",
+        ),
+        probe_table,
+    ),
+    "pretrain_in_domain_quick_steps100_lr0.001_probe": (
+        (
+            "<!-- the higher learning rate's table: written by tools/docs_pages.py from "
+            "experiments/results/pretrain_in_domain_quick_steps100_lr0.001_probe.json -->\n",
+            "<!-- end of the higher learning rate's table -->\n",
         ),
         probe_table,
     ),
