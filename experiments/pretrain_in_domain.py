@@ -41,7 +41,7 @@ from common import (  # noqa: E402
 from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
-from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig  # noqa: E402
+from jaxnav.encoders.pretrain import OBJECTIVES, PretrainArgumentError, PretrainConfig  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
 
 ARMS = ("random", "pretrained")
@@ -105,12 +105,12 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     objectives = tuple(o for o in args.objectives.split(",") if o)
     size, sized = experiment_size("pretrain_in_domain", Size, args)
-    if args.steps is not None and args.steps < 1:
-        parser.error(f"--steps must be >= 1, got {args.steps}")
-    if args.lr is not None and not 0 < args.lr <= 1:
-        parser.error(f"--lr must be in (0, 1], got {args.lr}")
     overrides = {k: v for k, v in (("steps", args.steps), ("lr", args.lr)) if v is not None}
     sized = dataclasses.replace(sized, pretrain={**sized.pretrain, **overrides})
+    try:  # PretrainConfig's own checks, before anything is collected or pretrained
+        lr = PretrainConfig(**sized.pretrain, objectives=objectives).lr
+    except PretrainArgumentError as err:
+        parser.error(str(err))
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
@@ -122,7 +122,7 @@ def main(argv=None) -> dict:
     gain = {k: float(np.mean([r["pretrained"][k] / r["random"][k] for r in runs])) for k in ("one_word", "order")}
     lines = [
         f"office-real, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
-        f"{sized.pretrain['steps']} steps (peak lr {sized.pretrain.get('lr', PretrainConfig.lr):g}) on the "
+        f"{sized.pretrain['steps']} steps (peak lr {lr:g}) on the "
         f"collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
         "mean +- std. "
         "Probe: token distance of one-word / reordered prompt pairs over the spread across views, and a linear "
@@ -140,7 +140,7 @@ def main(argv=None) -> dict:
     name = result_name(size, objectives, overrides, args.closed_loop)
     save_table(name, lines)
     result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"],
-              "lr": sized.pretrain.get("lr", PretrainConfig.lr), "seeds": seeds,
+              "lr": lr, "seeds": seeds,
               "objectives": list(objectives),
               "runs": runs, "summary": summary, "gain": gain}  # fmt: skip
     save_json(name, result)
