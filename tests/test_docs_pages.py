@@ -75,3 +75,33 @@ def test_no_two_pages_share_an_address():
                 address = rel[: -len("index")].rstrip("/") if rel.endswith("index") else rel
                 assert address not in addresses, (addresses.get(address), rel)
                 addresses[address] = rel
+
+
+def test_the_settings_table_has_a_row_per_result_sorted_with_each_seeds_gain(tmp_path):
+    """One README block from every JSON a pattern matches: a row per pretraining setting, ordered by
+    objectives (the most first), steps and lr; a result from before its JSON named objectives or lr
+    counts as the defaults'."""
+    import json
+
+    tools = runpy.run_path(os.path.join(ROOT, "tools", "docs_pages.py"))
+
+    def result(steps, lr, objectives, pretrained):
+        runs = [{"seed": s, "pretrain_s": 10.0 * (s + 1), "random": {"one_word": 1.0, "order": 2.0},
+                 "pretrained": {"one_word": p, "order": 2 * p}} for s, p in enumerate(pretrained)]  # fmt: skip
+        gain = {k: sum(r["pretrained"][k] / r["random"][k] for r in runs) / len(runs) for k in ("one_word", "order")}
+        summary = {"pretrained": {"one_word": (0.5, 0.1), "order": (1.0, 0.2), "linear": (0.9, 0.05)}}
+        out = {"steps": steps, "seeds": [0, 1], "runs": runs, "gain": gain, "summary": summary}
+        return out | ({"lr": lr, "objectives": objectives} if objectives else {})
+
+    for name, r in {"quick": result(300, None, None, [0.4, 0.6]),
+                    "quick_itm_steps100_lr0.001": result(100, 1e-3, ["itm"], [2.0, 3.0]),
+                    "quick_mlm-itm_steps100": result(100, 3e-4, ["mlm", "itm"], [1.0, 0.5])}.items():  # fmt: skip
+        (tmp_path / f"pretrain_in_domain_{name}.json").write_text(json.dumps(r))
+    (tmp_path / "pretrain_in_domain_tiny.json").write_text("{}")  # another size: not matched
+    table = tools["settings_table"](tools["read_results"](str(tmp_path), "pretrain_in_domain_quick*"))
+    rows = table.splitlines()[2:]
+    assert [r.split(" | ")[:3] for r in rows] == [
+        ["| mlm, itm, pooled_text", "300", "0.0003"], ["| mlm, itm", "100", "0.0003"], ["| itm", "100", "0.001"]
+    ]  # fmt: skip
+    assert "(0.5x, 0.4x)" in rows[0] and "(0.8x, 0.5x)" in rows[1] and "(2.5x, 2.0x)" in rows[2]
+    assert rows[2].endswith("| 0.90 +- 0.05 | 15 (min 10) |")

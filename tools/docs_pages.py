@@ -14,12 +14,13 @@ markers from their JSON (README_BLOCKS); `--check` fails instead of writing when
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import shutil
 import sys
 
-from jaxnav.encoders.pretrain import PretrainConfig  # a result's lr where it ran before the JSON held it
+from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig  # what a result ran with before its JSON held it
 from jaxnav.eval.closed_loop import wilson_interval  # the interval `jaxnav eval` reports
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -119,20 +120,27 @@ def targets_table(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def probe_table(result: dict) -> str:
-    """A probe-only run of experiments/pretrain_in_domain.py (another step count or lr): each arm's probe,
-    the gain and the pretraining time, mean +- std over the seeds."""
-    arms = result["summary"]
-    cell = {arm: {k: f"{m:.2f} +- {s:.2f}" for k, (m, s) in arms[arm].items()} for arm in arms}
-    lr = result.get("lr", PretrainConfig.lr)
-    lines = [f"| {result['steps']} pretraining steps, peak lr {lr:g} ({len(result['seeds'])} seeds) "
-             "| random encoder | in-domain pretrained |", "|---|---|---|"]  # fmt: skip
-    for key, what in (("one_word", "one-word"), ("order", "reordered")):
-        mean, low = seed_gain(result, key)
-        lines.append(f"| token probe, {what} pairs | {cell['random'][key]} | {cell['pretrained'][key]} "
-                     f"({mean:.1f}x, lowest seed {low:.1f}x) |")  # fmt: skip
-    lines.append(f"| linear probe, held-out accuracy | {cell['random']['linear']} | {cell['pretrained']['linear']} |")
-    lines.append(f"| pretraining, seconds a seed (2 CPU cores) | | {pretrain_seconds(result)} |")
+def settings_table(results: list[dict]) -> str:
+    """Every pretraining setting experiments/pretrain_in_domain.py --quick has measured, a row each (sorted by
+    objectives, steps and lr): the pretrained token's probe, its gain over the random encoder of the same seed
+    (the mean ratio over seeds, and the lowest seed's), the linear probe and the pretraining's seconds."""
+
+    results = [{"objectives": list(OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
+
+    def key(r: dict) -> tuple:
+        return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"])
+
+    lines = ["| objectives | steps | peak lr | seeds | one-word pairs (x random, lowest seed) "
+             "| reordered pairs (x random, lowest seed) | linear probe | seconds a seed |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in sorted(results, key=key):
+        cells = []
+        for probe in ("one_word", "order"):
+            (mean, std), (gain, low) = r["summary"]["pretrained"][probe], seed_gain(r, probe)
+            cells.append(f"{mean:.2f} +- {std:.2f} ({gain:.1f}x, {low:.1f}x)")
+        linear = "{:.2f} +- {:.2f}".format(*r["summary"]["pretrained"]["linear"])
+        lines.append(f"| {', '.join(r['objectives'])} | {r['steps']} | {r['lr']:g} "
+                     f"| {len(r['seeds'])} | {' | '.join(cells)} | {linear} | {pretrain_seconds(r)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -140,6 +148,7 @@ def probe_table(result: dict) -> str:
 TABLES = {"demo_summary": demo_table, "synthetic_task": synthetic_table, "expert_success": expert_table}
 README = os.path.join(ROOT, "README.md")
 # README.md's generated blocks: result -> (its start and end markers, the table written between them).
+# A result with a "*" is every JSON the pattern matches, given to its table as a list.
 README_BLOCKS = {
     "demo_summary": (
         (
@@ -156,23 +165,25 @@ README_BLOCKS = {
         ),
         targets_table,
     ),
-    "pretrain_in_domain_quick_steps100_probe": (
+    "pretrain_in_domain_quick*": (
         (
-            "<!-- the shorter pretraining's table: written by tools/docs_pages.py from "
-            "experiments/results/pretrain_in_domain_quick_steps100_probe.json -->\n",
-            "<!-- end of the shorter pretraining's table -->\n",
+            "<!-- the pretraining settings' table: written by tools/docs_pages.py from "
+            "experiments/results/pretrain_in_domain_quick*.json -->\n",
+            "<!-- end of the pretraining settings' table -->\n",
         ),
-        probe_table,
-    ),
-    "pretrain_in_domain_quick_steps100_lr0.001_probe": (
-        (
-            "<!-- the higher learning rate's table: written by tools/docs_pages.py from "
-            "experiments/results/pretrain_in_domain_quick_steps100_lr0.001_probe.json -->\n",
-            "<!-- end of the higher learning rate's table -->\n",
-        ),
-        probe_table,
+        settings_table,
     ),
 }
+
+
+def read_results(results: str, stem: str) -> dict | list[dict]:
+    """<stem>.json's data; for a stem with "*", the data of every JSON it matches, in name order."""
+    paths = sorted(glob.glob(os.path.join(results, f"{stem}.json"))) if "*" in stem else [f"{results}/{stem}.json"]
+    data = []
+    for path in paths:
+        with open(path) as f:
+            data.append(json.load(f))
+    return data if "*" in stem else data[0]
 
 
 def readme_with_tables(text: str, results: str = RESULTS) -> str:
@@ -180,8 +191,7 @@ def readme_with_tables(text: str, results: str = RESULTS) -> str:
     for stem, ((start, end), render) in README_BLOCKS.items():
         if start not in text or end not in text:
             raise ValueError(f"README.md lacks the markers of {stem}'s table: {start.strip()} ... {end.strip()}")
-        with open(os.path.join(results, f"{stem}.json")) as f:
-            table = render(json.load(f))
+        table = render(read_results(results, stem))
         head, rest = text.split(start, 1)
         text = head + start + table + end + rest.split(end, 1)[1]
     return text

@@ -17,7 +17,8 @@ family's own (pretrain_heads): ViLT's `ViltForMaskedLM` / `ViltForImageAndTextRe
   the policy sees nothing else of the encoder.
 
 Each step runs one forward over 2B rows: B masked texts for `mlm`, then the same B images with their
-texts unmasked (or a negative) for `pooled_text` and `itm`. Step s draws its batch from
+texts unmasked (or a negative) for `pooled_text` and `itm`; without `mlm`, only the B unmasked rows (half
+the compute). Step s draws its batch from
 numpy's Generator seeded with (seed, s), so a resumed run takes the batches an uninterrupted one would.
 Layout of `out`: the transformers folder (config.json, model.safetensors with the heads, tokenizer and
 image-processor files) and `pretrain/` (config.json, metrics.jsonl, curves.png, orbax checkpoints).
@@ -67,7 +68,7 @@ class PretrainConfig:
     out: str = "encoders/pretrained"  # the folder to write (transformers' layout, plus pretrain/)
     objectives: tuple[str, ...] = OBJECTIVES  # any of mlm, itm, pooled_text
     steps: int = 300  # optimizer steps
-    batch_size: int = 16  # pairs a step (each is run masked and unmasked)
+    batch_size: int = 16  # pairs a step (each run unmasked, and masked too when mlm is trained)
     lr: float = 3e-4  # peak learning rate: linear warmup, then cosine to lr / 10
     warmup: int = 20  # warmup steps
     weight_decay: float = 0.01  # AdamW's
@@ -159,21 +160,24 @@ def piece_tables(tokenizer: Any, vocab_size: int) -> tuple[np.ndarray, np.ndarra
 
 
 def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """The 2B-row model inputs (masked texts, then unmasked) and the targets of each objective."""
-    b = len(rows)
-    images = [r[0].image for r in rows] * 2
-    arrays = encoder.preprocess(images, [r[0].text for r in rows] + [r[1] for r in rows])
-    tok = encoder.processor.tokenizer
-    is_continuation, special = piece_tables(tok, encoder.config.vocab_size)
+    """The model inputs and each objective's targets: 2B rows (the B texts masked, then unmasked or a
+    negative) when `mlm` is trained, else the B unmasked rows alone (and no mlm_labels)."""
+    b, masked = len(rows), "mlm" in cfg.objectives
+    images = [r[0].image for r in rows] * (2 if masked else 1)
+    arrays = encoder.preprocess(images, ([r[0].text for r in rows] if masked else []) + [r[1] for r in rows])
     ids = np.asarray(arrays["input_ids"])
-    masked, labels = whole_word_mask(
-        ids[:b], arrays["attention_mask"][:b], is_continuation, special, tok.mask_token_id, rng, cfg.mask_prob
-    )
-    arrays["input_ids"] = np.concatenate([masked, ids[b:]])
-    rebuild = np.where((arrays["attention_mask"][b:] > 0) & (np.arange(ids.shape[1]) > 0), ids[b:], IGNORE)
+    targets = {}
+    if masked:
+        tok = encoder.processor.tokenizer
+        is_continuation, special = piece_tables(tok, encoder.config.vocab_size)
+        masked_ids, targets["mlm_labels"] = whole_word_mask(
+            ids[:b], arrays["attention_mask"][:b], is_continuation, special, tok.mask_token_id, rng, cfg.mask_prob
+        )
+        arrays["input_ids"] = np.concatenate([masked_ids, ids[b:]])
+    rebuild = np.where((arrays["attention_mask"][-b:] > 0) & (np.arange(ids.shape[1]) > 0), ids[-b:], IGNORE)
     return {
         **arrays,
-        "mlm_labels": labels,
+        **targets,
         "pooled_text_labels": rebuild,
         "itm_labels": np.array([r[2] for r in rows], np.float32),
         "itm_weights": np.array([r[3] for r in rows], np.float32),
@@ -202,12 +206,15 @@ def matching_loss(logits: jax.Array, labels: jax.Array, weights: jax.Array) -> t
 
 
 def objective_losses(out: dict[str, Any], batch: dict[str, Any], b: int) -> dict[str, tuple[jax.Array, jax.Array]]:
-    """name -> (loss, accuracy) of every objective, from the model's outputs on a 2B-row batch."""
-    return {
-        "mlm": token_loss(out["mlm_logits"][:b], batch["mlm_labels"]),
-        "pooled_text": token_loss(out["pooled_text_logits"][b:], batch["pooled_text_labels"]),
-        "itm": matching_loss(out["itm_logits"][b:], batch["itm_labels"], batch["itm_weights"]),
+    """name -> (loss, accuracy) of every objective the batch holds targets for, from the model's outputs
+    (make_batch's layout: the last B rows are the unmasked ones; mlm's are the first B when present)."""
+    losses = {
+        "pooled_text": token_loss(out["pooled_text_logits"][-b:], batch["pooled_text_labels"]),
+        "itm": matching_loss(out["itm_logits"][-b:], batch["itm_labels"], batch["itm_weights"]),
     }
+    if "mlm_labels" in batch:
+        losses["mlm"] = token_loss(out["mlm_logits"][:b], batch["mlm_labels"])
+    return losses
 
 
 def make_step(model: Any, spec: Any, config: Any, tx: optax.GradientTransformation, objectives: Sequence[str]):

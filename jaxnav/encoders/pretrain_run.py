@@ -85,11 +85,11 @@ def validation_batches(encoder: Encoder, corpus: Corpus, cfg: PretrainConfig) ->
 
 def scored(batch: dict[str, np.ndarray]) -> dict[str, float]:
     """How much of a batch each objective scores: labelled pieces (mlm, pooled_text), weighted rows (itm)."""
-    return {
-        "mlm": float((batch["mlm_labels"] != IGNORE).sum()),
+    out = {
         "pooled_text": float((batch["pooled_text_labels"] != IGNORE).sum()),
         "itm": float(batch["itm_weights"].sum()),
     }
+    return out | ({"mlm": float((batch["mlm_labels"] != IGNORE).sum())} if "mlm_labels" in batch else {})
 
 
 def evaluate_held_out(evaluate, params, batches: list[dict], objectives: Sequence[str]) -> dict[str, float]:
@@ -300,7 +300,7 @@ def plot_pretrain_curves(rows: list[dict], path: str) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
     steps = [r["step"] for r in rows]
-    for name in ("mlm", "itm", "pooled_text"):
+    for name in (n for n in ("mlm", "itm", "pooled_text") if f"{n}_loss" in rows[-1]["train"]):
         for split, style in (("train", "-"), ("val", "--")):
             for ax, metric in zip(axes, ("loss", "accuracy"), strict=True):
                 ax.plot(steps, [r[split][f"{name}_{metric}"] for r in rows], style, label=f"{name} {split}")

@@ -193,6 +193,39 @@ def test_heads_equal_transformers_own_classes(pretrained, corpus, caplog):
     )
 
 
+@pytest.mark.slow
+def test_without_mlm_a_step_runs_only_the_unmasked_rows_and_scores_them_the_same(corpus):
+    """Leaving mlm out drops the masked half of each batch; the other objectives see exactly the rows and
+    targets they saw in the full batch, so their losses on the same weights are the same."""
+    import dataclasses
+
+    import optax
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.encoder import KINDS
+    from jaxnav.encoders.pretrain import make_batch, make_step
+    from jaxnav.encoders.pretrain_heads import ViltPretrainModel
+    from jaxnav.encoders.pretrain_run import init_params
+
+    enc = load_encoder("random:vilt-tiny", require_processor=True)
+    matching = [p for p in corpus if p.kind == "option"][:2]
+    rows = [(p, p.text, 0.0, 0.0) for p in corpus[:2]] + [(p, p.text, 1.0, 1.0) for p in matching]
+    full_cfg = PretrainConfig(**TINY)
+    cfg = dataclasses.replace(full_cfg, objectives=("itm", "pooled_text"))
+    full, half = make_batch(enc, rows, full_cfg, np.random.default_rng(0)), make_batch(enc, rows, cfg, None)
+    assert "mlm_labels" not in half and len(half["input_ids"]) == len(rows) == len(full["input_ids"]) // 2
+    for key in ("input_ids", "attention_mask", "pixel_values", "pooled_text_labels", "itm_labels"):
+        np.testing.assert_array_equal(half[key], full[key][-len(rows) :], err_msg=key)
+    model = ViltPretrainModel(enc.config)
+    params = init_params(enc, model, {k: half[k] for k in half if k in KINDS["vilt"].input_keys}, seed=0)
+    _, evaluate_half = make_step(model, KINDS["vilt"], enc.config, optax.sgd(0.0), cfg.objectives)
+    _, evaluate_full = make_step(model, KINDS["vilt"], enc.config, optax.sgd(0.0), full_cfg.objectives)
+    a, b = evaluate_half(params, half), evaluate_full(params, full)
+    assert "mlm_loss" not in a and float(a["loss"]) == pytest.approx(float(a["itm_loss"] + a["pooled_text_loss"]))
+    for key in ("itm_loss", "itm_accuracy", "pooled_text_loss", "pooled_text_accuracy"):
+        assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-5), key
+
+
 @pytest.fixture(scope="module")
 def pretrained_flava(corpus, tmp_path_factory):
     pytest.importorskip("transformers")
