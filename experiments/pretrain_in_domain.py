@@ -12,6 +12,9 @@ held-out seeds. The table gives mean +- std over the seeds.
     python experiments/pretrain_in_domain.py --steps 100     # fewer pretraining steps than the size's
     python experiments/pretrain_in_domain.py --lr 1e-4       # another peak learning rate
 
+The pretrained encoders stay in --out, a folder per setting (the result's name without `_probe`), so a
+closed-loop run reuses the encoders a probe-only run of the same setting pretrained.
+
 Sizes: jaxnav/configs/experiments/pretrain_in_domain.yaml.
 """
 
@@ -19,7 +22,6 @@ import argparse
 import dataclasses
 import os
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -98,6 +100,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     size_flags(parser, "pretrain_in_domain")
     parser.add_argument("--data", default="checkpoints/token_probe/real150", help="the office-real collection")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "pretrain"),
+                        help="where each setting's pretrained encoders and policy runs are kept")  # fmt: skip
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
     parser.add_argument("--objectives", default=",".join(OBJECTIVES), help="the pretraining objectives (an ablation)")
     parser.add_argument("--steps", type=int, help="pretraining steps (default: the size's)")
@@ -113,8 +117,8 @@ def main(argv=None) -> dict:
         parser.error(str(err))
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
-    with tempfile.TemporaryDirectory() as tmp:
-        runs = [one_seed(s, dataset, sized, args.closed_loop, tmp, objectives) for s in seeds]
+    folder = os.path.join(args.out, result_name(size, objectives, overrides, closed=True))
+    runs = [one_seed(s, dataset, sized, args.closed_loop, folder, objectives) for s in seeds]
     keys = ["one_word", "order", "linear"] + (["val_step_accuracy", "overall", "unconditional", "conditional"]
                                               if args.closed_loop else [])  # fmt: skip
     summary = {arm: {k: (float(np.mean([r[arm][k] for r in runs])), float(np.std([r[arm][k] for r in runs])))

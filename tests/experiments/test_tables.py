@@ -60,9 +60,9 @@ def accuracy(x) -> bool:
     return x is None or 0.0 <= x <= 1.0
 
 
-def pretrained_on(folder, start: str, data, episodes: int | None = None) -> bool:
-    """Whether `folder` holds a finished pretraining of `start` on the pairs of data's first `episodes`
-    episodes (None: all) and its waypoints (the tiny sizes pretrain 3 steps)."""
+def pretrained_on(folder, start: str, data, episodes: int | None = None, steps: int = 3) -> bool:
+    """Whether `folder` holds a finished pretraining (`steps` steps: the tiny sizes pretrain 3) of `start` on
+    the pairs of data's first `episodes` episodes (None: all) and its waypoints."""
     import dataclasses
 
     from jaxnav.data.episodes import read_dataset
@@ -73,7 +73,7 @@ def pretrained_on(folder, start: str, data, episodes: int | None = None) -> bool
     ds = dataclasses.replace(ds, episodes=ds.episodes[:episodes] if episodes else ds.episodes)
     stored = json.load(open(os.path.join(folder, "pretrain", "config.json")))
     rows = [json.loads(line) for line in open(os.path.join(folder, "pretrain", "metrics.jsonl"))]
-    finished = os.path.isfile(os.path.join(folder, "model.safetensors")) and rows[-1]["step"] == 3
+    finished = os.path.isfile(os.path.join(folder, "model.safetensors")) and rows[-1]["step"] == steps
     return finished and stored["encoder"] == start and stored["corpus"] == corpus_key(pretrain_pairs([ds]))
 
 
@@ -192,7 +192,8 @@ def test_token_probe_measures_each_recipe_and_drives_one(tmp_path):
 @pytest.mark.slow
 def test_pretrain_in_domain_probes_both_arms(tmp_path):
     # The closed-loop arm trains and drives as token_probe's does (tested above); the probe is what is new.
-    args = ("--data", str(tmp_path / "out" / "data"), "--no-closed-loop", "--steps", "2", "--lr", "0.001")
+    out = tmp_path / "out"
+    args = ("--data", str(out / "data"), "--out", str(out), "--no-closed-loop", "--steps", "2", "--lr", "0.001")
     result = run_script("pretrain_in_domain", tmp_path, *args, size="tiny", result="_steps2_lr0.001_probe")
     assert result["steps"] == 2 and result["lr"] == 0.001
     assert not (tmp_path / "results" / "pretrain_in_domain_tiny.json").exists()
@@ -200,6 +201,9 @@ def test_pretrain_in_domain_probes_both_arms(tmp_path):
     for arm in ("random", "pretrained"):
         assert run[arm]["one_word"] > 0 and run[arm]["order"] > 0 and 0 <= run[arm]["linear"] <= 1
     assert set(result["gain"]) == {"one_word", "order"} and run["pretrain_s"] > 0
+    # Kept where a closed-loop run of the same setting finds it (and reuses it).
+    kept = out / "pretrain_in_domain_tiny_steps2_lr0.001" / "pretrained-0"
+    assert pretrained_on(kept, "random:vilt-tiny:0", out / "data", steps=2)
 
 
 @pytest.mark.slow
