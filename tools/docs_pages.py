@@ -123,24 +123,28 @@ def targets_table(result: dict) -> str:
 def settings_table(results: list[dict]) -> str:
     """Every pretraining setting experiments/pretrain_in_domain.py --quick has measured, a row each (sorted by
     objectives, steps and lr): the pretrained token's probe, its gain over the random encoder of the same seed
-    (the mean ratio over seeds, and the lowest seed's), the linear probe and the pretraining's seconds."""
+    (the mean ratio over seeds, and the lowest seed's), the linear probe, closed-loop success where the run
+    drove (blank for a probe-only run) and the pretraining's seconds."""
 
     results = [{"objectives": list(OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
 
     def key(r: dict) -> tuple:
         return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"])
 
+    closed = ("unconditional", "conditional")
     lines = ["| objectives | steps | peak lr | seeds | one-word pairs (x random, lowest seed) "
-             "| reordered pairs (x random, lowest seed) | linear probe | seconds a seed |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| reordered pairs (x random, lowest seed) | linear probe | closed loop, unconditional "
+             "| closed loop, conditional | seconds a seed |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in sorted(results, key=key):
+        pretrained = r["summary"]["pretrained"]
         cells = []
         for probe in ("one_word", "order"):
-            (mean, std), (gain, low) = r["summary"]["pretrained"][probe], seed_gain(r, probe)
+            (mean, std), (gain, low) = pretrained[probe], seed_gain(r, probe)
             cells.append(f"{mean:.2f} +- {std:.2f} ({gain:.1f}x, {low:.1f}x)")
-        linear = "{:.2f} +- {:.2f}".format(*r["summary"]["pretrained"]["linear"])
+        cells += ["{:.2f} +- {:.2f}".format(*pretrained[k]) if k in pretrained else "" for k in ("linear", *closed)]
         lines.append(f"| {', '.join(r['objectives'])} | {r['steps']} | {r['lr']:g} "
-                     f"| {len(r['seeds'])} | {' | '.join(cells)} | {linear} | {pretrain_seconds(r)} |")  # fmt: skip
+                     f"| {len(r['seeds'])} | {' | '.join(cells)} | {pretrain_seconds(r)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
