@@ -297,9 +297,18 @@ def finetune_losses(settings: dict) -> list[dict]:
     return [{"epoch": r["epoch"], "train_loss": r["train"]["loss"], "val_loss": r["val"]["loss"]} for r in history]
 
 
+def fresh_run_folders(work: str) -> tuple[str, str]:
+    """The accelerator's and the CPU's run folders, new on every call: a rerun with the same --work must
+    not meet the runs of the one before (train refuses an --out that holds a run)."""
+    os.makedirs(work, exist_ok=True)
+    runs = tempfile.mkdtemp(prefix="finetune-", dir=work)
+    return os.path.join(runs, "accelerator"), os.path.join(runs, "cpu")
+
+
 def finetune_section(size: Size, data: str, work: str) -> dict:
-    accelerator = finetune_losses(finetune_settings(size, data, os.path.join(work, "finetune-accelerator")))
-    settings = finetune_settings(size, data, os.path.join(work, "finetune-cpu"))
+    accelerator_out, cpu_out = fresh_run_folders(work)
+    accelerator = finetune_losses(finetune_settings(size, data, accelerator_out))
+    settings = finetune_settings(size, data, cpu_out)
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     done = subprocess.run(
         [sys.executable, __file__, "--cpu-finetune", json.dumps(settings)],
