@@ -13,13 +13,15 @@ held-out seeds. The table gives mean +- std over the seeds.
     python experiments/pretrain_in_domain.py --lr 1e-4       # another peak learning rate
 
 The pretrained encoders stay in --out, a folder per setting (the result's name without `_probe`), so a
-closed-loop run reuses the encoders a probe-only run of the same setting pretrained.
+closed-loop run reuses the encoders a probe-only run of the same setting pretrained. The random arm is
+the same for every setting: it is measured once per size and seed (--out/random-<size>/) and reused.
 
 Sizes: jaxnav/configs/experiments/pretrain_in_domain.yaml.
 """
 
 import argparse
 import dataclasses
+import json
 import os
 import sys
 import time
@@ -40,6 +42,7 @@ from common import (  # noqa: E402
     train_fresh,
 )
 
+from jaxnav.atomic import write_json  # noqa: E402
 from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
@@ -69,19 +72,45 @@ def closed_loop(encoder: str, data: str, run: str, sized: Size) -> dict:
     return {**task_success(by), "val_step_accuracy": val, "by_template": by}
 
 
-def one_seed(seed: int, dataset, sized: Size, closed: bool, folder: str, objectives: tuple[str, ...]) -> dict:
-    random_spec = f"random:{sized.preset}:{seed}"
+def measure_arm(encoder: str, dataset, sized: Size, closed: bool, run: str) -> dict:
+    """One encoder's token probe and, if `closed`, its policy's closed-loop success."""
+    images, prompts = probe_inputs(dataset, sized.probe_images)
+    probe = probe_encoder(load_encoder(encoder, require_processor=True), images, prompts)
+    arm = {**probe.pair_ratio, "linear": probe.linear_accuracy}
+    return {**arm, **closed_loop(encoder, dataset.root, run, sized)} if closed else arm
+
+
+def random_arm(seed: int, dataset, sized: Size, closed: bool, folder: str) -> dict:
+    """The random encoder's arm. It is the same for every pretraining setting (same encoder, data and
+    policy settings), so it is kept once in `folder` (<out>/random-<size>/) and reused while what it was
+    measured on is unchanged; a closed-loop measure also serves a probe-only run."""
+    spec = f"random:{sized.preset}:{seed}"
+    on = {"encoder": spec, "data": os.path.abspath(dataset.root), "episodes": len(dataset.episodes),
+          "probe_images": sized.probe_images, "eval_episodes": sized.eval_episodes, "run": sized.run}  # fmt: skip
+    path = os.path.join(folder, f"seed-{seed}.json")
+    if os.path.exists(path):
+        with open(path) as f:
+            kept = json.load(f)
+        if kept["on"] == on and (kept["closed_loop"] or not closed):
+            return kept["arm"]
+    arm = measure_arm(spec, dataset, sized, closed, os.path.join(folder, f"run-{seed}"))
+    os.makedirs(folder, exist_ok=True)
+    write_json(path, {"on": on, "closed_loop": closed, "arm": arm})
+    return arm
+
+
+def one_seed(
+    seed: int, dataset, sized: Size, closed: bool, folders: tuple[str, str], objectives: tuple[str, ...]
+) -> dict:
+    """Pretrain seed `seed` into folders[0] and measure both arms (the random one kept in folders[1])."""
+    folder, random_folder = folders
     out, pretrain = os.path.join(folder, f"pretrained-{seed}"), {**sized.pretrain, "objectives": objectives}
     t0 = time.perf_counter()
-    pretrained = in_domain_encoder(random_spec, [dataset.root], out, pretrain, seed=seed)
-    seconds = time.perf_counter() - t0
-    images, prompts = probe_inputs(dataset, sized.probe_images)
-    out = {"seed": seed, "pretrain_s": seconds}
-    for arm, enc in (("random", random_spec), ("pretrained", pretrained)):
-        probe = probe_encoder(load_encoder(enc, require_processor=True), images, prompts)
-        out[arm] = {**probe.pair_ratio, "linear": probe.linear_accuracy}
-        if closed:
-            out[arm].update(closed_loop(enc, dataset.root, os.path.join(folder, f"run-{arm}-{seed}"), sized))
+    pretrained = in_domain_encoder(f"random:{sized.preset}:{seed}", [dataset.root], out, pretrain, seed=seed)
+    out = {"seed": seed, "pretrain_s": time.perf_counter() - t0}
+    out["random"] = random_arm(seed, dataset, sized, closed, random_folder)
+    out["pretrained"] = measure_arm(pretrained, dataset, sized, closed, os.path.join(folder, f"run-pretrained-{seed}"))
+    for arm in ARMS:
         print(seed, arm, {k: v for k, v in out[arm].items() if k != "by_template"}, flush=True)
     return out
 
@@ -117,8 +146,11 @@ def main(argv=None) -> dict:
         parser.error(str(err))
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
-    folder = os.path.join(args.out, result_name(size, objectives, overrides, closed=True))
-    runs = [one_seed(s, dataset, sized, args.closed_loop, folder, objectives) for s in seeds]
+    folders = (
+        os.path.join(args.out, result_name(size, objectives, overrides, closed=True)),
+        os.path.join(args.out, f"random-{size}"),
+    )
+    runs = [one_seed(s, dataset, sized, args.closed_loop, folders, objectives) for s in seeds]
     keys = ["one_word", "order", "linear"] + (["val_step_accuracy", "overall", "unconditional", "conditional"]
                                               if args.closed_loop else [])  # fmt: skip
     summary = {arm: {k: (float(np.mean([r[arm][k] for r in runs])), float(np.std([r[arm][k] for r in runs])))

@@ -1,5 +1,7 @@
 """The paper-table scripts at their tiny --quick sizes, into a temporary results folder."""
 
+import argparse
+import dataclasses
 import json
 import os
 import subprocess
@@ -204,6 +206,20 @@ def test_pretrain_in_domain_probes_both_arms(tmp_path):
     # Kept where a closed-loop run of the same setting finds it (and reuses it).
     kept = out / "pretrain_in_domain_tiny_steps2_lr0.001" / "pretrained-0"
     assert pretrained_on(kept, "random:vilt-tiny:0", out / "data", steps=2)
+    # The random arm, the same for every setting, is kept once per size and reused while its inputs match.
+    sys.path.insert(0, EXPERIMENTS)
+    from common import experiment_size
+    from pretrain_in_domain import Size, random_arm
+
+    from jaxnav.data.episodes import read_dataset
+
+    _, tiny = experiment_size("pretrain_in_domain", Size, argparse.Namespace(size="tiny"))
+    folder, dataset = str(out / "random-tiny"), read_dataset(str(out / "data"))
+    cached = out / "random-tiny" / "seed-0.json"
+    written = cached.stat().st_mtime_ns
+    assert random_arm(0, dataset, tiny, False, folder) == run["random"] and cached.stat().st_mtime_ns == written
+    fewer = random_arm(0, dataset, dataclasses.replace(tiny, probe_images=4), False, folder)  # measured again
+    assert fewer != run["random"] and json.load(open(cached))["arm"] == fewer
 
 
 @pytest.mark.slow
