@@ -11,6 +11,7 @@ held-out seeds. The table gives mean +- std over the seeds.
     python experiments/pretrain_in_domain.py --objectives mlm,itm --no-closed-loop   # without pooled_text
     python experiments/pretrain_in_domain.py --steps 100     # fewer pretraining steps than the size's
     python experiments/pretrain_in_domain.py --lr 1e-4       # another peak learning rate
+    python experiments/pretrain_in_domain.py --objectives mlm,itm,pooled_text,view_caption   # the view too
 
 The pretrained encoders stay in --out, a folder per setting (the result's name without `_probe`), so a
 closed-loop run reuses the encoders a probe-only run of the same setting pretrained.
@@ -43,7 +44,7 @@ from common import (  # noqa: E402
 from jaxnav.data.episodes import collect  # noqa: E402
 from jaxnav.data.probe import probe_inputs  # noqa: E402
 from jaxnav.encoders import load_encoder  # noqa: E402
-from jaxnav.encoders.pretrain import OBJECTIVES, PretrainArgumentError, PretrainConfig  # noqa: E402
+from jaxnav.encoders.pretrain import DEFAULT_OBJECTIVES, PretrainArgumentError, PretrainConfig  # noqa: E402
 from jaxnav.encoders.probe import probe_encoder  # noqa: E402
 
 ARMS = ("random", "pretrained")
@@ -90,7 +91,7 @@ def result_name(size: str, objectives: tuple[str, ...], overrides: dict[str, Any
     """pretrain_in_domain_<size>, plus what a run changed from the size (`overrides`: PretrainConfig fields
     set by a flag): a rerun of other settings never overwrites another's results."""
     parts = [f"pretrain_in_domain_{size}"]
-    parts += [] if objectives == OBJECTIVES else ["-".join(objectives)]
+    parts += [] if objectives == DEFAULT_OBJECTIVES else ["-".join(objectives)]
     parts += [f"{k}{v:g}" for k, v in overrides.items()]
     parts += [] if closed else ["probe"]
     return "_".join(parts)
@@ -103,7 +104,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "pretrain"),
                         help="where each setting's pretrained encoders and policy runs are kept")  # fmt: skip
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
-    parser.add_argument("--objectives", default=",".join(OBJECTIVES), help="the pretraining objectives (an ablation)")
+    parser.add_argument("--objectives", default=",".join(DEFAULT_OBJECTIVES), help="the pretraining objectives")
     parser.add_argument("--steps", type=int, help="pretraining steps (default: the size's)")
     parser.add_argument("--lr", type=float, help="pretraining's peak learning rate (default: the size's)")
     args = parser.parse_args(argv)

@@ -20,7 +20,8 @@ import os
 import shutil
 import sys
 
-from jaxnav.encoders.pretrain import OBJECTIVES, PretrainConfig  # what a result ran with before its JSON held it
+# What a result ran with before its JSON held the field:
+from jaxnav.encoders.pretrain import DEFAULT_OBJECTIVES, PretrainConfig
 from jaxnav.eval.closed_loop import wilson_interval  # the interval `jaxnav eval` reports
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -126,7 +127,7 @@ def settings_table(results: list[dict]) -> str:
     (the mean ratio over seeds, and the lowest seed's), the linear probe, closed-loop success where the run
     drove (blank for a probe-only run) and the pretraining's seconds."""
 
-    results = [{"objectives": list(OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
+    results = [{"objectives": list(DEFAULT_OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
 
     def key(r: dict) -> tuple:
         return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"])

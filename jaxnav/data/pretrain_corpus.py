@@ -3,7 +3,8 @@
     pairs = pretrain_pairs([read_dataset("data/real")])
 
 Every state image with its episode's prompt ("state", grouped by episode, so held-out metrics are on
-unseen episodes), and every waypoint image of each vocabulary with its sentence ("option": a text that
+unseen episodes; the moment's caption beside it, for `view_caption`), and every waypoint image of each
+vocabulary with its sentence ("option": a text that
 describes its image, the pairs image-text matching trains on), and each state image of a simulated
 episode with its caption, where it has one ("caption": what the simulator saw, jaxnav.sim.captions;
 also a matching pair). An imported ROS bag gives the first two kinds; no captions are needed.
@@ -25,7 +26,9 @@ def pretrain_pairs(datasets: Sequence[Dataset]) -> list[PretrainPair]:
             raise DatasetError(f"{ds.root}: no episode has a prompt and no waypoint a sentence; nothing to pretrain on")
         for e in ds.episodes:
             group = f"{ds.root}#{e.id}"
-            pairs += [PretrainPair(e.image(t), e.prompt, "state", group) for t in range(len(e.state_paths))]
+            captions = list(e.captions) + [""] * (len(e.state_paths) - len(e.captions))  # a bag's: none
+            states = range(len(e.state_paths))
+            pairs += [PretrainPair(e.image(t), e.prompt, "state", group, captions[t]) for t in states]
             pairs += [PretrainPair(e.image(t), c, "caption", group) for t, c in enumerate(e.captions) if c.strip()]
         seen = set()
         for o in ds.options:

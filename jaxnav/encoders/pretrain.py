@@ -15,6 +15,9 @@ family's own (pretrain_heads): ViLT's `ViltForMaskedLM` / `ViltForImageAndTextRe
   A prompt does not describe the state image it came with, so prompt pairs take no part in it.
 - `pooled_text`: every text piece rebuilt from the token alone (pretrain_heads.PooledTextHead), since
   the policy sees nothing else of the encoder.
+- `view_caption` (not on by default; simulated data only): the token of a state image and its prompt
+  rebuilds the caption of that moment (what the camera saw: jaxnav.sim.captions), so the token keeps
+  the view beside the prompt. A caption fed as text can be copied without the image; this one cannot.
 
 Each step runs one forward over 2B rows: B masked texts for `mlm`, then the same B images with their
 texts unmasked (or a negative) for `pooled_text` and `itm`; without `mlm`, only the B unmasked rows (half
@@ -37,12 +40,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxnav.encoders.encoder import Encoder
+from jaxnav.encoders.encoder import TEXT_BUCKETS, Encoder
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
 
-OBJECTIVES = ("mlm", "itm", "pooled_text")
+OBJECTIVES = ("mlm", "itm", "pooled_text", "view_caption")
+DEFAULT_OBJECTIVES = ("mlm", "itm", "pooled_text")  # view_caption needs captions, which a ROS bag lacks
 MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
 
 
@@ -60,13 +64,14 @@ class PretrainPair:
     text: str
     kind: str  # "state" (a prompt), "option" (a waypoint sentence) or "caption"
     group: str = ""  # pairs of one group (an episode) fall on the same side of the held-out split
+    caption: str = ""  # a state pair's caption of the moment (what the image shows), where the data has one
 
 
 @dataclasses.dataclass(frozen=True)
 class PretrainConfig:
     encoder: str = "random:vilt-small"  # random:<preset>, a save_pretrained folder or a hub id (ViLT or FLAVA)
     out: str = "encoders/pretrained"  # the folder to write (transformers' layout, plus pretrain/)
-    objectives: tuple[str, ...] = OBJECTIVES  # any of mlm, itm, pooled_text
+    objectives: tuple[str, ...] = DEFAULT_OBJECTIVES  # any of mlm, itm, pooled_text, view_caption
     steps: int = 300  # optimizer steps
     batch_size: int = 16  # pairs a step (each run unmasked, and masked too when mlm is trained)
     lr: float = 3e-4  # peak learning rate: linear warmup, then cosine to lr / 10
@@ -132,6 +137,11 @@ def check_corpus(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> None:
             "objective itm needs at least 2 distinct waypoint sentences or captions in the corpus; "
             "drop it with --objectives mlm,pooled_text"
         )
+    if "view_caption" in cfg.objectives and not any(p.kind == "state" and p.caption.strip() for p in pairs):
+        raise PretrainError(
+            "objective view_caption needs state images with captions (a simulated collection); "
+            "this corpus has none: drop it from --objectives"
+        )
 
 
 def draw_rows(corpus: Corpus, batch: int, rng: np.random.Generator) -> list[tuple[PretrainPair, str, float, float]]:
@@ -175,6 +185,8 @@ def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Gener
         )
         arrays["input_ids"] = np.concatenate([masked_ids, ids[b:]])
     rebuild = np.where((arrays["attention_mask"][-b:] > 0) & (np.arange(ids.shape[1]) > 0), ids[-b:], IGNORE)
+    if "view_caption" in cfg.objectives:
+        targets["view_caption_labels"] = caption_labels(encoder, [r[0] for r in rows])
     return {
         **arrays,
         **targets,
@@ -182,6 +194,21 @@ def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Gener
         "itm_labels": np.array([r[2] for r in rows], np.float32),
         "itm_weights": np.array([r[3] for r in rows], np.float32),
     }
+
+
+def caption_labels(encoder: Encoder, pairs: Sequence[PretrainPair]) -> np.ndarray:
+    """[B, L] the caption pieces each state pair's token must rebuild (IGNORE for [CLS], padding and the
+    rows with no caption: options, captions fed as text, states without one); L is the smallest of the
+    encoder's text buckets that holds the longest, so a step compiles once per bucket."""
+    texts = [p.caption if p.kind == "state" else "" for p in pairs]
+    tok = encoder.processor.tokenizer
+    positions = encoder.config.max_position_embeddings
+    out = tok(texts, return_tensors="np", padding="longest", truncation=True, max_length=positions)
+    ids, mask = np.asarray(out["input_ids"]), np.asarray(out["attention_mask"])
+    length = min([n for n in TEXT_BUCKETS if n >= ids.shape[1]] + [positions])
+    ids, mask = (np.pad(a, ((0, 0), (0, length - a.shape[1]))) for a in (ids, mask))
+    keep = (mask > 0) & (np.arange(length) > 0) & np.array([bool(t.strip()) for t in texts])[:, None]
+    return np.where(keep, ids, IGNORE)
 
 
 # ---- the objectives and the step -----------------------------------------------------------------
@@ -214,7 +241,15 @@ def objective_losses(out: dict[str, Any], batch: dict[str, Any], b: int) -> dict
     }
     if "mlm_labels" in batch:
         losses["mlm"] = token_loss(out["mlm_logits"][:b], batch["mlm_labels"])
+    if "view_caption_labels" in batch:
+        losses["view_caption"] = token_loss(out["view_caption_logits"][-b:], batch["view_caption_labels"])
     return losses
+
+
+def caption_length(batch: dict[str, Any]) -> dict[str, int]:
+    """The model's caption_length argument for a batch: {} unless view_caption is trained."""
+    labels = batch.get("view_caption_labels")
+    return {} if labels is None else {"caption_length": labels.shape[1]}
 
 
 def make_step(model: Any, spec: Any, config: Any, tx: optax.GradientTransformation, objectives: Sequence[str]):
@@ -223,7 +258,7 @@ def make_step(model: Any, spec: Any, config: Any, tx: optax.GradientTransformati
 
     def loss_fn(params, batch):
         inputs = spec.prepare(config, {k: batch[k] for k in spec.input_keys if k in batch}, None)
-        out = model.apply({"params": params}, **inputs)
+        out = model.apply({"params": params}, **inputs, **caption_length(batch))
         losses = objective_losses(out, batch, batch["itm_labels"].shape[0])
         metrics = {f"{k}_loss": v[0] for k, v in losses.items()} | {f"{k}_accuracy": v[1] for k, v in losses.items()}
         return sum(losses[k][0] for k in objectives), metrics

@@ -18,6 +18,9 @@ Both:
 - `pooled_text.*`: jaxnav's own. The policy sees only the pooled token, so this head rebuilds every
   text token from that token alone (a learned query per position, no attention to the sequence): its
   loss is low only when the token holds the whole prompt. transformers ignores its keys.
+- `view_caption.*`: jaxnav's own, built when the objective is trained (`caption_length` given): the
+  same kind of head rebuilds the caption of what the camera saw from the token of (state image, prompt),
+  so the token must keep the view beside the prompt. transformers ignores its keys too.
 """
 
 from __future__ import annotations
@@ -90,6 +93,14 @@ class PooledTextHead(nn.Module):
         return TiedDecoder(cfg.vocab_size, name="decoder")(PredictionTransform(cfg, name="transform")(h), table)
 
 
+def view_caption(config: Any, token: jax.Array, length: int | None, table: jax.Array) -> dict[str, jax.Array]:
+    """{"view_caption_logits": [B, length, V]} rebuilt from the token, or {} when length is None (the
+    objective is not trained, and the head is not built)."""
+    if length is None:
+        return {}
+    return {"view_caption_logits": PooledTextHead(config, name="view_caption")(token, length, table)}
+
+
 class ViltPretrainModel(nn.Module):
     """`vilt` (the encoder) and the three heads. Returns the encoder's outputs plus mlm_logits
     [B, T, V] (text rows of the last hidden state), itm_logits [B] and pooled_text_logits [B, T, V]."""
@@ -98,12 +109,12 @@ class ViltPretrainModel(nn.Module):
     dtype: Any = jnp.float32
     precision: str | None = "highest"
     base: ClassVar[str] = "vilt"  # the encoder's parameters, and its checkpoint prefix
-    heads: ClassVar[tuple[str, ...]] = ("mlm_score", "rank_output", "pooled_text")
+    heads: ClassVar[tuple[str, ...]] = ("mlm_score", "rank_output", "pooled_text", "view_caption")
     architecture: ClassVar[str] = "ViltForMaskedLM"  # what the saved folder's config.json names
     saved_config: ClassVar[dict[str, Any]] = {}  # fields the saved config.json sets beside the encoder's
 
     @nn.compact
-    def __call__(self, **inputs: Any) -> dict[str, Any]:
+    def __call__(self, caption_length: int | None = None, **inputs: Any) -> dict[str, Any]:
         cfg = self.config
         out = ViltModel(cfg, self.dtype, self.precision, name="vilt")(**inputs)
         table = self.variables["params"]["vilt"]["embeddings"]["text_embeddings"]["word_embeddings"]["embedding"]
@@ -112,7 +123,8 @@ class ViltPretrainModel(nn.Module):
             mlm = MLMHead(cfg, name="mlm_score")(out["last_hidden_state"][:, :t], table)
             itm = nn.Dense(1, name="rank_output")(out["pooler_output"])[:, 0]
             rebuilt = PooledTextHead(cfg, name="pooled_text")(out["pooler_output"], t, table)
-        return {**out, "mlm_logits": mlm, "itm_logits": itm, "pooled_text_logits": rebuilt}
+            extra = view_caption(cfg, out["pooler_output"], caption_length, table)
+        return {**out, "mlm_logits": mlm, "itm_logits": itm, "pooled_text_logits": rebuilt, **extra}
 
 
 class FlavaMaskedPredictionHead(nn.Module):
@@ -153,12 +165,12 @@ class FlavaPretrainModel(nn.Module):
     dtype: Any = jnp.float32
     precision: str | None = "highest"
     base: ClassVar[str] = "flava"
-    heads: ClassVar[tuple[str, ...]] = ("mmm_text_head", "itm_head", "pooled_text")
+    heads: ClassVar[tuple[str, ...]] = ("mmm_text_head", "itm_head", "pooled_text", "view_caption")
     architecture: ClassVar[str] = "FlavaForPreTraining"
     saved_config: ClassVar[dict[str, Any]] = {"init_codebook": False}  # no image codebook: MIM is not trained
 
     @nn.compact
-    def __call__(self, **inputs: Any) -> dict[str, Any]:
+    def __call__(self, caption_length: int | None = None, **inputs: Any) -> dict[str, Any]:
         cfg = self.config
         out = FlavaModel(cfg, self.dtype, self.precision, name="flava")(**inputs)
         table = self.variables["params"]["flava"]["text_model"]["embeddings"]["word_embeddings"]["embedding"]
@@ -168,4 +180,6 @@ class FlavaPretrainModel(nn.Module):
             mlm = FlavaMaskedPredictionHead(cfg.text, name="mmm_text_head")(multimodal[:, -t:])
             pair = FlavaITMHead(cfg.multimodal.hidden_size, name="itm_head")(multimodal)
             rebuilt = PooledTextHead(cfg.text, name="pooled_text")(multimodal[:, 0], t, table)
-        return {**out, "mlm_logits": mlm, "itm_logits": pair[:, 1] - pair[:, 0], "pooled_text_logits": rebuilt}
+            extra = view_caption(cfg.text, multimodal[:, 0], caption_length, table)
+        return {**out, "mlm_logits": mlm, "itm_logits": pair[:, 1] - pair[:, 0], "pooled_text_logits": rebuilt,
+                **extra}  # fmt: skip

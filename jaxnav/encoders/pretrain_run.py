@@ -25,10 +25,12 @@ from jaxnav.encoders.encoder import Encoder, load_encoder
 from jaxnav.encoders.families import KINDS
 from jaxnav.encoders.pretrain import (
     MATCHING_KINDS,
+    OBJECTIVES,
     Corpus,
     PretrainConfig,
     PretrainError,
     PretrainPair,
+    caption_length,
     check_corpus,
     draw_rows,
     lr_schedule,
@@ -43,17 +45,19 @@ from jaxnav.tracking import open_tracker, system_stats
 RESUMABLE = ("resume", "progress", "eval_every", "logger")
 
 
-def init_params(encoder: Encoder, model: Any, sample: dict[str, np.ndarray], seed: int) -> dict:
+def init_params(
+    encoder: Encoder, model: Any, sample: dict[str, np.ndarray], seed: int, caption_length: int | None = None
+) -> dict:
     """The encoder's weights under `model.base` ("vilt", "flava"), and heads from the encoder's folder
     when it holds them (a folder this wrote, HF's ViltForMaskedLM or FlavaForPreTraining), else freshly
-    drawn with `seed`."""
-    inputs = KINDS[encoder.kind].prepare(encoder.config, sample, None)
+    drawn with `seed`. The view_caption head is built when `caption_length` is given."""
+    inputs = {**KINDS[encoder.kind].prepare(encoder.config, sample, None), "caption_length": caption_length}
     fresh = jax.eval_shape(lambda: model.init(jax.random.key(seed), **inputs)["params"])
     params = jax.jit(lambda: model.init(jax.random.key(seed), **inputs)["params"])()
     params = {**params, model.base: encoder.params}
     if encoder.folder:
         state = TensorStore(encoder.folder)  # lazily: only the heads' tensors are read
-        for head in model.heads:
+        for head in (h for h in model.heads if h in fresh):
             # ViLT's decoder weight is the word-embedding table again, when HF wrote it; FLAVA's is its own.
             tied = head + ".decoder.weight" if "kernel" not in fresh[head].get("decoder", {}) else None
             keys = {k: k for k in state if k.startswith(head + ".") and k != tied}
@@ -89,7 +93,10 @@ def scored(batch: dict[str, np.ndarray]) -> dict[str, float]:
         "pooled_text": float((batch["pooled_text_labels"] != IGNORE).sum()),
         "itm": float(batch["itm_weights"].sum()),
     }
-    return out | ({"mlm": float((batch["mlm_labels"] != IGNORE).sum())} if "mlm_labels" in batch else {})
+    for name in ("mlm", "view_caption"):
+        if f"{name}_labels" in batch:
+            out[name] = float((batch[f"{name}_labels"] != IGNORE).sum())
+    return out
 
 
 def evaluate_held_out(evaluate, params, batches: list[dict], objectives: Sequence[str]) -> dict[str, float]:
@@ -182,7 +189,8 @@ def _check_resume(run: str, cfg: PretrainConfig, corpus: str) -> None:
 
 
 def corpus_key(pairs: Sequence[PretrainPair]) -> str:
-    """A hash of the corpus's texts, kinds, groups and image bytes."""
+    """A hash of the corpus's texts, kinds, groups and image bytes (a state's caption is hashed as its
+    caption pair's text)."""
     import hashlib
 
     h = hashlib.sha256()
@@ -239,7 +247,8 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
         cfg,
         np.random.default_rng([cfg.seed, 0]),
     )
-    params = init_params(encoder, model, {k: first[k] for k in first if k in spec.input_keys}, cfg.seed)
+    sample = {k: first[k] for k in first if k in spec.input_keys}
+    params = init_params(encoder, model, sample, cfg.seed, **caption_length(first))
     tx = make_optimizer(cfg)
     opt_state = tx.init(params)
     step_fn, evaluate = make_step(model, spec, encoder.config, tx, cfg.objectives)
@@ -300,7 +309,7 @@ def plot_pretrain_curves(rows: list[dict], path: str) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
     steps = [r["step"] for r in rows]
-    for name in (n for n in ("mlm", "itm", "pooled_text") if f"{n}_loss" in rows[-1]["train"]):
+    for name in (n for n in OBJECTIVES if f"{n}_loss" in rows[-1]["train"]):
         for split, style in (("train", "-"), ("val", "--")):
             for ax, metric in zip(axes, ("loss", "accuracy"), strict=True):
                 ax.plot(steps, [r[split][f"{name}_{metric}"] for r in rows], style, label=f"{name} {split}")

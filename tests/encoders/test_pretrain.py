@@ -157,6 +157,8 @@ def test_the_corpus_holds_every_state_and_each_waypoint_sentence_once(corpus, vi
     captions = [p for p in corpus if p.kind == "caption"]  # the simulator's, grouped with their episode
     assert len(captions) == sum(bool(c) for e in ds.episodes for c in e.captions) > 0
     assert {p.group for p in captions} <= {p.group for p in states}
+    # Each state carries the caption of its own moment, for view_caption.
+    assert [p.caption for p in states] == [c for e in ds.episodes for c in e.captions]
 
 
 @pytest.mark.slow
@@ -224,6 +226,54 @@ def test_without_mlm_a_step_runs_only_the_unmasked_rows_and_scores_them_the_same
     assert "mlm_loss" not in a and float(a["loss"]) == pytest.approx(float(a["itm_loss"] + a["pooled_text_loss"]))
     for key in ("itm_loss", "itm_accuracy", "pooled_text_loss", "pooled_text_accuracy"):
         assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-5), key
+
+
+def test_view_caption_labels_are_each_states_caption_pieces_and_nothing_else(corpus):
+    """A state row's labels are its caption's pieces as the tokenizer writes them ([CLS] and padding
+    left out); an option row, or a state without a caption, has none; the width is a text bucket."""
+    pytest.importorskip("transformers")
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.encoder import TEXT_BUCKETS
+    from jaxnav.encoders.pretrain import caption_labels
+
+    enc = load_encoder("random:vilt-tiny", require_processor=True)
+    state = next(p for p in corpus if p.kind == "state" and p.caption)
+    bare = PretrainPair(state.image, state.text, "state", state.group)  # no caption, as from a bag
+    option = next(p for p in corpus if p.kind == "option")
+    labels = caption_labels(enc, [state, option, bare])
+    assert labels.shape[0] == 3 and labels.shape[1] in TEXT_BUCKETS
+    pieces = enc.processor.tokenizer(state.caption)["input_ids"]  # [CLS] ... [SEP]
+    np.testing.assert_array_equal(labels[0, 1 : len(pieces)], pieces[1:])
+    assert labels[0, 0] == IGNORE and (labels[0, len(pieces) :] == IGNORE).all()
+    assert (labels[1:] == IGNORE).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("encoder", ["random:vilt-tiny", "random:flava-tiny"])
+def test_view_caption_trains_and_is_saved_beside_the_other_heads(encoder, corpus, tmp_path, caplog):
+    """The token of (state image, prompt) rebuilds the moment's caption: its loss is logged per split and
+    falls, the head is saved in the folder, and load_encoder takes the folder as one of our own."""
+    import logging
+    import os
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.checkpoint import read_state_dict
+    from jaxnav.encoders.pretrain_run import pretrain_encoder
+
+    fields = {**TINY, "encoder": encoder, "objectives": ("mlm", "view_caption")}
+    cfg = PretrainConfig(out=str(tmp_path / "enc"), **fields)
+    folder = pretrain_encoder(corpus, cfg)
+    rows = [json.loads(line) for line in open(os.path.join(folder, "pretrain", "metrics.jsonl"))]
+    assert all(np.isfinite(r[split]["view_caption_loss"]) for r in rows for split in ("train", "val"))
+    assert "pooled_text_loss" in rows[0]["train"]  # monitored, not trained
+    assert rows[-1]["train"]["loss"] == pytest.approx(
+        rows[-1]["train"]["mlm_loss"] + rows[-1]["train"]["view_caption_loss"], rel=1e-5
+    )
+    assert rows[-1]["val"]["view_caption_loss"] < rows[0]["val"]["view_caption_loss"]
+    assert any(k.startswith("view_caption.") for k in read_state_dict(folder))
+    with caplog.at_level(logging.INFO, logger="jaxnav.encoders"):
+        load_encoder(folder, require_processor=True)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING] and "view_caption" in caplog.text
 
 
 @pytest.fixture(scope="module")
@@ -383,3 +433,7 @@ def test_bad_corpora_and_encoders_are_clear_errors(corpus, tmp_path):
     no_text = [PretrainPair(p.image, "  ", p.kind, p.group) for p in corpus]
     with pytest.raises(PretrainError, match="pairs with text"):
         pretrain_encoder(no_text, PretrainConfig(out=str(tmp_path / "d"), **TINY))
+    like_a_bag = [dataclasses.replace(p, caption="") for p in corpus if p.kind != "caption"]  # no captions
+    viewing = PretrainConfig(out=str(tmp_path / "e"), **{**TINY, "objectives": ("mlm", "view_caption")})
+    with pytest.raises(PretrainError, match="objective view_caption needs state images with captions"):
+        pretrain_encoder(like_a_bag, viewing)
