@@ -132,11 +132,11 @@ def settings_table(results: list[dict]) -> str:
     def key(r: dict) -> tuple:
         return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"])
 
-    closed = ("unconditional", "conditional")
+    closed = ("overall", "unconditional", "conditional")
     lines = ["| objectives | steps | peak lr | seeds | one-word pairs (x random, lowest seed) "
-             "| reordered pairs (x random, lowest seed) | linear probe | closed loop, unconditional "
-             "| closed loop, conditional | seconds a seed |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| reordered pairs (x random, lowest seed) | linear probe | closed loop, overall "
+             "| closed loop, unconditional | closed loop, conditional | seconds a seed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in sorted(results, key=key):
         pretrained = r["summary"]["pretrained"]
         cells = []
