@@ -154,7 +154,7 @@ class Encoder:
         )
         arrays = {key: np.asarray(v) for key, v in out.items() if key in self._spec.input_keys}
         longest = arrays["input_ids"].shape[1]
-        arrays = pad_text(arrays, min([b for b in text_buckets if b >= longest] + [positions]), self.processor)
+        arrays = pad_text(arrays, text_bucket(longest, positions, text_buckets), self.processor)
         if self._spec.pads_images and image_bucket:
             arrays = pad_images(arrays, image_bucket)
         return arrays
@@ -213,6 +213,11 @@ def pad_rows(array: np.ndarray, rows: int) -> np.ndarray:
 def drop_hidden_states(out: dict[str, Any]) -> dict[str, Any]:
     """The outputs without any `hidden_states` (HF returns them only when asked)."""
     return {k: drop_hidden_states(v) if isinstance(v, dict) else v for k, v in out.items() if k != "hidden_states"}
+
+
+def text_bucket(longest: int, positions: int, buckets: Sequence[int] = TEXT_BUCKETS) -> int:
+    """The smallest of `buckets` that holds `longest` text pieces, capped at the model's positions."""
+    return min([b for b in buckets if b >= longest] + [positions])
 
 
 def pad_text(arrays: dict[str, np.ndarray], length: int, processor: Any) -> dict[str, np.ndarray]:

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxnav.encoders.encoder import TEXT_BUCKETS, Encoder
+from jaxnav.encoders.encoder import Encoder, pad_text, text_bucket
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
@@ -204,9 +204,9 @@ def caption_labels(encoder: Encoder, pairs: Sequence[PretrainPair]) -> np.ndarra
     tok = encoder.processor.tokenizer
     positions = encoder.config.max_position_embeddings
     out = tok(texts, return_tensors="np", padding="longest", truncation=True, max_length=positions)
-    ids, mask = np.asarray(out["input_ids"]), np.asarray(out["attention_mask"])
-    length = min([n for n in TEXT_BUCKETS if n >= ids.shape[1]] + [positions])
-    ids, mask = (np.pad(a, ((0, 0), (0, length - a.shape[1]))) for a in (ids, mask))
+    arrays = {k: np.asarray(out[k]) for k in ("input_ids", "attention_mask")}
+    length = text_bucket(arrays["input_ids"].shape[1], positions)
+    ids, mask = pad_text(arrays, length, encoder.processor).values()
     keep = (mask > 0) & (np.arange(length) > 0) & np.array([bool(t.strip()) for t in texts])[:, None]
     return np.where(keep, ids, IGNORE)
 
