@@ -50,6 +50,7 @@ class Size:
     policies: tuple  # (name, encoder, d_model, layers, heads)
     table3: tuple  # (encoder, d_model, layers, heads) at batch 1
     finetune_encoder: str
+    finetune_batch: int  # the fine-tuning runs' batch: each shape of batch is one more compile
     repeats: int
     episodes: int  # office-real episodes collected to shape the batches
 
@@ -61,6 +62,7 @@ FULL = Size(
     policies=(("demo d128 L3", "random:vilt-small", 128, 3, 4), ("paper d768 L7", "random:vilt-base", 768, 7, 12)),
     table3=("random:vilt-base", 768, 7, 12),
     finetune_encoder="random:vilt-small",
+    finetune_batch=2,
     repeats=10,
     episodes=8,
 )
@@ -71,6 +73,7 @@ DRY = Size(
     policies=(("tiny d32 L1", "random:vilt-tiny", 32, 1, 4),),
     table3=("random:vilt-tiny", 32, 1, 4),
     finetune_encoder="random:vilt-tiny",
+    finetune_batch=8,  # every training episode in one batch: one step shape, not one per length bucket
     repeats=2,
     episodes=3,
 )
@@ -283,8 +286,8 @@ def train_step_section(size: Size, data: str) -> dict:
 
 def finetune_settings(size: Size, data: str, out: str) -> dict:
     return dict(
-        data=(data,), encoder=size.finetune_encoder, out=out, finetune=True, epochs=3, warmup=1, batch_size=2,
-        layers=1, d_model=32, heads=4, checkpoint_every=10_000, progress=False, seed=0,
+        data=(data,), encoder=size.finetune_encoder, out=out, finetune=True, epochs=3, warmup=1,
+        batch_size=size.finetune_batch, layers=1, d_model=32, heads=4, checkpoint_every=10_000, progress=False, seed=0,
     )  # fmt: skip
 
 
