@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxnav.encoders.encoder import Encoder, pad_text, text_bucket
+from jaxnav.encoders.encoder import TEXT_BUCKETS, Encoder, pad_text, text_bucket
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
@@ -169,12 +169,39 @@ def piece_tables(tokenizer: Any, vocab_size: int) -> tuple[np.ndarray, np.ndarra
     return is_continuation, special
 
 
-def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
+def longest_bucket(encoder: Encoder, texts: Sequence[str]) -> tuple[int, ...]:
+    """(L,): the text bucket that holds the longest of `texts` [pieces]. Given as a run's only bucket, it
+    pads every batch alike, so the step compiles once per run rather than once per batch's own bucket."""
+    positions = encoder.config.max_position_embeddings
+    tok = encoder.processor.tokenizer
+    pieces = tok(sorted(set(texts)) or [""], truncation=True, max_length=positions)["input_ids"]
+    return (text_bucket(max(len(p) for p in pieces), positions),)
+
+
+def corpus_buckets(encoder: Encoder, corpus: Corpus) -> dict[str, tuple[int, ...]]:
+    """make_batch's text_buckets and caption_buckets for a whole run: the bucket of the corpus's longest
+    text (a negative included) and of its longest state caption."""
+    pairs = corpus.train + corpus.val
+    texts = [p.text for p in pairs] + [n for ns in corpus.negatives.values() for n in ns]
+    captions = [p.caption for p in pairs if p.kind == "state"]
+    return {"text_buckets": longest_bucket(encoder, texts), "caption_buckets": longest_bucket(encoder, captions)}
+
+
+def make_batch(
+    encoder: Encoder,
+    rows,
+    cfg: PretrainConfig,
+    rng: np.random.Generator,
+    text_buckets: Sequence[int] = TEXT_BUCKETS,
+    caption_buckets: Sequence[int] = TEXT_BUCKETS,
+) -> dict[str, np.ndarray]:
     """The model inputs and each objective's targets: 2B rows (the B texts masked, then unmasked or a
-    negative) when `mlm` is trained, else the B unmasked rows alone (and no mlm_labels)."""
+    negative) when `mlm` is trained, else the B unmasked rows alone (and no mlm_labels). Texts and
+    captions are padded to the smallest of their buckets that holds the batch's longest."""
     b, masked = len(rows), "mlm" in cfg.objectives
     images = [r[0].image for r in rows] * (2 if masked else 1)
-    arrays = encoder.preprocess(images, ([r[0].text for r in rows] if masked else []) + [r[1] for r in rows])
+    texts = ([r[0].text for r in rows] if masked else []) + [r[1] for r in rows]
+    arrays = encoder.preprocess(images, texts, text_buckets=text_buckets)
     ids = np.asarray(arrays["input_ids"])
     targets = {}
     if masked:
@@ -186,7 +213,7 @@ def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Gener
         arrays["input_ids"] = np.concatenate([masked_ids, ids[b:]])
     rebuild = np.where((arrays["attention_mask"][-b:] > 0) & (np.arange(ids.shape[1]) > 0), ids[-b:], IGNORE)
     if "view_caption" in cfg.objectives:
-        targets["view_caption_labels"] = caption_labels(encoder, [r[0] for r in rows])
+        targets["view_caption_labels"] = caption_labels(encoder, [r[0] for r in rows], caption_buckets)
     return {
         **arrays,
         **targets,
@@ -196,16 +223,18 @@ def make_batch(encoder: Encoder, rows, cfg: PretrainConfig, rng: np.random.Gener
     }
 
 
-def caption_labels(encoder: Encoder, pairs: Sequence[PretrainPair]) -> np.ndarray:
+def caption_labels(
+    encoder: Encoder, pairs: Sequence[PretrainPair], buckets: Sequence[int] = TEXT_BUCKETS
+) -> np.ndarray:
     """[B, L] the caption pieces each state pair's token must rebuild (IGNORE for [CLS], padding and the
-    rows with no caption: options, captions fed as text, states without one); L is the smallest of the
-    encoder's text buckets that holds the longest, so a step compiles once per bucket."""
+    rows with no caption: options, captions fed as text, states without one); L is the smallest of
+    `buckets` that holds the longest, so a step compiles once per bucket."""
     texts = [p.caption if p.kind == "state" else "" for p in pairs]
     tok = encoder.processor.tokenizer
     positions = encoder.config.max_position_embeddings
     out = tok(texts, return_tensors="np", padding="longest", truncation=True, max_length=positions)
     arrays = {k: np.asarray(out[k]) for k in ("input_ids", "attention_mask")}
-    length = text_bucket(arrays["input_ids"].shape[1], positions)
+    length = text_bucket(arrays["input_ids"].shape[1], positions, buckets)
     ids, mask = pad_text(arrays, length, encoder.processor).values()
     keep = (mask > 0) & (np.arange(length) > 0) & np.array([bool(t.strip()) for t in texts])[:, None]
     return np.where(keep, ids, IGNORE)

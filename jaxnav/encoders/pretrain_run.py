@@ -32,6 +32,7 @@ from jaxnav.encoders.pretrain import (
     PretrainPair,
     caption_length,
     check_corpus,
+    corpus_buckets,
     draw_rows,
     lr_schedule,
     make_batch,
@@ -78,12 +79,12 @@ def validation_batches(encoder: Encoder, corpus: Corpus, cfg: PretrainConfig) ->
     for text, p in sorted(first_pair.items()):
         rows.append((p, text, 1.0, 1.0))
         rows += [(p, n, 0.0, 1.0) for n in corpus.negatives.get(text, [])[:3]]
-    b = cfg.batch_size
+    b, buckets = cfg.batch_size, corpus_buckets(encoder, corpus)
     batches = []
     for start in range(0, len(rows), b):
         chunk = rows[start : start + b]
         chunk += [(chunk[0][0], chunk[0][1], 0.0, 0.0)] * (b - len(chunk))  # padding rows weigh nothing for itm
-        batches.append(make_batch(encoder, chunk, cfg, rng))
+        batches.append(make_batch(encoder, chunk, cfg, rng, **buckets))
     return batches
 
 
@@ -241,11 +242,13 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
 
     corpus = Corpus.split(pairs, cfg.val_fraction, cfg.seed)
     model = spec.pretrain_model(encoder.config)
+    buckets = corpus_buckets(encoder, corpus)  # every batch padded alike: one compile of the step
     first = make_batch(
         encoder,
         draw_rows(corpus, cfg.batch_size, np.random.default_rng([cfg.seed, 0])),
         cfg,
         np.random.default_rng([cfg.seed, 0]),
+        **buckets,
     )
     sample = {k: first[k] for k in first if k in spec.input_keys}
     params = init_params(encoder, model, sample, cfg.seed, **caption_length(first))
@@ -266,7 +269,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
         started, since = time.perf_counter(), start
         for step in range(start + 1, cfg.steps + 1):
             rng = np.random.default_rng([cfg.seed, 0, step])
-            batch = make_batch(encoder, draw_rows(corpus, cfg.batch_size, rng), cfg, rng)
+            batch = make_batch(encoder, draw_rows(corpus, cfg.batch_size, rng), cfg, rng, **buckets)
             params, opt_state, metrics = step_fn(params, opt_state, batch)
             bar.update(1)
             if step % cfg.eval_every == 0 or step == cfg.steps:

@@ -248,6 +248,45 @@ def test_view_caption_labels_are_each_states_caption_pieces_and_nothing_else(cor
     assert (labels[1:] == IGNORE).all()
 
 
+def test_a_runs_batches_share_one_shape_whatever_their_texts(corpus):
+    """corpus_buckets pads every batch of a run to the bucket of the corpus's longest text and caption
+    (found by brute force over all of them here), so the step compiles once; the real pieces are the
+    ones a batch padded to its own bucket holds."""
+    pytest.importorskip("transformers")
+    import dataclasses
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.encoder import text_bucket
+    from jaxnav.encoders.pretrain import Corpus, corpus_buckets, draw_rows, make_batch
+
+    enc = load_encoder("random:vilt-tiny", require_processor=True)
+    long_text = "go to the fridge, then to the left hall, then back to the desk and wait there for me"
+    state = next(p for p in corpus if p.kind == "state" and p.caption)
+    pairs = list(corpus) + [dataclasses.replace(state, text=long_text, caption=state.caption + " " + long_text)]
+    split = Corpus.split(pairs, 0.2, seed=0)
+    buckets = corpus_buckets(enc, split)
+    tok, positions = enc.processor.tokenizer, enc.config.max_position_embeddings
+    texts = [p.text for p in pairs] + [n for ns in split.negatives.values() for n in ns]
+    longest = max(len(tok(t)["input_ids"]) for t in texts)
+    longest_caption = max(len(tok(p.caption)["input_ids"]) for p in pairs if p.kind == "state")
+    assert buckets == {"text_buckets": (text_bucket(longest, positions),),
+                       "caption_buckets": (text_bucket(longest_caption, positions),)}  # fmt: skip
+    cfg = PretrainConfig(**{**TINY, "objectives": ("mlm", "itm", "pooled_text", "view_caption")})
+    shapes, own_widths = set(), set()
+    for step in range(6):
+        rows = draw_rows(split, cfg.batch_size, np.random.default_rng([0, step]))
+        batch = make_batch(enc, rows, cfg, np.random.default_rng([1, step]), **buckets)
+        own = make_batch(enc, rows, cfg, np.random.default_rng([1, step]))  # padded to the batch's own bucket
+        shapes.add(tuple(batch[k].shape for k in sorted(batch)))
+        own_widths.add(own["input_ids"].shape[1])
+        t, c = own["input_ids"].shape[1], own["view_caption_labels"].shape[1]
+        for key in ("input_ids", "attention_mask", "mlm_labels", "pooled_text_labels"):
+            np.testing.assert_array_equal(batch[key][:, :t], own[key], err_msg=key)
+        np.testing.assert_array_equal(batch["view_caption_labels"][:, :c], own["view_caption_labels"])
+        assert (batch["attention_mask"][:, t:] == 0).all() and (batch["view_caption_labels"][:, c:] == IGNORE).all()
+    assert len(shapes) == 1 and len(own_widths) > 1  # the batches' own buckets differ; the run's do not
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("encoder", ["random:vilt-tiny", "random:flava-tiny"])
 def test_view_caption_trains_and_is_saved_beside_the_other_heads(encoder, corpus, tmp_path, caplog):
