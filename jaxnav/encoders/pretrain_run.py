@@ -67,9 +67,12 @@ def init_params(
     return params
 
 
-def validation_batches(encoder: Encoder, corpus: Corpus, cfg: PretrainConfig) -> list[dict[str, np.ndarray]]:
+def validation_batches(
+    encoder: Encoder, corpus: Corpus, cfg: PretrainConfig, buckets: dict[str, tuple[int, ...]]
+) -> list[dict[str, np.ndarray]]:
     """Fixed held-out batches: the held-out pairs (masks drawn once), and every matching pair beside
-    each of its hard negatives (the ITM accuracy that matters: one word or the order changed)."""
+    each of its hard negatives (the ITM accuracy that matters: one word or the order changed), padded
+    to the run's `buckets` (corpus_buckets) as its training batches are."""
     rng = np.random.default_rng([cfg.seed, 2])
     rows = [(p, p.text, 0.0, 0.0) for p in corpus.val]
     first_pair = {}
@@ -79,7 +82,7 @@ def validation_batches(encoder: Encoder, corpus: Corpus, cfg: PretrainConfig) ->
     for text, p in sorted(first_pair.items()):
         rows.append((p, text, 1.0, 1.0))
         rows += [(p, n, 0.0, 1.0) for n in corpus.negatives.get(text, [])[:3]]
-    b, buckets = cfg.batch_size, corpus_buckets(encoder, corpus)
+    b = cfg.batch_size
     batches = []
     for start in range(0, len(rows), b):
         chunk = rows[start : start + b]
@@ -261,7 +264,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
         params, opt_state, start = checkpoints.restore(params, opt_state)
     metrics_path = os.path.join(run, "metrics.jsonl")
     rows = _metrics_rows(metrics_path, start)
-    val = validation_batches(encoder, corpus, cfg)
+    val = validation_batches(encoder, corpus, cfg, buckets)
     tracker = open_tracker(cfg.logger, run, "pretrain", run_settings(cfg, key), rows)
     schedule = lr_schedule(cfg)
     bar = tqdm(total=cfg.steps, initial=start, disable=not cfg.progress, desc="pretrain")
