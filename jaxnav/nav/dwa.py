@@ -1,5 +1,7 @@
-"""A Dynamic Window Approach local planner: arcs rolled out in NumPy for every (v, w) sample and time
-step at once, their cells checked by a compiled loop that stops each arc at its first blocked cell.
+"""A Dynamic Window Approach local planner: arcs rolled out for every (v, w) sample and time step, their
+cells checked and their critics scored by compiled loops (numba) that stop each arc at its first blocked
+cell. The loops do the same float operations, in the same order, as the vectorized NumPy they replace,
+so a control step is the same to the last bit, and drives the same episodes.
 
 Scoring follows ROS dwa_local_planner: trajectories that touch lethal/inscribed/unknown cells (within
 footprint_padding of any sampled point) are rejected; the rest pay occdist_scale x their worst cell
@@ -16,7 +18,6 @@ import math
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from jaxnav.nav.checks import check_fields
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
@@ -105,17 +106,8 @@ def _grid(lo: float, hi: float, n: int) -> np.ndarray:
 def rollout(pose, vs: np.ndarray, ws: np.ndarray, sim_time: float, num_steps: int) -> np.ndarray:
     """Constant-(v, w) arcs from pose for every sample: [N], [N] -> poses [N, S, 3]."""
     x0, y0, th0 = (float(p) for p in pose)
-    t = np.arange(1, num_steps + 1) * (sim_time / num_steps)  # [S]
-    th = th0 + ws[:, None] * t[None]
-    turning = np.abs(ws) > 1e-9
-    radius = (vs / np.where(turning, ws, 1.0))[:, None]
-    x = x0 + radius * (np.sin(th) - math.sin(th0))
-    y = y0 - radius * (np.cos(th) - math.cos(th0))
-    straight = ~turning
-    if straight.any():  # w = 0: straight lines (the arc formula divides by w)
-        x[straight] = x0 + vs[straight, None] * t * math.cos(th0)
-        y[straight] = y0 + vs[straight, None] * t * math.sin(th0)
-    return np.stack([x, y, th], axis=-1)
+    vs, ws = np.asarray(vs, np.float64), np.asarray(ws, np.float64)
+    return _rollout(x0, y0, th0, vs, ws, float(sim_time), int(num_steps))
 
 
 def local_goal(
@@ -151,8 +143,6 @@ class DWAPlanner:
         self._path = np.zeros((0, 2))
         self._arc = np.zeros(0)  # [P] metres along the densified path
         self._nearest = 0  # where the robot was last found along it
-        self._window_key: tuple | None = None
-        self._window_tree: cKDTree | None = None
         # Offsets in cells [C, 2] from an arc point to the points whose cells it is checked against: the
         # corners of the footprint_padding box, or a lattice once the box spans more than a cell.
         pad = config.footprint_padding / costmap.resolution
@@ -192,12 +182,10 @@ class DWAPlanner:
         left = self._arc[-1] - self._arc[i] + float(np.hypot(path[i, 0] - pose[0], path[i, 1] - pose[1]))
         return i, left
 
-    def _window(self, path: np.ndarray, nearest: int) -> cKDTree:
-        """A KD-tree of the path from its point nearest the robot to 2 lookaheads on (cached per start)."""
-        if self._window_key != (self._path_key, nearest):
-            end = nearest + int(2 * self.config.lookahead / (0.5 * self.costmap.resolution)) + 2
-            self._window_key, self._window_tree = (self._path_key, nearest), cKDTree(path[nearest:end])
-        return self._window_tree
+    def _window(self, path: np.ndarray, nearest: int) -> np.ndarray:
+        """The path [K, 2] from its point nearest the robot to 2 lookaheads on: the path critics' points."""
+        end = nearest + int(2 * self.config.lookahead / (0.5 * self.costmap.resolution)) + 2
+        return np.ascontiguousarray(path[nearest:end])
 
     def trajectory_costs(self, trajectories: np.ndarray) -> np.ndarray:
         """Worst cell cost along each trajectory [N, S, 3] -> [N]; inf when it hits something or leaves the map.
@@ -206,7 +194,8 @@ class DWAPlanner:
         inside the inscribed zone (placed there, pushed by wheel lag, or near inflated unknown space)
         may move through it, but only along arcs that never come nearer an obstacle than where they
         start and end farther from it: those are the ways out."""
-        frac = self.costmap.grid.world_to_cell_float(trajectories[..., :2])  # [N, S, 2] (row, col) in cells
+        grid = self.costmap.grid
+        frac = _to_cells(np.asarray(trajectories, np.float64), *grid.origin, grid.resolution)  # [N, S, 2]
         return _arc_costs(self.costmap.costs, self.costmap.distance, frac, self._padding_box, self.allow_unknown)
 
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
@@ -245,23 +234,15 @@ class DWAPlanner:
     def _score(self, pose, traj, vs, ws, sim_time: float, path, goal, window) -> np.ndarray:
         """ROS's critics for each trajectory [N, S, 3] -> [N] (inf: not allowed)."""
         cfg = self.config
-        occ = self.trajectory_costs(traj)
-        end = traj[:, -1]
-        front = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
-        goal_cost = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1])
-        if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * sim_time:
-            # The alignment and goal-front critics are dropped once a trajectory can reach the goal: there
-            # they only pull the robot past it (ROS drops them within forward_point_distance, and stalls).
-            d = window.query(np.concatenate([end[:, :2], front]))[0]  # one query for both point sets
-            path_cost = d[: len(end)] + d[len(end) :]
-            goal_cost = goal_cost + np.hypot(front[:, 0] - goal[0], front[:, 1] - goal[1])
-        else:
-            path_cost = window.query(end[:, :2])[0]
-        total = 0.5 * cfg.path_distance_bias * path_cost + 0.5 * cfg.goal_distance_bias * goal_cost
-        total = total + cfg.occdist_scale * occ
+        # The alignment and goal-front critics are dropped once a trajectory can reach the goal: there
+        # they only pull the robot past it (ROS drops them within forward_point_distance, and stalls).
+        front = bool(np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * sim_time)
+        critics = np.array([cfg.forward_point_distance, cfg.path_distance_bias, cfg.goal_distance_bias,
+                            cfg.occdist_scale])  # fmt: skip
+        total = _critics(traj, vs, self.trajectory_costs(traj), window, np.asarray(goal, np.float64), front, critics)
         if self._forbid_sign:
             total = np.where(np.sign(ws) == self._forbid_sign, np.inf, total)
-        return np.where(vs == 0.0, total + 1e-6, total)  # between equals, prefer moving
+        return total
 
     def _note_choice(self, pose: np.ndarray, w: float) -> None:
         if self._last_w * w < 0 and not self._forbid_sign:  # the rotation flipped: forbid flipping back
@@ -320,4 +301,72 @@ def _arc_costs(costs, distance, frac, box, allow_unknown):
                 worst = max(worst, known)
         if ok and (not escape or here > start):
             out[i] = worst
+    return out
+
+
+@numba.njit(cache=True)
+def _rollout(x0, y0, th0, vs, ws, sim_time, num_steps):
+    """rollout's kernel: [N], [N] -> [N, S, 3]. An arc for w != 0, a straight line for w = 0 (the arc
+    formula divides by w)."""
+    out = np.empty((vs.shape[0], num_steps, 3))
+    dt, s0, c0 = sim_time / num_steps, math.sin(th0), math.cos(th0)
+    for i in range(vs.shape[0]):
+        v, w = vs[i], ws[i]
+        turning = abs(w) > 1e-9
+        radius = v / w if turning else 0.0
+        for k in range(num_steps):
+            t = (k + 1) * dt
+            th = th0 + w * t
+            if turning:
+                out[i, k, 0] = x0 + radius * (math.sin(th) - s0)
+                out[i, k, 1] = y0 - radius * (math.cos(th) - c0)
+            else:
+                out[i, k, 0] = x0 + v * t * c0
+                out[i, k, 1] = y0 + v * t * s0
+            out[i, k, 2] = th
+    return out
+
+
+@numba.njit(cache=True)
+def _to_cells(traj, x0, y0, yaw, resolution):
+    """OccupancyGrid.world_to_cell_float for poses [N, S, 3] -> fractional (row, col) [N, S, 2]."""
+    out = np.empty((traj.shape[0], traj.shape[1], 2))
+    c, s = math.cos(yaw), math.sin(yaw)
+    for i in range(traj.shape[0]):
+        for k in range(traj.shape[1]):
+            dx, dy = traj[i, k, 0] - x0, traj[i, k, 1] - y0
+            if yaw != 0.0:
+                dx, dy = c * dx + s * dy, -s * dx + c * dy
+            out[i, k, 0], out[i, k, 1] = dy / resolution, dx / resolution
+    return out
+
+
+@numba.njit(cache=True)
+def _nearest_distance(x, y, points):
+    """Euclidean distance from (x, y) to the nearest of points [K, 2] (a KD-tree's answer, to the bit)."""
+    best = np.inf
+    for j in range(points.shape[0]):
+        dx, dy = x - points[j, 0], y - points[j, 1]
+        best = min(best, dx * dx + dy * dy)
+    return math.sqrt(best)
+
+
+@numba.njit(cache=True)
+def _critics(traj, vs, occ, window, goal, front, critics):
+    """_score's kernel: trajectories [N, S, 3], their worst cell costs occ [N], the path's window [K, 2],
+    the local goal [2]; critics = (forward_point_distance, path, goal and occupancy weights) -> [N]."""
+    forward, path_bias, goal_bias, occ_scale = critics[0], critics[1], critics[2], critics[3]
+    out = np.empty(traj.shape[0])
+    last = traj.shape[1] - 1
+    for i in range(traj.shape[0]):
+        ex, ey, eth = traj[i, last, 0], traj[i, last, 1], traj[i, last, 2]
+        path_cost = _nearest_distance(ex, ey, window)
+        goal_cost = math.hypot(ex - goal[0], ey - goal[1])
+        if front:  # a point forward_point_distance ahead of the end: the alignment critic
+            fx, fy = ex + forward * math.cos(eth), ey + forward * math.sin(eth)
+            path_cost = path_cost + _nearest_distance(fx, fy, window)
+            goal_cost = goal_cost + math.hypot(fx - goal[0], fy - goal[1])
+        total = 0.5 * path_bias * path_cost + 0.5 * goal_bias * goal_cost
+        total = total + occ_scale * occ[i]
+        out[i] = total + 1e-6 if vs[i] == 0.0 else total  # between equals, prefer moving
     return out

@@ -1,12 +1,16 @@
 import math
+import os
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from jaxnav.nav import DWAConfig, DWAPlanner, OccupancyGrid, inflate
 from jaxnav.nav.control import integrate_pose
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION
-from jaxnav.nav.dwa import rollout, velocity_samples
+from jaxnav.nav.dwa import local_goal, rollout, velocity_samples
+
+SHARED_MAPS = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "maps")
 
 
 def open_room():
@@ -127,3 +131,54 @@ def test_an_arc_that_skims_the_inscribed_zone_is_rejected():
     assert np.isfinite(DWAPlanner(costmap, DWAConfig(footprint_padding=0.0)).trajectory_costs(skim)).all()
     padded = DWAPlanner(costmap)
     assert np.isinf(padded.trajectory_costs(skim)).all() and np.isfinite(padded.trajectory_costs(clear)).all()
+
+
+def numpy_scores(dwa, pose, traj, vs, ws, sim_time, path, goal, window):
+    """_score's critics in vectorized NumPy, the path distances from scipy's KD-tree."""
+    cfg, tree = dwa.config, cKDTree(window)
+    occ = dwa.trajectory_costs(traj)
+    end = traj[:, -1]
+    front = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
+    goal_cost = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1])
+    if np.linalg.norm(path[-1] - pose[:2]) > cfg.forward_point_distance + cfg.max_vel_x * sim_time:
+        path_cost = tree.query(end[:, :2])[0] + tree.query(front)[0]
+        goal_cost = goal_cost + np.hypot(front[:, 0] - goal[0], front[:, 1] - goal[1])
+    else:
+        path_cost = tree.query(end[:, :2])[0]
+    total = 0.5 * cfg.path_distance_bias * path_cost + 0.5 * cfg.goal_distance_bias * goal_cost
+    total = total + cfg.occdist_scale * occ
+    if dwa._forbid_sign:
+        total = np.where(np.sign(ws) == dwa._forbid_sign, np.inf, total)
+    return np.where(vs == 0.0, total + 1e-6, total)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.4])
+def test_compiled_critics_equal_numpy_and_scipys_kd_tree_to_the_bit(yaw):
+    """On a real map (and the same map with a rotated origin): every arc's score, for poses in free space,
+    paths through it and each oscillation flag, equals the NumPy critics bit for bit."""
+    found = os.path.join(SHARED_MAPS, "aws_small_house", "map.yaml")
+    if not os.path.isfile(found):
+        pytest.skip("../shared/maps is not beside this checkout")
+    real = OccupancyGrid.from_yaml(found)
+    costmap = inflate(OccupancyGrid(real.data, real.resolution, origin=(*real.origin[:2], yaw)))
+    free = np.argwhere(costmap.costs < INSCRIBED)
+    rng = np.random.default_rng(7)
+    finite = 0
+    for trial in range(40):
+        pose_cell, *path_cells = free[rng.integers(len(free), size=4)]
+        x, y = costmap.grid.cell_to_world(pose_cell)
+        pose = np.array([x, y, rng.uniform(-np.pi, np.pi)])
+        near = pose[:2] + rng.uniform(-0.3, 0.3, 2)  # the path starts by the robot, as a plan does
+        path = np.concatenate([near[None], costmap.grid.cell_to_world(np.array(path_cells))])
+        dwa = DWAPlanner(costmap)
+        dwa._forbid_sign = trial % 3 - 1
+        dense = dwa.densified(path)
+        goal, nearest = local_goal(dense, pose[:2], dwa.config.lookahead)
+        vs, ws = velocity_samples(rng.uniform(0, 0.22), rng.uniform(-2, 2), dwa.config)
+        sim_time = dwa.config.sim_time * (0.25, 1.0)[trial % 2]
+        traj = rollout(pose, vs, ws, sim_time, 20 + trial)
+        window = dwa._window(dense, nearest)
+        got = dwa._score(pose, traj, vs, ws, sim_time, dense, goal, window)
+        np.testing.assert_array_equal(got, numpy_scores(dwa, pose, traj, vs, ws, sim_time, dense, goal, window))
+        finite += np.isfinite(got).sum()
+    assert finite > 500  # most arcs were scored, not only rejected
