@@ -8,6 +8,7 @@ checkpoint to a temporary folder and renames it, so a killed run never leaves a 
 from __future__ import annotations
 
 import json
+import math
 import os
 import warnings
 from typing import Any
@@ -39,6 +40,9 @@ class Checkpointer:
         self.best = _manager(
             os.path.join(run_dir, "best"), max_to_keep=1, best_fn=lambda m: m["val_loss"], best_mode="min"
         )
+        kept = self.best.best_step()
+        metrics = self.best.metrics(kept) if kept is not None else None
+        self._best_loss = float(metrics["val_loss"]) if metrics else None  # of what best/ holds (a resume's too)
 
     @staticmethod
     def _args(state, meta: dict[str, Any], step: int) -> ocp.args.Composite:
@@ -61,9 +65,14 @@ class Checkpointer:
         self._last_saved = step
         return self.last.save(step, args=self._args(state, meta, step), force=True)
 
-    def save_best(self, state, meta: dict[str, Any], val_loss: float, step: int) -> None:
-        """Offer a checkpoint to best/, which keeps only the lowest val_loss."""
-        self.best.save(step, args=self._args(state, meta, step), metrics={"val_loss": float(val_loss)})
+    def save_best(self, state, meta: dict[str, Any], val_loss: float, step: int) -> bool:
+        """Offer a checkpoint to best/, which keeps only the lowest val_loss (the newer of equals, as
+        orbax's best-N rule keeps). One that would be dropped at once is not written."""
+        val_loss, held = float(val_loss), self._best_loss
+        if held is not None and not math.isnan(held) and not val_loss <= held:  # a NaN loss only fills an empty best/
+            return False
+        self._best_loss = val_loss
+        return self.best.save(step, args=self._args(state, meta, step), metrics={"val_loss": val_loss})
 
     def latest_step(self) -> int | None:
         return self.last.latest_step()

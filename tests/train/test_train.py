@@ -254,6 +254,33 @@ def test_checkpoints_take_the_step_from_the_host(tmp_path):
     assert sorted(os.listdir(tmp_path / "last")) == ["5", "7"]
 
 
+def test_best_keeps_what_orbax_keeps_when_offered_every_epoch_and_writes_only_improvements(tmp_path):
+    """best/ against orbax's own best-N rule offered every loss (NaN and ties included); a resumed
+    Checkpointer knows the loss best/ already holds."""
+    import orbax.checkpoint as ocp
+
+    from jaxnav.train import Checkpointer
+
+    state, _ = _state()
+    losses = [3.0, float("nan"), 2.0, 2.5, 1.0, 1.0, 4.0]
+    ckpt = Checkpointer(str(tmp_path / "ours"), every_steps=1000)
+    written = [ckpt.save_best(state, {}, loss, step) for step, loss in enumerate(losses, 1)]
+    ckpt.close()
+    assert written == [True, False, True, False, True, True, False]
+    every = ocp.CheckpointManager(
+        str(tmp_path / "orbax"),
+        options=ocp.CheckpointManagerOptions(max_to_keep=1, best_fn=lambda m: m["val_loss"], best_mode="min"),
+    )
+    for step, loss in enumerate(losses, 1):
+        every.save(step, args=ocp.args.Composite(meta=ocp.args.JsonSave({})), metrics={"val_loss": loss})
+    every.wait_until_finished()
+    assert os.listdir(tmp_path / "ours" / "best") == [str(every.best_step())] == ["6"]
+    resumed = Checkpointer(str(tmp_path / "ours"), every_steps=1000)
+    assert not resumed.save_best(state, {}, 1.5, 8) and resumed.save_best(state, {}, 0.5, 9)
+    resumed.close()
+    assert os.listdir(tmp_path / "ours" / "best") == ["9"]
+
+
 @pytest.mark.slow
 def test_episode_accuracy_counts_only_real_episodes_and_their_valid_steps():
     eps = episodes(3, 5)
