@@ -360,8 +360,13 @@ def _damage(run: str, how: str) -> None:
         shutil.rmtree(os.path.join(last, "8", "opt_state"))
 
 
+# Reading the cut arrays fails in one of tensorstore's threads, which then posts its answer to the event
+# loop orbax has already closed: Python reports that as unraisable. The resume itself is what is checked.
+CUT_READ = pytest.mark.filterwarnings("ignore:Exception ignored in:pytest.PytestUnraisableExceptionWarning")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("how", ["empty step folder", "cut arrays", "missing item"])
+@pytest.mark.parametrize("how", ["empty step folder", pytest.param("cut arrays", marks=CUT_READ), "missing item"])
 def test_a_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, how):
     run, cfg, train, val = _stopped_run(tmp_path, "run")
     straight = fit(POLICY, cfg, train, val, str(tmp_path / "straight"))
