@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import hashlib
 import json
 import math
 import multiprocessing
@@ -78,14 +79,26 @@ class PolicyAgent:
     def __init__(self, run_dir: str, which: str = "best", encoder: str | None = None):
 
         self.policy = TrainedPolicy(run_dir, which, encoder)
+        self._options: tuple[tuple, np.ndarray] | None = None  # (what was encoded, its tokens [K, D])
+        self._warmed: set[tuple] = set()  # (options, prompt's text shape) a decision has compiled for
 
     def begin(self, env: Any, seed: int) -> None:
-        options = self.policy.embed_options(env.options)
-        # One untimed decision first, so that compiling (a new prompt length, a new vocabulary size)
-        # is not counted as decision latency.
-        warm = self.policy.decoder(options)
-        warm.observe(self.policy.embed([env.render()], [env.task.prompt])[0])
-        warm.act(0)
+        # A scene's options are the same every episode: encoded once, as the first episode encoded them.
+        key = tuple((o.name, o.description, hashlib.sha1(np.ascontiguousarray(o.image)).hexdigest())
+                    for o in env.options)  # fmt: skip
+        if self._options is None or self._options[0] != key:
+            self._options = key, self.policy.embed_options(env.options)
+        options = self._options[1]
+        # One untimed decision for each new prompt length and vocabulary size, so that compiling is
+        # not counted as decision latency.
+        image = env.render()
+        inputs = self.policy.encoder.preprocess([image], [env.task.prompt])
+        shape = (len(options), *((k, v.shape) for k, v in sorted(inputs.items())))
+        if shape not in self._warmed:
+            warm = self.policy.decoder(options)
+            warm.observe(self.policy.embed([image], [env.task.prompt])[0])
+            warm.act(0)
+            self._warmed.add(shape)
         self.decoder = self.policy.decoder(options)
 
     def act(self, obs: dict[str, Any], info: dict[str, Any]) -> tuple[int, list[float]]:

@@ -93,6 +93,21 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     assert chosen[-1]["option"] == "EOS" or report["records"]["policy"][0]["truncated"]
     assert all(abs(sum(c["probabilities"]) - 1) < 1e-3 for c in chosen)
     assert np.isfinite(report["policy"]["spl"])
+    # One agent drives every episode of a worker, encoding the scene's options and compiling its first
+    # decision once: the records equal those of a fresh agent for each episode.
+    from jaxnav.eval.closed_loop import PolicyAgent, run_episode
+    from jaxnav.sim import make_env
+
+    env, agent = make_env("office-virtual"), PolicyAgent(cfg.out, "last")
+    encoded = []
+    embed_options = agent.policy.embed_options
+    agent.policy.embed_options = lambda options: encoded.append(len(options)) or embed_options(options)
+    untimed = lambda r: {**r, "choices": [{k: v for k, v in c.items() if k != "ms"} for c in r["choices"]]}  # noqa: E731
+    for seed in (9000, 9001, 9002):
+        kept = untimed(run_episode(env, agent, seed))
+        assert kept == untimed(run_episode(env, PolicyAgent(cfg.out, "last"), seed))
+        assert kept == untimed(report["records"]["policy"][seed - 9000])
+    assert len(encoded) == 1
 
 
 def test_the_success_interval_is_scipys_wilson_interval():
