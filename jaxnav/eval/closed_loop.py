@@ -239,9 +239,11 @@ def _worker_episode(agent: str, seed: int) -> dict[str, Any]:
 
 def run_agents(config: EvalConfig, agents: Sequence[str], seeds: Sequence[int]) -> dict[str, list[dict[str, Any]]]:
     """Each agent's records on the seeds, in order, in config.workers processes (spawned: JAX and
-    fork do not mix)."""
+    fork do not mix), no more than there are episodes; a single episode is driven in this process (a
+    worker would only add its start: importing JAX and loading the run)."""
     jobs = [(a, s) for a in agents for s in seeds]
-    if config.workers <= 1:
+    workers = min(config.workers, len(jobs))
+    if workers <= 1:
         _init_worker(config)
         for a in agents:  # the run and its encoder are loaded and checked before any episode is driven
             _WORKER["agents"][a] = make_agent(a, config)
@@ -259,14 +261,14 @@ def run_agents(config: EvalConfig, agents: Sequence[str], seeds: Sequence[int]) 
         results.append(record)
         bar.update(1)
 
-    if config.workers <= 1:
+    if workers <= 1:
         for a, s in jobs:
             done(_worker_episode(a, s))
         _WORKER.clear()
     else:
         context = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(
-            config.workers, mp_context=context, initializer=_init_worker, initargs=(config,)
+            workers, mp_context=context, initializer=_init_worker, initargs=(config,)
         ) as pool:
             for r in pool.map(_worker_episode, *zip(*jobs, strict=True)):
                 done(r)

@@ -21,6 +21,11 @@ def _record(seed, success, length, template="goto"):
     }
 
 
+def _untimed(record: dict) -> dict:
+    """An episode's record without its decision timings, which differ from run to run."""
+    return {**record, "choices": [{k: v for k, v in c.items() if k != "ms"} for c in record["choices"]]}
+
+
 def test_summaries_follow_the_definitions():
     expert = [_record(0, True, 4.0), _record(1, True, 2.0), _record(2, True, 5.0, "cone")]
     policy = [_record(0, True, 8.0), _record(1, False, 1.0), _record(2, True, 5.0, "cone")]
@@ -35,7 +40,7 @@ def test_summaries_follow_the_definitions():
 
 
 @pytest.mark.slow
-def test_random_and_expert_on_the_same_seeds_serial_and_parallel():
+def test_random_and_expert_on_the_same_seeds_serial_and_parallel(monkeypatch):
     cfg = EvalConfig(scene="office-virtual", episodes=4, seed=500, agents=("random", "expert"), progress=False)
     serial = evaluate_closed_loop(cfg)
     assert serial["expert"]["success_rate"] == 1.0 and serial["expert"]["spl"] == 1.0
@@ -52,6 +57,15 @@ def test_random_and_expert_on_the_same_seeds_serial_and_parallel():
 
     assert strip(parallel) == strip(serial)
     assert [r["seed"] for r in serial["records"]["random"]] == [500, 501, 502, 503]
+    # One episode is driven in this process, whatever --workers asks: a worker would only add its start.
+    import concurrent.futures
+
+    def no_pool(*args, **kwargs):
+        raise AssertionError("a worker process was started for one episode")
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", no_pool)
+    one = evaluate_closed_loop(dataclasses.replace(cfg, episodes=1, agents=("expert",), workers=2))
+    assert [_untimed(r) for r in one["records"]["expert"]] == [_untimed(serial["records"]["expert"][0])]
 
 
 def test_bad_configs_are_refused():
@@ -102,11 +116,10 @@ def test_the_whole_loop_through_the_python_api(tiny_encoder_folder, tmp_path):
     encoded = []
     embed_options = agent.policy.embed_options
     agent.policy.embed_options = lambda options: encoded.append(len(options)) or embed_options(options)
-    untimed = lambda r: {**r, "choices": [{k: v for k, v in c.items() if k != "ms"} for c in r["choices"]]}  # noqa: E731
     for seed in (9000, 9001, 9002):
-        kept = untimed(run_episode(env, agent, seed))
-        assert kept == untimed(run_episode(env, PolicyAgent(cfg.out, "last"), seed))
-        assert kept == untimed(report["records"]["policy"][seed - 9000])
+        kept = _untimed(run_episode(env, agent, seed))
+        assert kept == _untimed(run_episode(env, PolicyAgent(cfg.out, "last"), seed))
+        assert kept == _untimed(report["records"]["policy"][seed - 9000])
     assert len(encoded) == 1
 
 
