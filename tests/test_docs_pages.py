@@ -92,6 +92,7 @@ def test_the_settings_table_has_a_row_per_result_sorted_with_each_seeds_gain(tmp
         summary = {"pretrained": {"one_word": (0.5, 0.1), "order": (1.0, 0.2), "linear": (0.9, 0.05)}}
         if steps == 300:  # the closed-loop run
             summary["pretrained"] |= {"overall": (0.6, 0.05), "unconditional": (0.75, 0.1), "conditional": (0.5, 0.25)}
+            summary["random"] = {"one_word": (1.0, 0.0), "overall": (0.7, 0.15)}
         out = {"steps": steps, "seeds": [0, 1], "runs": runs, "gain": gain, "summary": summary}
         return out | ({"lr": lr, "objectives": objectives} if objectives else {})
 
@@ -106,5 +107,6 @@ def test_the_settings_table_has_a_row_per_result_sorted_with_each_seeds_gain(tmp
         ["| mlm, itm, pooled_text", "300", "0.0003"], ["| mlm, itm", "100", "0.0003"], ["| itm", "100", "0.001"]
     ]  # fmt: skip
     assert "(0.5x, 0.4x)" in rows[0] and "(0.8x, 0.5x)" in rows[1] and "(2.5x, 2.0x)" in rows[2]
-    assert rows[2].endswith("| 0.90 +- 0.05 |  |  |  | 15 (min 10) |")  # probe only: no closed loop
-    assert rows[0].endswith("| 0.90 +- 0.05 | 0.60 +- 0.05 | 0.75 +- 0.10 | 0.50 +- 0.25 | 15 (min 10) |")
+    assert rows[2].endswith("| 0.90 +- 0.05 |  |  |  |  | 15 (min 10) |")  # probe only: no closed loop
+    closed = "| 0.60 +- 0.05 | 0.75 +- 0.10 | 0.50 +- 0.25 | 0.70 +- 0.15 |"  # the random encoder's last
+    assert rows[0].endswith(f"| 0.90 +- 0.05 {closed} 15 (min 10) |")

@@ -125,7 +125,8 @@ def settings_table(results: list[dict]) -> str:
     """Every pretraining setting experiments/pretrain_in_domain.py --quick has measured, a row each (sorted by
     objectives, steps and lr): the pretrained token's probe, its gain over the random encoder of the same seed
     (the mean ratio over seeds, and the lowest seed's), the linear probe, closed-loop success where the run
-    drove (blank for a probe-only run) and the pretraining's seconds."""
+    drove (blank for a probe-only run) beside the random encoder's in the same run (the same seeds and
+    policy settings, measured in that run's environment) and the pretraining's seconds."""
 
     results = [{"objectives": list(DEFAULT_OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
 
@@ -135,8 +136,9 @@ def settings_table(results: list[dict]) -> str:
     closed = ("overall", "unconditional", "conditional")
     lines = ["| objectives | steps | peak lr | seeds | one-word pairs (x random, lowest seed) "
              "| reordered pairs (x random, lowest seed) | linear probe | closed loop, overall "
-             "| closed loop, unconditional | closed loop, conditional | seconds a seed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| closed loop, unconditional | closed loop, conditional | random encoder's closed loop, overall "
+             "| seconds a seed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in sorted(results, key=key):
         pretrained = r["summary"]["pretrained"]
         cells = []
@@ -144,6 +146,8 @@ def settings_table(results: list[dict]) -> str:
             (mean, std), (gain, low) = pretrained[probe], seed_gain(r, probe)
             cells.append(f"{mean:.2f} +- {std:.2f} ({gain:.1f}x, {low:.1f}x)")
         cells += ["{:.2f} +- {:.2f}".format(*pretrained[k]) if k in pretrained else "" for k in ("linear", *closed)]
+        random = r["summary"].get("random", {})
+        cells.append("{:.2f} +- {:.2f}".format(*random["overall"]) if "overall" in random else "")
         lines.append(f"| {', '.join(r['objectives'])} | {r['steps']} | {r['lr']:g} "
                      f"| {len(r['seeds'])} | {' | '.join(cells)} | {pretrain_seconds(r)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
