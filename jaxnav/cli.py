@@ -286,7 +286,8 @@ def image_size(text: str) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(command_of(argv)).parse_args(argv)
     from jaxnav.compile_cache import enable_compilation_cache
 
     try:  # compiled programs outlive the command ($JAXNAV_COMPILATION_CACHE=off: not)
@@ -296,20 +297,33 @@ def main(argv: list[str] | None = None) -> int:
     return run_command(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `jaxnav` command's parser: every subcommand and its flags (the CLI's argument table)."""
+def command_of(argv: list[str]) -> str:
+    """The subcommand argv names ("" when none does): the only global flag, --debug, takes no value."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `jaxnav` command's parser: every subcommand and its flags (the CLI's argument table).
+
+    With `command`, only that subcommand gets its flags (the others keep their help line): the settings
+    behind the flags live beside the code that runs them, and importing every one (JAX, transformers,
+    torch) would cost a `jaxnav collect` or a `jaxnav --help` seconds. None builds every one."""
     from jaxnav.settings import add_flags
+
+    def full(name: str) -> bool:
+        return command is None or command == name
 
     parser = argparse.ArgumentParser(prog="jaxnav", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error (or JAXNAV_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", help="the whole loop: collect, build an encoder, encode, train, evaluate")
-    from jaxnav.demo import DemoConfig
+    if full("demo"):
+        from jaxnav.demo import DemoConfig
 
-    demo.add_argument("--quick", action="store_true", help="the smoke-test sizes (jaxnav/configs/demo_quick.yaml)")
-    demo.add_argument("--config", help="a YAML/JSON file of DemoConfig settings (default jaxnav/configs/demo.yaml)")
-    demo.set_defaults(func=_demo, config_leaves=add_flags(demo, DemoConfig))
+        demo.add_argument("--quick", action="store_true", help="the smoke-test sizes (jaxnav/configs/demo_quick.yaml)")
+        demo.add_argument("--config", help="a YAML/JSON file of DemoConfig settings (default jaxnav/configs/demo.yaml)")
+        demo.set_defaults(func=_demo, config_leaves=add_flags(demo, DemoConfig))
 
     collect = sub.add_parser("collect", help="collect expert demonstrations in closed loop (resumable)")
     collect.add_argument("--scene", default="office-real")
@@ -319,23 +333,25 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--workers", type=at_least(1), default=1)
     collect.set_defaults(func=_collect)
 
-    from jaxnav.data.hdf5 import Hdf5ImportConfig
-    from jaxnav.data.rosbag import BagImportConfig
+    def add_import(p: argparse.ArgumentParser, config: str) -> None:
+        from jaxnav.data.hdf5 import Hdf5ImportConfig
+        from jaxnav.data.rosbag import BagImportConfig
 
-    def add_import(p: argparse.ArgumentParser, config: type) -> None:
         p.add_argument("--waypoints", required=True, help="WAYPOINTS.yaml (the scene file's format) or a scene.yaml")
         p.add_argument("--out", required=True, help="the dataset folder to write (resumable)")
-        p.set_defaults(config_leaves=add_flags(p, config))
+        p.set_defaults(config_leaves=add_flags(p, {"bag": BagImportConfig, "hdf5": Hdf5ImportConfig}[config]))
 
     bag = sub.add_parser("import-bag", help="ROS 1 / ROS 2 bags of a teleoperated robot -> a dataset")
     bag.add_argument("bags", nargs="+", help=".bag files, or ROS 2 bag folders (sqlite3 or mcap)")
     bag.add_argument("--map", required=True, help="the map_server map.yaml the robot was localised on")
-    add_import(bag, BagImportConfig)
+    if full("import-bag"):
+        add_import(bag, "bag")
     bag.set_defaults(func=_import_bag)
 
     h5 = sub.add_parser("import-hdf5", help="the paper's HDF5 recordings -> a dataset")
     h5.add_argument("file")
-    add_import(h5, Hdf5ImportConfig)
+    if full("import-hdf5"):
+        add_import(h5, "hdf5")
     h5.set_defaults(func=_import_hdf5)
 
     export = sub.add_parser("export", help="write a dataset in another ecosystem's layout")
@@ -381,11 +397,12 @@ def build_parser() -> argparse.ArgumentParser:
     probe.add_argument("--images", type=at_least(2), default=16, help="state images, spread over the episodes")
     probe.add_argument("--out", help="write the report (JSON) here")
     probe.set_defaults(func=_encoder_probe)
-    from jaxnav.encoders.pretrain import PretrainConfig
-
     pretrain = encoder_sub.add_parser("pretrain", help="self-supervised in-domain pretraining on datasets' pairs")
     pretrain.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
-    pretrain.set_defaults(config_leaves=add_flags(pretrain, PretrainConfig, required=("out",)))
+    if full("encoder"):
+        from jaxnav.encoders.pretrain import PretrainConfig
+
+        pretrain.set_defaults(config_leaves=add_flags(pretrain, PretrainConfig, required=("out",)))
     pretrain.set_defaults(func=_encoder_pretrain)
 
     encode = sub.add_parser("encode", help="encode a dataset's states and options once (cached)")
@@ -394,8 +411,6 @@ def build_parser() -> argparse.ArgumentParser:
     encode.add_argument("--cache", default=None, help="cache folder (default: <data>/tokens)")
     encode.add_argument("--batch-size", type=at_least(1), default=16)
     encode.set_defaults(func=_encode)
-
-    from jaxnav.train.config import RunConfig
 
     train = sub.add_parser(
         "train",
@@ -406,13 +421,17 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--config", help="a YAML/JSON file of RunConfig settings (nested, dotted or short names); "
                        "flags override it")  # fmt: skip
     train.add_argument("--memory", action="store_true", help="print XLA's memory analysis of the step; no training")
-    train.set_defaults(config_leaves=add_flags(train, RunConfig, required=("out",)))
+    if full("train"):
+        from jaxnav.train.config import RunConfig
+
+        train.set_defaults(config_leaves=add_flags(train, RunConfig, required=("out",)))
     train.set_defaults(func=_train)
 
     ev = sub.add_parser("eval", help="closed-loop evaluation of a run beside a random policy and the expert")
-    from jaxnav.eval.closed_loop import EvalConfig
+    if full("eval"):
+        from jaxnav.eval.closed_loop import EvalConfig
 
-    ev.set_defaults(config_leaves=add_flags(ev, EvalConfig))
+        ev.set_defaults(config_leaves=add_flags(ev, EvalConfig))
     ev.add_argument(
         "--out", help="the report (JSON), one line per episode beside it (default <run>/eval/<scene>-<which>.json)"
     )
@@ -423,9 +442,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_eval)
 
     serve = sub.add_parser("serve", help="a trained run's policy over websockets, for robots and the simulator")
-    from jaxnav.serve.config import ServeConfig
+    if full("serve"):
+        from jaxnav.serve.config import ServeConfig
 
-    serve.set_defaults(config_leaves=add_flags(serve, ServeConfig, required=("run",)))
+        serve.set_defaults(config_leaves=add_flags(serve, ServeConfig, required=("run",)))
     serve.set_defaults(func=_serve)
 
     bridge = sub.add_parser("ros-bridge", help="a ROS 1 node: the server's decisions as move_base goals (robot side)")

@@ -49,6 +49,38 @@ def _rows(run):
         return [{k: v for k, v in json.loads(line).items() if k != "system"} for line in f]
 
 
+def _subcommands(parser) -> dict:
+    """{command path: its options' strings}, for every (nested) subcommand of an argparse parser."""
+    import argparse
+
+    out = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out[name] = sorted(s for a in sub._actions for s in a.option_strings)
+                out |= {f"{name} {k}": v for k, v in _subcommands(sub).items()}
+    return out
+
+
+def test_a_command_built_alone_has_the_flags_of_the_whole_parser_and_collect_imports_no_jax():
+    from jaxnav.cli import build_parser, command_of
+
+    whole = _subcommands(build_parser())
+    for path in whole:
+        command = path.split()[0]
+        assert command_of(["--debug", *path.split(), "--x", "1"]) == command
+        assert _subcommands(build_parser(command))[path] == whole[path], path
+    assert sum(len(v) for v in _subcommands(build_parser("")).values()) < sum(len(v) for v in whole.values())
+    code = (
+        "import sys\n"
+        "from jaxnav.cli import build_parser\n"
+        "args = build_parser('collect').parse_args(['collect', '--episodes', '2', '--out', 'x'])\n"
+        "heavy = sorted(m for m in ('jax', 'torch', 'transformers') if m in sys.modules)\n"
+        "assert not heavy and args.episodes == 2, heavy\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
 @pytest.mark.slow
 def test_collect_encode_train_kill_resume_and_eval(tmp_path):
     jaxnav("collect", "--scene", "office-virtual", "--episodes", "5", "--out", "data", cwd=tmp_path)
