@@ -1,7 +1,8 @@
 """A Dynamic Window Approach local planner: arcs rolled out for every (v, w) sample and time step, their
 cells checked and their critics scored by compiled loops (numba) that stop each arc at its first blocked
-cell. The loops do the same float operations, in the same order, as the vectorized NumPy they replace,
-so a control step is the same to the last bit, and drives the same episodes.
+cell. The loops do the float operations of the vectorized NumPy form (and of scipy's KD-tree for the
+path distance) in the same order, so a control step equals that form's to the last bit
+(tests/nav/test_dwa.py holds it as the reference).
 
 Scoring follows ROS dwa_local_planner: trajectories that touch lethal/inscribed/unknown cells (within
 footprint_padding of any sampled point) are rejected; the rest pay occdist_scale x their worst cell
