@@ -136,15 +136,18 @@ def main(argv=None) -> dict:
     parser.add_argument("--objectives", default=",".join(DEFAULT_OBJECTIVES), help="the pretraining objectives")
     parser.add_argument("--steps", type=int, help="pretraining steps (default: the size's)")
     parser.add_argument("--lr", type=float, help="pretraining's peak learning rate (default: the size's)")
+    parser.add_argument("--anchor-weight", type=float, help="the anchor objective's weight (default: PretrainConfig's)")
     args = parser.parse_args(argv)
     objectives = tuple(o for o in args.objectives.split(",") if o)
     size, sized = experiment_size("pretrain_in_domain", Size, args)
-    overrides = {k: v for k, v in (("steps", args.steps), ("lr", args.lr)) if v is not None}
+    flags = (("steps", args.steps), ("lr", args.lr), ("anchor_weight", args.anchor_weight))
+    overrides = {k: v for k, v in flags if v is not None}
     sized = dataclasses.replace(sized, pretrain={**sized.pretrain, **overrides})
     try:  # PretrainConfig's own checks, before anything is collected or pretrained
-        lr = PretrainConfig(**sized.pretrain, objectives=objectives).lr
+        checked = PretrainConfig(**sized.pretrain, objectives=objectives)
     except PretrainArgumentError as err:
         parser.error(str(err))
+    lr = checked.lr
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     folders = (
@@ -179,6 +182,7 @@ def main(argv=None) -> dict:
     result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"],
               "lr": lr, "seeds": seeds,
               "objectives": list(objectives),
+              "anchor_weight": checked.anchor_weight if "anchor" in objectives else None,
               "runs": runs, "summary": summary, "gain": gain}  # fmt: skip
     save_json(name, result)
     return result

@@ -18,6 +18,12 @@ family's own (pretrain_heads): ViLT's `ViltForMaskedLM` / `ViltForImageAndTextRe
 - `view_caption` (not on by default; simulated data only): the token of a state image and its prompt
   rebuilds the caption of that moment (what the camera saw: jaxnav.sim.captions), so the token keeps
   the view beside the prompt. A caption fed as text can be copied without the image; this one cannot.
+- `anchor` (not on by default): the token of every unmasked row stays near the token the starting
+  encoder gives the same (image, text), as feature distillation keeps a fine-tuned network near what it
+  knew: the squared distance over the batch's spread of starting tokens, times `anchor_weight`. The other
+  objectives may then move the token only as far as the prompt needs, and what it held of the view,
+  which drove the policy before any pretraining, stays. Its accuracy is the fraction of rows whose token
+  is nearest its own starting token among the batch's.
 
 Each step runs one forward over 2B rows: B masked texts for `mlm`, then the same B images with their
 texts unmasked (or a negative) for `pooled_text` and `itm`; without `mlm`, only the B unmasked rows (half
@@ -41,11 +47,12 @@ import numpy as np
 import optax
 
 from jaxnav.encoders.encoder import TEXT_BUCKETS, Encoder, pad_text, text_bucket
+from jaxnav.encoders.families import KINDS
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
 
-OBJECTIVES = ("mlm", "itm", "pooled_text", "view_caption")
+OBJECTIVES = ("mlm", "itm", "pooled_text", "view_caption", "anchor")
 DEFAULT_OBJECTIVES = ("mlm", "itm", "pooled_text")  # view_caption needs captions, which a ROS bag lacks
 MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
 
@@ -77,6 +84,7 @@ class PretrainConfig:
     lr: float = 3e-4  # peak learning rate: linear warmup, then cosine to lr / 10
     warmup: int = 20  # warmup steps
     weight_decay: float = 0.01  # AdamW's
+    anchor_weight: float = 1.0  # the anchor objective's weight (its loss is a distance over the tokens' spread)
     mask_prob: float = 0.15  # whole-word masking probability
     val_fraction: float = 0.1  # groups held out for the metrics
     eval_every: int = 50  # steps between held-out metrics (and checkpoints)
@@ -95,7 +103,8 @@ class PretrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise PretrainArgumentError(f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}")
-        for name, (low, high) in {"lr": (0, 1), "mask_prob": (0, 1), "val_fraction": (0, 0.9)}.items():
+        ranges = {"lr": (0, 1), "mask_prob": (0, 1), "val_fraction": (0, 0.9), "anchor_weight": (0, 1e6)}
+        for name, (low, high) in ranges.items():
             value = getattr(self, name)
             if not (math.isfinite(value) and low <= value <= high) or (name != "val_fraction" and value == 0):
                 raise PretrainArgumentError(f"--{name.replace('_', '-')} must be in ({low}, {high}], got {value!r}")
@@ -214,6 +223,8 @@ def make_batch(
     rebuild = np.where((arrays["attention_mask"][-b:] > 0) & (np.arange(ids.shape[1]) > 0), ids[-b:], IGNORE)
     if "view_caption" in cfg.objectives:
         targets["view_caption_labels"] = caption_labels(encoder, [r[0] for r in rows], caption_buckets)
+    if "anchor" in cfg.objectives:
+        targets["anchor_tokens"] = starting_tokens(encoder, {k: v[-b:] for k, v in arrays.items()})
     return {
         **arrays,
         **targets,
@@ -221,6 +232,14 @@ def make_batch(
         "itm_labels": np.array([r[2] for r in rows], np.float32),
         "itm_weights": np.array([r[3] for r in rows], np.float32),
     }
+
+
+def starting_tokens(encoder: Encoder, arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """[B, d] the tokens `encoder` (the run's starting weights, never updated) gives these model inputs:
+    the anchor objective's targets, the same embedding the policy's tokens are."""
+    spec = KINDS[encoder.kind]
+    out = encoder.forward(**{k: v for k, v in arrays.items() if k in spec.input_keys})
+    return np.asarray(spec.embeddings[encoder.embedding](out), np.float32)
 
 
 def caption_labels(
@@ -261,9 +280,22 @@ def matching_loss(logits: jax.Array, labels: jax.Array, weights: jax.Array) -> t
     return jnp.sum(bce * weights) / n, correct.sum() / n
 
 
-def objective_losses(out: dict[str, Any], batch: dict[str, Any], b: int) -> dict[str, tuple[jax.Array, jax.Array]]:
+def anchor_loss(tokens: jax.Array, anchors: jax.Array, weight: float) -> tuple[jax.Array, jax.Array]:
+    """`weight` times the tokens' summed squared distance to their anchors over the anchors' summed
+    squared distance to their mean ([B, d] each: scale-free, 1 when a token strays as far as the batch
+    spreads), and the fraction of rows whose nearest anchor is their own (a tie counts)."""
+    spread = jnp.sum((anchors - anchors.mean(0)) ** 2)
+    loss = weight * jnp.sum((tokens - anchors) ** 2) / jnp.maximum(spread, 1e-12)
+    distances = jnp.sum((tokens[:, None] - anchors[None]) ** 2, -1)  # [B, B]: row i's token to anchor j
+    return loss, jnp.mean(jnp.diagonal(distances) <= distances.min(-1))
+
+
+def objective_losses(
+    out: dict[str, Any], batch: dict[str, Any], b: int, anchor_weight: float = 1.0
+) -> dict[str, tuple[jax.Array, jax.Array]]:
     """name -> (loss, accuracy) of every objective the batch holds targets for, from the model's outputs
-    (make_batch's layout: the last B rows are the unmasked ones; mlm's are the first B when present)."""
+    (make_batch's layout: the last B rows are the unmasked ones; mlm's are the first B when present;
+    out["token"]: the policy's token of every row, for the anchor)."""
     losses = {
         "pooled_text": token_loss(out["pooled_text_logits"][-b:], batch["pooled_text_labels"]),
         "itm": matching_loss(out["itm_logits"][-b:], batch["itm_labels"], batch["itm_weights"]),
@@ -272,6 +304,8 @@ def objective_losses(out: dict[str, Any], batch: dict[str, Any], b: int) -> dict
         losses["mlm"] = token_loss(out["mlm_logits"][:b], batch["mlm_labels"])
     if "view_caption_labels" in batch:
         losses["view_caption"] = token_loss(out["view_caption_logits"][-b:], batch["view_caption_labels"])
+    if "anchor_tokens" in batch:
+        losses["anchor"] = anchor_loss(out["token"][-b:], batch["anchor_tokens"], anchor_weight)
     return losses
 
 
@@ -281,14 +315,25 @@ def caption_length(batch: dict[str, Any]) -> dict[str, int]:
     return {} if labels is None else {"caption_length": labels.shape[1]}
 
 
-def make_step(model: Any, spec: Any, config: Any, tx: optax.GradientTransformation, objectives: Sequence[str]):
+def make_step(
+    model: Any,
+    spec: Any,
+    config: Any,
+    tx: optax.GradientTransformation,
+    objectives: Sequence[str],
+    embedding: str | None = None,
+    anchor_weight: float = 1.0,
+):
     """The jitted pure step (params, opt_state, batch) -> (params, opt_state, metrics), and the
-    jitted metrics of a batch without an update. `spec`: the encoder family (its inputs)."""
+    jitted metrics of a batch without an update. `spec`: the encoder family (its inputs and its
+    embeddings: `embedding` names the policy's token, the family's default when None)."""
+    embed = spec.embeddings[embedding or spec.default_embedding]
 
     def loss_fn(params, batch):
         inputs = spec.prepare(config, {k: batch[k] for k in spec.input_keys if k in batch}, None)
         out = model.apply({"params": params}, **inputs, **caption_length(batch))
-        losses = objective_losses(out, batch, batch["itm_labels"].shape[0])
+        out = {**out, "token": embed(out)}
+        losses = objective_losses(out, batch, batch["itm_labels"].shape[0], anchor_weight)
         metrics = {f"{k}_loss": v[0] for k, v in losses.items()} | {f"{k}_accuracy": v[1] for k, v in losses.items()}
         return sum(losses[k][0] for k in objectives), metrics
 

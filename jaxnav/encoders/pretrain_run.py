@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 from tqdm.auto import tqdm
@@ -55,7 +56,8 @@ def init_params(
     inputs = {**KINDS[encoder.kind].prepare(encoder.config, sample, None), "caption_length": caption_length}
     fresh = jax.eval_shape(lambda: model.init(jax.random.key(seed), **inputs)["params"])
     params = jax.jit(lambda: model.init(jax.random.key(seed), **inputs)["params"])()
-    params = {**params, model.base: encoder.params}
+    # A copy: the step donates its params, and the encoder must keep its own (the anchor's targets).
+    params = {**params, model.base: jax.tree.map(jnp.array, encoder.params)}
     if encoder.folder:
         state = TensorStore(encoder.folder)  # lazily: only the heads' tensors are read
         for head in (h for h in model.heads if h in fresh):
@@ -100,6 +102,8 @@ def scored(batch: dict[str, np.ndarray]) -> dict[str, float]:
     for name in ("mlm", "view_caption"):
         if f"{name}_labels" in batch:
             out[name] = float((batch[f"{name}_labels"] != IGNORE).sum())
+    if "anchor_tokens" in batch:
+        out["anchor"] = float(len(batch["anchor_tokens"]))
     return out
 
 
@@ -257,7 +261,7 @@ def pretrain_encoder(pairs: Sequence[PretrainPair], cfg: PretrainConfig) -> str:
     params = init_params(encoder, model, sample, cfg.seed, **caption_length(first))
     tx = make_optimizer(cfg)
     opt_state = tx.init(params)
-    step_fn, evaluate = make_step(model, spec, encoder.config, tx, cfg.objectives)
+    step_fn, evaluate = make_step(model, spec, encoder.config, tx, cfg.objectives, encoder.embedding, cfg.anchor_weight)
     checkpoints = PretrainCheckpoints(os.path.join(run, "checkpoints"))
     start = 0
     if cfg.resume:

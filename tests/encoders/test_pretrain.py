@@ -12,6 +12,7 @@ from jaxnav.encoders.pretrain import (
     PretrainConfig,
     PretrainError,
     PretrainPair,
+    anchor_loss,
     matching_loss,
     token_loss,
 )
@@ -43,6 +44,24 @@ def test_matching_loss_is_the_weighted_binary_cross_entropy():
     hand = -np.mean(labels[:3] * np.log(p) + (1 - labels[:3]) * np.log(1 - p))
     assert float(loss) == pytest.approx(hand, rel=1e-5)
     assert float(acc) == pytest.approx(2 / 3)
+
+
+def test_anchor_loss_is_the_distance_to_the_starting_tokens_over_their_spread():
+    rng = np.random.default_rng(0)
+    anchors = rng.normal(size=(5, 8)).astype(np.float32)
+    anchors[3] = anchors[1]  # a pair drawn twice in one batch: a tie, which counts as recovered
+    tokens = anchors + rng.normal(scale=0.1, size=anchors.shape).astype(np.float32)
+    tokens[4] = anchors[0]  # row 4 now sits on row 0's anchor
+    loss, acc = anchor_loss(tokens, anchors, weight=2.5)
+    spread = sum(float(np.sum((a - anchors.mean(0)) ** 2)) for a in anchors)
+    hand = 2.5 * sum(float(np.sum((t - a) ** 2)) for t, a in zip(tokens, anchors, strict=True)) / spread
+    assert float(loss) == pytest.approx(hand, rel=1e-5)
+    # brute force: row i is recovered when no anchor lies nearer its token than its own does
+    own = [np.sum((t - anchors[i]) ** 2) for i, t in enumerate(tokens)]
+    recovered = [all(own[i] <= np.sum((t - a) ** 2) for a in anchors) for i, t in enumerate(tokens)]
+    assert float(acc) == pytest.approx(np.mean(recovered)) and float(acc) == pytest.approx(4 / 5)
+    same, _ = anchor_loss(anchors, anchors, weight=1.0)
+    assert float(same) == 0.0
 
 
 def test_held_out_metrics_weigh_each_batch_by_what_each_objective_scores():
@@ -226,6 +245,60 @@ def test_without_mlm_a_step_runs_only_the_unmasked_rows_and_scores_them_the_same
     assert "mlm_loss" not in a and float(a["loss"]) == pytest.approx(float(a["itm_loss"] + a["pooled_text_loss"]))
     for key in ("itm_loss", "itm_accuracy", "pooled_text_loss", "pooled_text_accuracy"):
         assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-5), key
+
+
+@pytest.mark.slow
+def test_the_anchor_targets_are_the_starting_encoders_tokens_and_its_loss_starts_at_zero(corpus):
+    """A batch's anchor targets are the tokens the policy would get from the starting encoder for its
+    unmasked rows (Encoder.embed, the encode path); on the starting weights the anchor loss is zero up
+    to float error and every row is nearest its own, whatever the other objectives' losses are."""
+    import optax
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.encoder import KINDS
+    from jaxnav.encoders.pretrain import make_batch, make_step
+    from jaxnav.encoders.pretrain_heads import ViltPretrainModel
+    from jaxnav.encoders.pretrain_run import init_params
+
+    enc = load_encoder("random:vilt-tiny", require_processor=True)
+    matching = [p for p in corpus if p.kind == "option"][:2]
+    rows = [(p, p.text, 0.0, 0.0) for p in corpus[:2]] + [(matching[0], matching[1].text, 0.0, 1.0)]
+    cfg = PretrainConfig(**{**TINY, "objectives": ("mlm", "pooled_text", "anchor")})
+    batch = make_batch(enc, rows, cfg, np.random.default_rng(0))
+    expected = enc.embed([r[0].image for r in rows], [r[1] for r in rows])  # the negative's text for row 2
+    np.testing.assert_allclose(batch["anchor_tokens"], np.asarray(expected), rtol=1e-5, atol=1e-6)
+    model = ViltPretrainModel(enc.config)
+    params = init_params(enc, model, {k: batch[k] for k in batch if k in KINDS["vilt"].input_keys}, seed=0)
+    _, evaluate = make_step(model, KINDS["vilt"], enc.config, optax.sgd(0.0), cfg.objectives, enc.embedding, 3.0)
+    metrics = evaluate(params, batch)
+    assert float(metrics["anchor_loss"]) < 1e-9 and float(metrics["anchor_accuracy"]) == 1.0
+    assert float(metrics["loss"]) == pytest.approx(
+        float(metrics["mlm_loss"] + metrics["pooled_text_loss"] + metrics["anchor_loss"]), rel=1e-6
+    )
+
+
+@pytest.mark.slow
+def test_the_anchor_keeps_the_pretrained_tokens_near_the_starting_ones(corpus, tmp_path):
+    """The same tiny run with and without the anchor: with it, the saved encoder's tokens of the corpus's
+    pairs stay nearer the starting encoder's, and its loss is logged per split."""
+    import os
+
+    from jaxnav.encoders import load_encoder
+    from jaxnav.encoders.pretrain_run import pretrain_encoder
+
+    start = load_encoder("random:vilt-tiny", require_processor=True)
+    pairs = corpus[:: max(1, len(corpus) // 24)][:24]
+    images, texts = [p.image for p in pairs], [p.text for p in pairs]
+    before = np.asarray(start.embed(images, texts))
+    drift = {}
+    for objectives in (("pooled_text",), ("pooled_text", "anchor")):
+        fields = {**TINY, "objectives": objectives, "lr": 3e-3, "anchor_weight": 10.0}
+        folder = pretrain_encoder(corpus, PretrainConfig(out=str(tmp_path / "-".join(objectives)), **fields))
+        after = np.asarray(load_encoder(folder).embed(images, texts))
+        drift[objectives] = float(np.sum((after - before) ** 2) / np.sum((before - before.mean(0)) ** 2))
+    rows = [json.loads(line) for line in open(os.path.join(folder, "pretrain", "metrics.jsonl"))]
+    assert all(np.isfinite(r[split]["anchor_loss"]) for r in rows for split in ("train", "val"))
+    assert drift[("pooled_text", "anchor")] < 0.5 * drift[("pooled_text",)], drift
 
 
 def test_view_caption_labels_are_each_states_caption_pieces_and_nothing_else(corpus):
