@@ -195,8 +195,7 @@ class DWAPlanner:
         inside the inscribed zone (placed there, pushed by wheel lag, or near inflated unknown space)
         may move through it, but only along arcs that never come nearer an obstacle than where they
         start and end farther from it: those are the ways out."""
-        grid = self.costmap.grid
-        frac = _to_cells(np.asarray(trajectories, np.float64), *grid.origin, grid.resolution)  # [N, S, 2]
+        frac = self.costmap.grid.world_to_cell_float(np.asarray(trajectories, np.float64)[..., :2])  # [N, S, 2]
         return _arc_costs(self.costmap.costs, self.costmap.distance, frac, self._padding_box, self.allow_unknown)
 
     def compute(self, pose, velocity: tuple[float, float], path: np.ndarray) -> DWAResult:
@@ -325,20 +324,6 @@ def _rollout(x0, y0, th0, vs, ws, sim_time, num_steps):
                 out[i, k, 0] = x0 + v * t * c0
                 out[i, k, 1] = y0 + v * t * s0
             out[i, k, 2] = th
-    return out
-
-
-@numba.njit(cache=True)
-def _to_cells(traj, x0, y0, yaw, resolution):
-    """OccupancyGrid.world_to_cell_float for poses [N, S, 3] -> fractional (row, col) [N, S, 2]."""
-    out = np.empty((traj.shape[0], traj.shape[1], 2))
-    c, s = math.cos(yaw), math.sin(yaw)
-    for i in range(traj.shape[0]):
-        for k in range(traj.shape[1]):
-            dx, dy = traj[i, k, 0] - x0, traj[i, k, 1] - y0
-            if yaw != 0.0:
-                dx, dy = c * dx + s * dy, -s * dx + c * dy
-            out[i, k, 0], out[i, k, 1] = dy / resolution, dx / resolution
     return out
 
 

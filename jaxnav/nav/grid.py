@@ -16,6 +16,7 @@ import os
 import warnings
 from typing import Any
 
+import numba
 import numpy as np
 import yaml
 from PIL import Image
@@ -118,12 +119,15 @@ class OccupancyGrid:
     # -- transforms ---------------------------------------------------------------------------------------
     def world_to_cell(self, xy: Any) -> np.ndarray:
         """World (x, y) [..., 2] -> integer (row, col) [..., 2] of the cell containing it."""
-        local = self._to_local(xy)
-        return np.floor(local[..., ::-1] / self.resolution).astype(np.int64)
+        return np.floor(self.world_to_cell_float(xy)).astype(np.int64)
 
     def world_to_cell_float(self, xy: Any) -> np.ndarray:
         """World (x, y) [..., 2] -> fractional (row, col) [..., 2]; cell centres sit at +0.5."""
-        return self._to_local(xy)[..., ::-1] / self.resolution
+        xy = np.asarray(xy, np.float64)
+        if xy.ndim == 0 or xy.shape[-1] != 2:
+            raise ValueError(f"world points must be (x, y) pairs [..., 2], got shape {xy.shape}")
+        x0, y0, yaw = self.origin
+        return _cells_float(xy.reshape(-1, 2), x0, y0, yaw, self.resolution).reshape(xy.shape)
 
     def cell_to_world(self, rc: Any) -> np.ndarray:
         """(row, col) [..., 2] -> world (x, y) [..., 2] of the cell centre."""
@@ -132,15 +136,6 @@ class OccupancyGrid:
         x0, y0, yaw = self.origin
         c, s = math.cos(yaw), math.sin(yaw)
         return np.stack([x0 + c * local[..., 0] - s * local[..., 1], y0 + s * local[..., 0] + c * local[..., 1]], -1)
-
-    def _to_local(self, xy: Any) -> np.ndarray:
-        xy = np.asarray(xy, np.float64)
-        x0, y0, yaw = self.origin
-        if yaw == 0.0:  # the common case, and a hot path (DWA, LIDAR panels)
-            return xy - np.array([x0, y0])
-        c, s = math.cos(yaw), math.sin(yaw)
-        dx, dy = xy[..., 0] - x0, xy[..., 1] - y0
-        return np.stack([c * dx + s * dy, -s * dx + c * dy], -1)
 
     def contains(self, rc: Any) -> np.ndarray:
         rc = np.asarray(rc)
@@ -294,3 +289,18 @@ def _read_map_yaml(path: str) -> dict[str, Any]:
         "free_thresh": float(free),
         "mode": mode,
     }
+
+
+@numba.njit(cache=True)
+def _cells_float(xy, x0, y0, yaw, resolution):
+    """world_to_cell_float's kernel, the grid's one world -> cell transform (DWA checks its arcs through
+    it too, a hot path): points [M, 2] -> fractional (row, col) [M, 2]. The yaw turns the world offset
+    into the grid's frame about the origin (map_server's rule)."""
+    out = np.empty((xy.shape[0], 2))
+    c, s = math.cos(yaw), math.sin(yaw)
+    for i in range(xy.shape[0]):
+        dx, dy = xy[i, 0] - x0, xy[i, 1] - y0
+        if yaw != 0.0:
+            dx, dy = c * dx + s * dy, -s * dx + c * dy
+        out[i, 0], out[i, 1] = dy / resolution, dx / resolution
+    return out

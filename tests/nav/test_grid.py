@@ -155,3 +155,22 @@ def test_a_trinary_map_round_trips_through_map_saver_files(tmp_path_factory, h, 
     again = OccupancyGrid.from_yaml(str(folder / "map.yaml"))
     np.testing.assert_array_equal(again.data, grid.data)
     assert again.resolution == resolution and again.origin[:2] == pytest.approx(origin)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -2.0])
+@pytest.mark.parametrize("shape", [(2,), (7, 2), (3, 5, 2), (0, 2)])
+def test_world_to_cell_is_map_servers_rotation_for_every_shape(yaw, shape):
+    """Against the rule written out with a rotation matrix: a world point's offset from the origin, turned
+    by -yaw into the grid frame, over the resolution, is (col, row); points of any leading shape."""
+    grid = OccupancyGrid(np.zeros((40, 30), np.int8), 0.05, (-1.2, 0.7, yaw))
+    xy = np.random.default_rng(len(shape)).uniform(-3, 3, size=shape)
+    turn = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
+    local = (xy - np.array([-1.2, 0.7])) @ turn.T  # [..., 2] (x, y) in the grid frame
+    expected = local[..., ::-1] / 0.05
+    got = grid.world_to_cell_float(xy)
+    assert got.shape == shape
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(grid.world_to_cell(xy), np.floor(got).astype(np.int64))
+    for bad in (np.zeros(3), np.zeros((4, 3)), np.float64(1.0)):
+        with pytest.raises(ValueError, match=r"\(x, y\) pairs \[\.\.\., 2\]"):
+            grid.world_to_cell(bad)
