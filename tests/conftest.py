@@ -72,3 +72,32 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         slow[item.fspath.strpath] = slow.get(item.fspath.strpath, 0) + bool(item.get_closest_marker("slow"))
     items.sort(key=lambda item: -slow[item.fspath.strpath])
+
+
+SHARED_MAPS = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "maps")
+
+
+@pytest.fixture
+def shared_map():
+    """name -> the map.yaml of one of the real maps in ../shared/maps ("aws_small_house"); the test is
+    skipped where that folder is not beside the checkout."""
+
+    def find(name: str) -> str:
+        path = os.path.join(SHARED_MAPS, name, "map.yaml")
+        if not os.path.isfile(path):
+            pytest.skip("../shared/maps is not beside this checkout")
+        return path
+
+    return find
+
+
+@pytest.fixture
+def forbid_worker_processes(monkeypatch):
+    """A call that makes concurrent.futures.ProcessPoolExecutor fail from then on: what runs after it
+    must run in this process."""
+    import concurrent.futures
+
+    def no_pool(*args, **kwargs):
+        raise AssertionError("a worker process was started for one episode")
+
+    return lambda: monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", no_pool)

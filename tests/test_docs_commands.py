@@ -117,15 +117,11 @@ def test_the_readmes_mission_runs(tmp_path, monkeypatch):
     assert os.path.getsize("episodes.rrd") > 0
 
 
-HOUSE = os.path.join(ROOT, "..", "shared", "maps", "aws_small_house", "map.yaml")
-
-
 @pytest.mark.slow
-def test_the_your_building_guide_runs(tmp_path, monkeypatch):
+def test_the_your_building_guide_runs(tmp_path, monkeypatch, shared_map):
     """docs/guides/your-building.md's commands on a real map, with two waypoints written where the
     guide has the user edit scene.yaml, and a tiny collection."""
-    if not os.path.isfile(HOUSE):
-        pytest.skip("../shared/maps is not beside this checkout")
+    house = shared_map("aws_small_house")
     import yaml
 
     monkeypatch.chdir(tmp_path)
@@ -137,7 +133,7 @@ def test_the_your_building_guide_runs(tmp_path, monkeypatch):
                 for i, dx in enumerate((0.3, -0.3))
             ])  # fmt: skip
             continue
-        argv = [{"my_floor.yaml": HOUSE, "100": "2"}.get(w, w) for w in words[1:]]
+        argv = [{"my_floor.yaml": house, "100": "2"}.get(w, w) for w in words[1:]]
         assert main(argv) == 0, argv
     assert os.path.isfile("scenes/lab/check.png")
     assert len(os.listdir("data/lab/episodes")) == 2

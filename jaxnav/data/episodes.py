@@ -193,12 +193,13 @@ def collect(scene: str, episodes: int, out: str, seed: int = 0, progress: bool =
             refuse_unfit_collection(out, i, remaining - 1, episodes)
             checked = True
 
-    if min(workers, remaining) <= 1:  # one episode left: a worker would only add its start
+    workers = min(workers, remaining)  # no more workers than episodes left
+    if workers <= 1:  # one episode left: a worker would only add its start
         for i in todo:
             write_expert_episode(env, out, i, seed)
             written(i)
     else:
-        _collect_in_pool(scene, out, seed, min(workers, remaining), todo, written)
+        _collect_in_pool(scene, out, seed, workers, todo, written)
     bar.close()
     write_json(
         manifest_path,

@@ -113,7 +113,7 @@ def test_a_killed_collection_resumes_without_duplicates(dataset, tmp_path):
 
 
 @pytest.mark.slow
-def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tmp_path, monkeypatch):
+def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tmp_path, forbid_worker_processes):
     root = str(tmp_path / "parallel")
     parallel = collect("office-virtual", 3, root, seed=10, progress=False, workers=2)
     for a, b in zip(parallel.episodes, dataset.episodes, strict=True):
@@ -122,12 +122,7 @@ def test_parallel_collection_writes_the_same_dataset_as_a_serial_one(dataset, tm
         for pa, pb in zip(a.state_paths, b.state_paths, strict=True):
             assert open(pa, "rb").read() == open(pb, "rb").read()
     # One episode left is collected in this process, whatever --workers asks.
-    import concurrent.futures
-
-    def no_pool(*args, **kwargs):
-        raise AssertionError("a worker process was started for one episode")
-
-    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", no_pool)
+    forbid_worker_processes()
     assert [e.seed for e in collect("office-virtual", 4, root, seed=10, progress=False, workers=2).episodes][-1] == 13
 
 

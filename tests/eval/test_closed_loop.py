@@ -40,7 +40,7 @@ def test_summaries_follow_the_definitions():
 
 
 @pytest.mark.slow
-def test_random_and_expert_on_the_same_seeds_serial_and_parallel(monkeypatch):
+def test_random_and_expert_on_the_same_seeds_serial_and_parallel(forbid_worker_processes):
     cfg = EvalConfig(scene="office-virtual", episodes=4, seed=500, agents=("random", "expert"), progress=False)
     serial = evaluate_closed_loop(cfg)
     assert serial["expert"]["success_rate"] == 1.0 and serial["expert"]["spl"] == 1.0
@@ -58,12 +58,7 @@ def test_random_and_expert_on_the_same_seeds_serial_and_parallel(monkeypatch):
     assert strip(parallel) == strip(serial)
     assert [r["seed"] for r in serial["records"]["random"]] == [500, 501, 502, 503]
     # One episode is driven in this process, whatever --workers asks: a worker would only add its start.
-    import concurrent.futures
-
-    def no_pool(*args, **kwargs):
-        raise AssertionError("a worker process was started for one episode")
-
-    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", no_pool)
+    forbid_worker_processes()
     one = evaluate_closed_loop(dataclasses.replace(cfg, episodes=1, agents=("expert",), workers=2))
     assert [_untimed(r) for r in one["records"]["expert"]] == [_untimed(serial["records"]["expert"][0])]
 

@@ -20,7 +20,6 @@ from jaxnav.nav import (
 )
 from jaxnav.sim.lidar import lidar_scan
 
-SHARED_MAPS = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "maps")
 NAN = float("nan")
 
 
@@ -78,10 +77,8 @@ def test_32_bit_float_tiff_maps_read_on_0_to_1(tmp_path):
     np.testing.assert_array_equal(grid.data, np.flipud(expected))
 
 
-def test_16_bit_png_of_a_real_map_equals_its_8_bit_original(tmp_path):
-    folder = os.path.join(SHARED_MAPS, "aws_small_house")
-    if not os.path.isdir(folder):
-        pytest.skip("../shared/maps is not beside this checkout")
+def test_16_bit_png_of_a_real_map_equals_its_8_bit_original(tmp_path, shared_map):
+    folder = os.path.dirname(shared_map("aws_small_house"))
     original = OccupancyGrid.from_yaml(os.path.join(folder, "map.yaml"))
     pixels = np.asarray(Image.open(os.path.join(folder, "map.pgm")), np.uint16) * 257  # 8 -> 16 bit, same levels
     Image.fromarray(pixels.astype(np.uint16)).save(tmp_path / "map16.png")

@@ -1,5 +1,4 @@
 import math
-import os
 
 import numpy as np
 import pytest
@@ -9,8 +8,6 @@ from jaxnav.nav import DWAConfig, DWAPlanner, OccupancyGrid, inflate
 from jaxnav.nav.control import integrate_pose
 from jaxnav.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION
 from jaxnav.nav.dwa import local_goal, rollout, velocity_samples
-
-SHARED_MAPS = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "maps")
 
 
 def open_room():
@@ -153,13 +150,10 @@ def numpy_scores(dwa, pose, traj, vs, ws, sim_time, path, goal, window):
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.4])
-def test_compiled_critics_equal_numpy_and_scipys_kd_tree_to_the_bit(yaw):
+def test_compiled_critics_equal_numpy_and_scipys_kd_tree_to_the_bit(yaw, shared_map):
     """On a real map (and the same map with a rotated origin): every arc's score, for poses in free space,
     paths through it and each oscillation flag, equals the NumPy critics bit for bit."""
-    found = os.path.join(SHARED_MAPS, "aws_small_house", "map.yaml")
-    if not os.path.isfile(found):
-        pytest.skip("../shared/maps is not beside this checkout")
-    real = OccupancyGrid.from_yaml(found)
+    real = OccupancyGrid.from_yaml(shared_map("aws_small_house"))
     costmap = inflate(OccupancyGrid(real.data, real.resolution, origin=(*real.origin[:2], yaw)))
     free = np.argwhere(costmap.costs < INSCRIBED)
     rng = np.random.default_rng(7)

@@ -11,15 +11,16 @@ from jaxnav.nav.costmap import INSCRIBED
 from jaxnav.sim.authoring import check_scene, init_scene
 from jaxnav.viz.pictures import plot_scene_check
 
-HOUSE = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "maps", "aws_small_house", "map.yaml")
+
+@pytest.fixture
+def house_map(shared_map):
+    return shared_map("aws_small_house")
 
 
 @pytest.fixture
-def house(tmp_path):
-    if not os.path.isfile(HOUSE):
-        pytest.skip("../shared/maps is not beside this checkout")
+def house(tmp_path, house_map):
     folder = str(tmp_path / "house")
-    init_scene(HOUSE, folder)
+    init_scene(house_map, folder)
     return folder
 
 
@@ -42,13 +43,13 @@ def edit(folder, **fields):
     yaml.safe_dump(doc, open(path, "w"), sort_keys=False)
 
 
-def test_init_writes_a_scene_that_check_asks_to_fill(house):
+def test_init_writes_a_scene_that_check_asks_to_fill(house, house_map):
     assert sorted(os.listdir(house)) == ["map.pgm", "map.yaml", "scene.yaml"]
-    assert open(os.path.join(house, "map.pgm"), "rb").read() == open(HOUSE[:-4] + "pgm", "rb").read()
+    assert open(os.path.join(house, "map.pgm"), "rb").read() == open(house_map[:-4] + "pgm", "rb").read()
     report = check_scene(house)
     assert not report.ok and "no waypoints yet" in report.problems[0]
     with pytest.raises(FileExistsError):
-        init_scene(HOUSE, house)
+        init_scene(house_map, house)
 
 
 def test_check_names_every_bad_waypoint_and_task(house):
