@@ -141,6 +141,7 @@ def settings_table(results: list[dict]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in sorted(results, key=key):
         pretrained = r["summary"]["pretrained"]
+        named = [f"anchor (weight {r['anchor_weight']:g})" if o == "anchor" else o for o in r["objectives"]]
         cells = []
         for probe in ("one_word", "order"):
             (mean, std), (gain, low) = pretrained[probe], seed_gain(r, probe)
@@ -148,7 +149,7 @@ def settings_table(results: list[dict]) -> str:
         cells += ["{:.2f} +- {:.2f}".format(*pretrained[k]) if k in pretrained else "" for k in ("linear", *closed)]
         random = r["summary"].get("random", {})
         cells.append("{:.2f} +- {:.2f}".format(*random["overall"]) if "overall" in random else "")
-        lines.append(f"| {', '.join(r['objectives'])} | {r['steps']} | {r['lr']:g} "
+        lines.append(f"| {', '.join(named)} | {r['steps']} | {r['lr']:g} "
                      f"| {len(r['seeds'])} | {' | '.join(cells)} | {pretrain_seconds(r)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
