@@ -78,7 +78,7 @@ class PretrainPair:
 class PretrainConfig:
     encoder: str = "random:vilt-small"  # random:<preset>, a save_pretrained folder or a hub id (ViLT or FLAVA)
     out: str = "encoders/pretrained"  # the folder to write (transformers' layout, plus pretrain/)
-    objectives: tuple[str, ...] = DEFAULT_OBJECTIVES  # any of mlm, itm, pooled_text, view_caption
+    objectives: tuple[str, ...] = DEFAULT_OBJECTIVES  # any of mlm, itm, pooled_text, view_caption, anchor
     steps: int = 300  # optimizer steps
     batch_size: int = 16  # pairs a step (each run unmasked, and masked too when mlm is trained)
     lr: float = 3e-4  # peak learning rate: linear warmup, then cosine to lr / 10

@@ -248,7 +248,8 @@ def test_without_mlm_a_step_runs_only_the_unmasked_rows_and_scores_them_the_same
 
 
 @pytest.mark.slow
-def test_the_anchor_targets_are_the_starting_encoders_tokens_and_its_loss_starts_at_zero(corpus):
+@pytest.mark.parametrize("encoder", ["random:vilt-tiny", "random:flava-tiny"])
+def test_the_anchor_targets_are_the_starting_encoders_tokens_and_its_loss_starts_at_zero(encoder, corpus):
     """A batch's anchor targets are the tokens the policy would get from the starting encoder for its
     unmasked rows (Encoder.embed, the encode path); on the starting weights the anchor loss is zero up
     to float error and every row is nearest its own, whatever the other objectives' losses are."""
@@ -257,19 +258,19 @@ def test_the_anchor_targets_are_the_starting_encoders_tokens_and_its_loss_starts
     from jaxnav.encoders import load_encoder
     from jaxnav.encoders.encoder import KINDS
     from jaxnav.encoders.pretrain import make_batch, make_step
-    from jaxnav.encoders.pretrain_heads import ViltPretrainModel
     from jaxnav.encoders.pretrain_run import init_params
 
-    enc = load_encoder("random:vilt-tiny", require_processor=True)
+    enc = load_encoder(encoder, require_processor=True)
+    spec = KINDS[enc.kind]
     matching = [p for p in corpus if p.kind == "option"][:2]
     rows = [(p, p.text, 0.0, 0.0) for p in corpus[:2]] + [(matching[0], matching[1].text, 0.0, 1.0)]
-    cfg = PretrainConfig(**{**TINY, "objectives": ("mlm", "pooled_text", "anchor")})
+    cfg = PretrainConfig(**{**TINY, "encoder": encoder, "objectives": ("mlm", "pooled_text", "anchor")})
     batch = make_batch(enc, rows, cfg, np.random.default_rng(0))
     expected = enc.embed([r[0].image for r in rows], [r[1] for r in rows])  # the negative's text for row 2
     np.testing.assert_allclose(batch["anchor_tokens"], np.asarray(expected), rtol=1e-5, atol=1e-6)
-    model = ViltPretrainModel(enc.config)
-    params = init_params(enc, model, {k: batch[k] for k in batch if k in KINDS["vilt"].input_keys}, seed=0)
-    _, evaluate = make_step(model, KINDS["vilt"], enc.config, optax.sgd(0.0), cfg.objectives, enc.embedding, 3.0)
+    model = spec.pretrain_model(enc.config)
+    params = init_params(enc, model, {k: batch[k] for k in batch if k in spec.input_keys}, seed=0)
+    _, evaluate = make_step(model, spec, enc.config, optax.sgd(0.0), cfg.objectives, enc.embedding, 3.0)
     metrics = evaluate(params, batch)
     assert float(metrics["anchor_loss"]) < 1e-9 and float(metrics["anchor_accuracy"]) == 1.0
     assert float(metrics["loss"]) == pytest.approx(
