@@ -131,7 +131,7 @@ def settings_table(results: list[dict]) -> str:
     results = [{"objectives": list(DEFAULT_OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
 
     def key(r: dict) -> tuple:
-        return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"])
+        return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"], r.get("anchor_weight") or 0)
 
     closed = ("overall", "unconditional", "conditional")
     lines = ["| objectives | steps | peak lr | seeds | one-word pairs (x random, lowest seed) "
