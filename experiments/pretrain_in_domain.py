@@ -1,10 +1,11 @@
 """What in-domain pretraining gives a frozen encoder: the token probe and closed-loop success, against
 the random encoder it started from.
 
-For each seed s: `random:vilt-small:s` is pretrained (`jaxnav encoder pretrain`'s defaults but the step
-count) on the image-text pairs of an office-real collection; both encoders are probed on 16 of its
-state images and each trains a policy with the CLI's defaults on the same episodes, driven on
-held-out seeds. The table gives mean +- std over the seeds.
+For each seed s: `random:vilt-small:s` is pretrained with the size's settings (quick: `mlm`, `itm` and
+`pooled_text` at a peak lr of 3e-4 for 300 steps, the first recipe measured; the flags change them, and
+`jaxnav encoder pretrain`'s defaults fill the rest) on the image-text pairs of an office-real
+collection; both encoders are probed on 16 of its state images and each trains a policy with the CLI's
+defaults on the same episodes, driven on held-out seeds. The table gives mean +- std over the seeds.
 
     python experiments/pretrain_in_domain.py            # --quick: 150 episodes, 3 seeds, 30 evaluation episodes
     python experiments/pretrain_in_domain.py --tiny     # the suite's size
@@ -12,6 +13,8 @@ held-out seeds. The table gives mean +- std over the seeds.
     python experiments/pretrain_in_domain.py --steps 100     # fewer pretraining steps than the size's
     python experiments/pretrain_in_domain.py --lr 1e-4       # another peak learning rate
     python experiments/pretrain_in_domain.py --objectives mlm,itm,pooled_text,view_caption   # the view too
+    python experiments/pretrain_in_domain.py --objectives mlm,itm,pooled_text,anchor --lr 1e-3 --steps 200
+                                                   # jaxnav encoder pretrain's defaults
 
 The pretrained encoders stay in --out, a folder per setting (the result's name without `_probe`), so a
 closed-loop run reuses the encoders a probe-only run of the same setting pretrained. The random arm is
@@ -116,11 +119,14 @@ def one_seed(
     return out
 
 
-def result_name(size: str, objectives: tuple[str, ...], overrides: dict[str, Any], closed: bool) -> str:
-    """pretrain_in_domain_<size>, plus what a run changed from the size (`overrides`: PretrainConfig fields
-    set by a flag): a rerun of other settings never overwrites another's results."""
+def result_name(
+    size: str, objectives: tuple[str, ...], overrides: dict[str, Any], closed: bool, baseline: tuple[str, ...]
+) -> str:
+    """pretrain_in_domain_<size>, plus what a run changed from the size (`objectives` other than the size's
+    `baseline`; `overrides`: PretrainConfig fields set by a flag): a rerun of other settings never
+    overwrites another's results."""
     parts = [f"pretrain_in_domain_{size}"]
-    parts += [] if objectives == DEFAULT_OBJECTIVES else ["-".join(objectives)]
+    parts += [] if objectives == baseline else ["-".join(objectives)]
     parts += [f"{k}{v:g}" for k, v in overrides.items()]
     parts += [] if closed else ["probe"]
     return "_".join(parts)
@@ -133,25 +139,26 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "pretrain"),
                         help="where each setting's pretrained encoders and policy runs are kept")  # fmt: skip
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
-    parser.add_argument("--objectives", default=",".join(DEFAULT_OBJECTIVES), help="the pretraining objectives")
+    parser.add_argument("--objectives", help="the pretraining objectives, comma-separated (default: the size's)")
     parser.add_argument("--steps", type=int, help="pretraining steps (default: the size's)")
     parser.add_argument("--lr", type=float, help="pretraining's peak learning rate (default: the size's)")
     parser.add_argument("--anchor-weight", type=float, help="the anchor objective's weight (default: PretrainConfig's)")
     args = parser.parse_args(argv)
-    objectives = tuple(o for o in args.objectives.split(",") if o)
     size, sized = experiment_size("pretrain_in_domain", Size, args)
+    baseline = tuple(sized.pretrain.get("objectives", DEFAULT_OBJECTIVES))
+    objectives = tuple(o for o in args.objectives.split(",") if o) if args.objectives else baseline
     flags = (("steps", args.steps), ("lr", args.lr), ("anchor_weight", args.anchor_weight))
     overrides = {k: v for k, v in flags if v is not None}
     sized = dataclasses.replace(sized, pretrain={**sized.pretrain, **overrides})
     try:  # PretrainConfig's own checks, before anything is collected or pretrained
-        checked = PretrainConfig(**sized.pretrain, objectives=objectives)
+        checked = PretrainConfig(**{**sized.pretrain, "objectives": objectives})
     except PretrainArgumentError as err:
         parser.error(str(err))
     lr = checked.lr
     seeds = list(sized.seeds)
     dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
     folders = (
-        os.path.join(args.out, result_name(size, objectives, overrides, closed=True)),
+        os.path.join(args.out, result_name(size, objectives, overrides, True, baseline)),
         os.path.join(args.out, f"random-{size}"),
     )
     runs = [one_seed(s, dataset, sized, args.closed_loop, folders, objectives) for s in seeds]
@@ -177,7 +184,7 @@ def main(argv=None) -> dict:
         f"Pretraining took {np.mean([r['pretrain_s'] for r in runs]):.0f} s a seed (min "
         f"{np.min([r['pretrain_s'] for r in runs]):.0f} s).",
     ]
-    name = result_name(size, objectives, overrides, args.closed_loop)
+    name = result_name(size, objectives, overrides, args.closed_loop, baseline)
     save_table(name, lines)
     result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"],
               "lr": lr, "seeds": seeds,

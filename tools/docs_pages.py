@@ -20,7 +20,8 @@ import os
 import shutil
 import sys
 
-# What a result ran with before its JSON held the field:
+import yaml
+
 from jaxnav.encoders.pretrain import DEFAULT_OBJECTIVES, PretrainConfig
 from jaxnav.eval.closed_loop import wilson_interval  # the interval `jaxnav eval` reports
 
@@ -128,7 +129,10 @@ def settings_table(results: list[dict]) -> str:
     drove (blank for a probe-only run) beside the random encoder's in the same run (the same seeds and
     policy settings, measured in that run's environment) and the pretraining's seconds."""
 
-    results = [{"objectives": list(DEFAULT_OBJECTIVES), "lr": PretrainConfig.lr, **r} for r in results]
+    with open(os.path.join(ROOT, "jaxnav", "configs", "experiments", "pretrain_in_domain.yaml")) as f:
+        size = yaml.safe_load(f)["quick"]
+    baseline = {k: size["pretrain"][k] for k in ("objectives", "lr")}  # what a run that names neither used
+    results = [{**baseline, **r} for r in results]
 
     def key(r: dict) -> tuple:
         return (-len(r["objectives"]), r["objectives"], r["steps"], r["lr"], r.get("anchor_weight") or 0)
@@ -157,6 +161,11 @@ def settings_table(results: list[dict]) -> str:
 # Results kept as JSON only, and the table each page includes (docs/results/<name>_table.md).
 TABLES = {"demo_summary": demo_table, "synthetic_task": synthetic_table, "expert_success": expert_table}
 README = os.path.join(ROOT, "README.md")
+# The --quick run of `jaxnav encoder pretrain`'s default settings, named as experiments/pretrain_in_domain.py
+# names the run of `--objectives` DEFAULT_OBJECTIVES `--steps` and `--lr` the defaults' (result_name).
+DEFAULT_RECIPE = (
+    f"pretrain_in_domain_quick_{'-'.join(DEFAULT_OBJECTIVES)}_steps{PretrainConfig.steps}_lr{PretrainConfig.lr:g}"
+)
 # README.md's generated blocks: result -> (its start and end markers, the table written between them).
 # A result with a "*" is every JSON the pattern matches, given to its table as a list.
 README_BLOCKS = {
@@ -167,10 +176,10 @@ README_BLOCKS = {
         ),
         demo_table,
     ),
-    "pretrain_in_domain_quick": (
+    DEFAULT_RECIPE: (
         (
             "<!-- the targets' table: written by tools/docs_pages.py from "
-            "experiments/results/pretrain_in_domain_quick.json -->\n",
+            f"experiments/results/{DEFAULT_RECIPE}.json -->\n",
             "<!-- end of the targets' table -->\n",
         ),
         targets_table,

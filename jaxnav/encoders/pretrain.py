@@ -18,7 +18,7 @@ family's own (pretrain_heads): ViLT's `ViltForMaskedLM` / `ViltForImageAndTextRe
 - `view_caption` (not on by default; simulated data only): the token of a state image and its prompt
   rebuilds the caption of that moment (what the camera saw: jaxnav.sim.captions), so the token keeps
   the view beside the prompt. A caption fed as text can be copied without the image; this one cannot.
-- `anchor` (not on by default): the token of every unmasked row stays near the token the starting
+- `anchor`: the token of every unmasked row stays near the token the starting
   encoder gives the same (image, text), as feature distillation keeps a fine-tuned network near what it
   knew: the squared distance over the batch's spread of starting tokens, times `anchor_weight`. The other
   objectives may then move the token only as far as the prompt needs, and what it held of the view,
@@ -27,7 +27,8 @@ family's own (pretrain_heads): ViLT's `ViltForMaskedLM` / `ViltForImageAndTextRe
 
 Each step runs one forward over 2B rows: B masked texts for `mlm`, then the same B images with their
 texts unmasked (or a negative) for `pooled_text` and `itm`; without `mlm`, only the B unmasked rows (half
-the compute). Step s draws its batch from
+the compute); `anchor` adds one forward of the starting encoder over those B rows, on the host's side
+of the step (make_batch), so its targets are plain inputs. Step s draws its batch from
 numpy's Generator seeded with (seed, s), so a resumed run takes the batches an uninterrupted one would.
 Layout of `out`: the transformers folder (config.json, model.safetensors with the heads, tokenizer and
 image-processor files) and `pretrain/` (config.json, metrics.jsonl, curves.png, orbax checkpoints).
@@ -53,7 +54,8 @@ from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
 
 OBJECTIVES = ("mlm", "itm", "pooled_text", "view_caption", "anchor")
-DEFAULT_OBJECTIVES = ("mlm", "itm", "pooled_text")  # view_caption needs captions, which a ROS bag lacks
+# view_caption is left out since it needs captions, which a ROS bag lacks.
+DEFAULT_OBJECTIVES = ("mlm", "itm", "pooled_text", "anchor")
 MATCHING_KINDS = ("option", "caption")  # pairs whose text describes their image
 
 
@@ -79,9 +81,9 @@ class PretrainConfig:
     encoder: str = "random:vilt-small"  # random:<preset>, a save_pretrained folder or a hub id (ViLT or FLAVA)
     out: str = "encoders/pretrained"  # the folder to write (transformers' layout, plus pretrain/)
     objectives: tuple[str, ...] = DEFAULT_OBJECTIVES  # any of mlm, itm, pooled_text, view_caption, anchor
-    steps: int = 300  # optimizer steps
+    steps: int = 200  # optimizer steps
     batch_size: int = 16  # pairs a step (each run unmasked, and masked too when mlm is trained)
-    lr: float = 3e-4  # peak learning rate: linear warmup, then cosine to lr / 10
+    lr: float = 1e-3  # peak learning rate: linear warmup, then cosine to lr / 10
     warmup: int = 20  # warmup steps
     weight_decay: float = 0.01  # AdamW's
     anchor_weight: float = 1.0  # the anchor objective's weight (its loss is a distance over the tokens' spread)

@@ -2,13 +2,14 @@
 # run: RunConfig settings of every head's run (short names or dotted paths); each head adds its own.
 # pretrain: PretrainConfig settings of the in-domain arm (over `jaxnav encoder pretrain`'s defaults); leave
 # it out for no such arm. variants: the variants driven (leave it out for every one).
+# Sizes other than tiny pin the pretraining settings their recorded results were measured with.
 quick:
   about: office-real, vilt-small tokens, 300 episodes (about 20 minutes on 2 cores)
   encoder: "random:vilt-small"
   episodes: 300
   eval_episodes: 30
   run: {epochs: 120, d_model: 128, layers: 3}
-  pretrain: {steps: 300}
+  pretrain: {steps: 300, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
 tiny:
   about: seconds-long, for the test suite
   encoder: "random:vilt-tiny"

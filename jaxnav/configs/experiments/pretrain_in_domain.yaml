@@ -1,6 +1,7 @@
 # experiments/pretrain_in_domain.py: in-domain pretraining against the random encoder it starts from.
 # pretrain: PretrainConfig settings (the rest are `jaxnav encoder pretrain`'s defaults); run: RunConfig
 # settings of each closed-loop policy (the rest are the CLI's defaults).
+# Sizes other than tiny pin the pretraining settings their recorded results were measured with.
 tiny:
   about: vilt-tiny, 4 episodes, one seed, 3 pretraining steps (the suite's size)
   preset: vilt-tiny
@@ -17,5 +18,5 @@ quick:
   seeds: [0, 1, 2]
   probe_images: 16
   eval_episodes: 30
-  pretrain: {steps: 300, batch_size: 16, warmup: 20}
+  pretrain: {steps: 300, batch_size: 16, warmup: 20, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
   run: {}

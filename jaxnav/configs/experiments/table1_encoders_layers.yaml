@@ -2,6 +2,7 @@
 # run: RunConfig settings of every run (short names or dotted paths).
 # pretrain: PretrainConfig settings of the in-domain arms (over `jaxnav encoder pretrain`'s defaults); leave
 # it out for no such arms.
+# Sizes other than tiny pin the pretraining settings their recorded results were measured with.
 tiny:
   about: ViLT, 1 and 2 layers, 4 episodes (seconds; the test suite's size)
   encoders: {ViLT: "random:vilt-tiny"}
@@ -17,7 +18,7 @@ quick:
   episodes: 150
   eval_episodes: 20
   run: {epochs: 120, d_model: 128, heads: 4}
-  pretrain: {steps: 300}
+  pretrain: {steps: 300, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
 full:
   about: the paper's encoders (--vilt/--flava a folder where no hub is reachable), 77 episodes
   encoders: {ViLT: "dandelin/vilt-b32-mlm", FLAVA: "facebook/flava-full"}
@@ -25,4 +26,4 @@ full:
   episodes: 77
   eval_episodes: 40
   run: {epochs: 120, d_model: 768, heads: 12}
-  pretrain: {steps: 300}
+  pretrain: {steps: 300, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}

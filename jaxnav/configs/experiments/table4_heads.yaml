@@ -2,6 +2,7 @@
 # run: RunConfig settings of every run (short names or dotted paths); each head and seed adds its own.
 # pretrain: PretrainConfig settings of the in-domain arm (over `jaxnav encoder pretrain`'s defaults); leave
 # it out for no such arm.
+# Sizes other than tiny pin the pretraining settings their recorded results were measured with.
 tiny:
   about: office-virtual, 4 episodes, 1 seed (seconds; the test suite's size)
   encoder: "random:vilt-tiny"
@@ -17,7 +18,7 @@ quick:
   seeds: 3
   eval_episodes: 10
   run: {epochs: 40, warmup: 1, d_model: 64, layers: 2, heads: 4}
-  pretrain: {steps: 300}
+  pretrain: {steps: 300, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
 full:
   about: the paper's sizes (a GPU; --encoder a folder where no hub is reachable)
   encoder: "random:vilt-small"
@@ -25,4 +26,4 @@ full:
   seeds: 5
   eval_episodes: 40
   run: {epochs: 120, warmup: 5, d_model: 768, layers: 7, heads: 12}
-  pretrain: {steps: 300}
+  pretrain: {steps: 300, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
