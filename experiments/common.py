@@ -103,8 +103,6 @@ def in_domain_encoder(
     if episodes is not None:
         datasets = [dataclasses.replace(ds, episodes=ds.episodes[:episodes]) for ds in datasets]
     fields = {"eval_every": pretrain.get("steps", PretrainConfig.steps), **pretrain}  # held-out metrics at the end
-    if "objectives" in fields:  # a YAML list
-        fields["objectives"] = tuple(fields["objectives"])
     cfg = PretrainConfig(encoder=encoder, out=out, seed=seed, progress=False, **fields)
     return pretrain_or_reuse(pretrain_pairs(datasets), cfg)
 

@@ -19,13 +19,19 @@ import json
 import os
 import shutil
 import sys
-
-import yaml
+import types
 
 from jaxnav.encoders.pretrain import DEFAULT_OBJECTIVES, PretrainConfig
 from jaxnav.eval.closed_loop import wilson_interval  # the interval `jaxnav eval` reports
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "experiments"))
+import pretrain_in_domain  # noqa: E402  (how it names its results, and its sizes' settings)
+
+# What experiments/pretrain_in_domain.py --quick pretrains with, unless a run's flags say otherwise.
+QUICK_PRETRAIN = pretrain_in_domain.experiment_size(
+    "pretrain_in_domain", pretrain_in_domain.Size, types.SimpleNamespace(size="quick")
+)[1].pretrain
 RESULTS = os.path.join(ROOT, "experiments", "results")
 OUT = os.path.join(ROOT, "docs", "results")
 
@@ -129,9 +135,7 @@ def settings_table(results: list[dict]) -> str:
     drove (blank for a probe-only run) beside the random encoder's in the same run (the same seeds and
     policy settings, measured in that run's environment) and the pretraining's seconds."""
 
-    with open(os.path.join(ROOT, "jaxnav", "configs", "experiments", "pretrain_in_domain.yaml")) as f:
-        size = yaml.safe_load(f)["quick"]
-    baseline = {k: size["pretrain"][k] for k in ("objectives", "lr")}  # what a run that names neither used
+    baseline = {k: QUICK_PRETRAIN[k] for k in ("objectives", "lr")}  # what a run that names neither used
     results = [{**baseline, **r} for r in results]
 
     def key(r: dict) -> tuple:
@@ -161,10 +165,13 @@ def settings_table(results: list[dict]) -> str:
 # Results kept as JSON only, and the table each page includes (docs/results/<name>_table.md).
 TABLES = {"demo_summary": demo_table, "synthetic_task": synthetic_table, "expert_success": expert_table}
 README = os.path.join(ROOT, "README.md")
-# The --quick run of `jaxnav encoder pretrain`'s default settings, named as experiments/pretrain_in_domain.py
-# names the run of `--objectives` DEFAULT_OBJECTIVES `--steps` and `--lr` the defaults' (result_name).
-DEFAULT_RECIPE = (
-    f"pretrain_in_domain_quick_{'-'.join(DEFAULT_OBJECTIVES)}_steps{PretrainConfig.steps}_lr{PretrainConfig.lr:g}"
+# The --quick run of `jaxnav encoder pretrain`'s default settings (its flags --objectives, --steps, --lr).
+DEFAULT_RECIPE = pretrain_in_domain.result_name(
+    "quick",
+    DEFAULT_OBJECTIVES,
+    {"steps": PretrainConfig.steps, "lr": PretrainConfig.lr},
+    True,
+    tuple(QUICK_PRETRAIN["objectives"]),
 )
 # README.md's generated blocks: result -> (its start and end markers, the table written between them).
 # A result with a "*" is every JSON the pattern matches, given to its table as a list.

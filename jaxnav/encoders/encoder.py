@@ -170,7 +170,11 @@ class Encoder:
         rows = len(texts)
         if patch_key is None and rows:
             arrays = {k: pad_rows(v, batch_bucket(rows)) for k, v in arrays.items()}
-        return self._spec.embeddings[self.embedding](self.forward(patch_key=patch_key, **arrays))[:rows]
+        return self.embed_inputs(arrays, patch_key)[:rows]
+
+    def embed_inputs(self, arrays: dict[str, Any], patch_key: jax.Array | None = None) -> jax.Array:
+        """One token [B, d] per row of model inputs (`preprocess`'s arrays), as `embed` gives them."""
+        return self._spec.embeddings[self.embedding](self.forward(patch_key=patch_key, **arrays))
 
     def save_pretrained(self, folder: str) -> str:
         """Write the (possibly fine-tuned) parameters as a transformers checkpoint: model.safetensors,

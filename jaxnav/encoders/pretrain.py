@@ -48,7 +48,6 @@ import numpy as np
 import optax
 
 from jaxnav.encoders.encoder import TEXT_BUCKETS, Encoder, pad_text, text_bucket
-from jaxnav.encoders.families import KINDS
 from jaxnav.encoders.text_objectives import IGNORE, hard_negatives, whole_word_mask
 from jaxnav.errors import ArgumentError, JaxnavError
 from jaxnav.tracking import Logger, check_logger
@@ -97,6 +96,7 @@ class PretrainConfig:
 
     def __post_init__(self):
         check_logger(self.logger)
+        object.__setattr__(self, "objectives", tuple(self.objectives))  # a list from YAML or JSON too
         unknown = sorted(set(self.objectives) - set(OBJECTIVES))
         if unknown or not self.objectives:
             raise PretrainArgumentError(f"--objectives: {unknown or 'none given'}; choose from {list(OBJECTIVES)}")
@@ -239,9 +239,7 @@ def make_batch(
 def starting_tokens(encoder: Encoder, arrays: dict[str, np.ndarray]) -> np.ndarray:
     """[B, d] the tokens `encoder` (the run's starting weights, never updated) gives these model inputs:
     the anchor objective's targets, the same embedding the policy's tokens are."""
-    spec = KINDS[encoder.kind]
-    out = encoder.forward(**{k: v for k, v in arrays.items() if k in spec.input_keys})
-    return np.asarray(spec.embeddings[encoder.embedding](out), np.float32)
+    return np.asarray(encoder.embed_inputs(arrays), np.float32)
 
 
 def caption_labels(
