@@ -3,11 +3,13 @@
     caption(world, pose)   # "In view: the fridge on the left, the pink cone ahead."
 
 A thing is in view when its centre lies within the camera's field of view, within `MAX_RANGE`, and
-nothing stands between it and the camera (one ray along the line of sight, cast on the occupancy the
-robot moves in: walls and every object there, a low one included, so a caption may leave out a thing
-the frame shows but never names one it does not). The things are the scene's objects that are there
-this episode (a blocker such as a closed door is named only when it is there) and its waypoints, each
-placed left, ahead or right as the frame shows it; a waypoint within `AT` is where the robot is.
+the camera's own ray towards that centre meets the thing before any wall or other object: the walls and
+object outlines the frame is rendered from (jaxnav.sim.camera), so an object is named by the frame's own
+geometry, not by the robot's occupancy cells, whose edges stand up to half a cell outside the outline.
+Every object occludes, a low one included, so a caption may leave out a thing the frame shows above a
+low one but never names one it does not show. The things are the scene's objects that are there this
+episode (a blocker such as a closed door is named only when it is there) and its waypoints, each placed
+left, ahead or right as the frame shows it; a waypoint within `AT` is where the robot is.
 Encoder pretraining (`jaxnav encoder pretrain`) matches these captions against their images, so the
 token learns what is where; an imported bag has no captions and pretrains without them.
 """
@@ -24,9 +26,9 @@ AHEAD = 1 / 3  # a bearing within this fraction of the half field of view reads 
 AT = 0.5  # metres: a waypoint this near is where the robot is, not a thing in view
 
 
-def in_view(world: Any, pose: Any, point: Any, reach: float = 0.0) -> float | None:
+def in_view(world: Any, pose: Any, point: Any, own: Any = None) -> float | None:
     """The bearing (radians, left positive) of a world point [2] the camera at pose [3] sees, else None.
-    `reach`: how far before the point a wall may stand (the half-size of an object around it)."""
+    `own`: the object whose centre the point is; the ray must reach its outline, not the point."""
     x, y, yaw = (float(v) for v in pose)
     dx, dy = float(point[0]) - x, float(point[1]) - y
     distance = math.hypot(dx, dy)
@@ -35,8 +37,11 @@ def in_view(world: Any, pose: Any, point: Any, reach: float = 0.0) -> float | No
     bearing = math.remainder(math.atan2(dy, dx) - yaw, math.tau)
     if abs(bearing) > world.camera.fov / 2:
         return None
-    hit = world.lidar.cast(np.array([[x, y]]), np.array([yaw + bearing]), distance)[0]
-    return bearing if not hit < distance - reach else None
+    origin, ray = np.array([x, y]), np.array([yaw + bearing])
+    target = distance if own is None else float(own.ray_hits(origin, ray)[0])
+    blockers = [float(o.ray_hits(origin, ray)[0]) for o in world.visible_objects if o is not own]
+    nearest = min([float(world.walls.cast(origin[None], ray, distance)[0]), *blockers])
+    return bearing if nearest >= target else None
 
 
 def side(bearing: float, fov: float) -> str:
@@ -49,14 +54,13 @@ def seen(world: Any, pose: Any) -> list[tuple[float, str]]:
     """(distance, phrase) of every object and waypoint in view, nearest first."""
     things = []
     for o in world.visible_objects:
-        reach = math.hypot(*o.size) / 2 if o.kind == "box" else o.radius  # its own faces stop the ray
-        things.append((o.center, reach, f"the {o.name}"))
+        things.append((o.center, o, f"the {o.name}"))
     for w in world.scene.waypoints:
         if w.label:
-            things.append((w.pose[:2], 0.0, w.label))
+            things.append((w.pose[:2], None, w.label))
     found, named = [], set()
-    for point, reach, name in things:
-        bearing = in_view(world, pose, point, reach)
+    for point, own, name in things:
+        bearing = in_view(world, pose, point, own)
         if bearing is None or name in named:
             continue
         named.add(name)

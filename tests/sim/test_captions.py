@@ -1,26 +1,29 @@
 """The simulator's captions name exactly the things a brute-force line of sight finds in the camera's
-view (each line of sight against every occupied cell, not the raycaster's cell walk), each on its side."""
+view (the ray sampled every millimetre against each object's outline, and against every cell of the
+walls the camera renders), each on its side; at the cone task's junction, exactly when the frame shows
+the cone."""
 
 import math
 
 import numpy as np
 import pytest
+from test_camera import pink_pixels
 
-from jaxnav.sim import make_env
+from jaxnav.sim import make_env, scene_tasks
 from jaxnav.sim.captions import AHEAD, AT, MAX_RANGE, caption, seen
 
 MARGIN = 0.03  # metres / radians: a thing this near a boundary of the test is left out as ambiguous
+STEP = 0.001  # metres between the samples of a line of sight
 
 
-def segment_hits(world, start, angle: float, length: float, grow: float) -> bool:
+def segment_hits(raycaster, start, angle: float, length: float, grow: float) -> bool:
     """Does the segment cross an occupied cell grown by `grow` metres (negative: shrunk)? Every cell
     against the segment exactly (slab intersection), not the raycaster's walk from cell to cell."""
-    grid = world.grid
-    assert grid.origin[2] == 0
-    rows, cols = np.nonzero(grid.occupied)
-    x0 = grid.origin[0] + cols * grid.resolution - grow
-    y0 = grid.origin[1] + rows * grid.resolution - grow
-    x1, y1 = x0 + grid.resolution + 2 * grow, y0 + grid.resolution + 2 * grow
+    assert raycaster.origin[2] == 0
+    rows, cols = np.nonzero(raycaster.occupied)
+    x0 = raycaster.origin[0] + cols * raycaster.resolution - grow
+    y0 = raycaster.origin[1] + rows * raycaster.resolution - grow
+    x1, y1 = x0 + raycaster.resolution + 2 * grow, y0 + raycaster.resolution + 2 * grow
     with np.errstate(divide="ignore", invalid="ignore"):
         ux, uy = math.cos(angle), math.sin(angle)
         tx = np.sort(np.stack([(x0 - start[0]) / ux, (x1 - start[0]) / ux]), 0) if abs(ux) > 1e-12 else None
@@ -33,24 +36,43 @@ def segment_hits(world, start, angle: float, length: float, grow: float) -> bool
     return bool(np.any((low <= high) & (high >= 0) & (low <= length)))
 
 
+def inside(o, points, grow: float) -> np.ndarray:
+    """[N] bool: which points [N, 2] lie within the object's outline grown by `grow` metres."""
+    dx, dy = points[:, 0] - o.center[0], points[:, 1] - o.center[1]
+    if o.kind == "cylinder":
+        return dx * dx + dy * dy <= (o.radius + grow) ** 2
+    return (np.abs(dx) <= o.size[0] / 2 + grow) & (np.abs(dy) <= o.size[1] / 2 + grow)
+
+
+def blocked(world, start, angle: float, length: float, own, grow: float) -> bool:
+    """Does a wall cell or an object other than `own` (each grown by `grow`) stand on the line of sight?"""
+    t = np.arange(0.0, length, STEP)
+    points = np.stack([start[0] + t * math.cos(angle), start[1] + t * math.sin(angle)], -1)
+    others = (o for o in world.visible_objects if o is not own)
+    return segment_hits(world.walls, start, angle, length, grow) or any(inside(o, points, grow).any() for o in others)
+
+
 def brute_force(world, pose) -> tuple[set[str], set[str]]:
-    """(phrases surely in view, names that are borderline): each line of sight against every occupied
-    cell, a thing borderline where cells grown or shrunk by MARGIN disagree."""
+    """(phrases surely in view, names that are borderline): each line of sight sampled against every
+    outline and wall cell, a thing borderline where blockers grown or shrunk by MARGIN disagree."""
     x, y, yaw = pose
-    things = [(o.center, math.hypot(*o.size) / 2 if o.kind == "box" else o.radius, f"the {o.name}")
-              for o in world.visible_objects]  # fmt: skip
-    things += [(w.pose[:2], 0.0, w.label) for w in world.scene.waypoints if w.label]
+    things = [(o.center, o, f"the {o.name}") for o in world.visible_objects]
+    things += [(w.pose[:2], None, w.label) for w in world.scene.waypoints if w.label]
     half = world.camera.fov / 2
     sure, borderline = set(), set()
-    for (px, py), reach, name in things:
+    for (px, py), own, name in things:
         if any(p.startswith(name + " ") for p in sure) or name in borderline:
             continue  # an object and a waypoint of one name ("the fridge"): the first seen is named
         d = math.hypot(px - x, py - y)
         bearing = (math.atan2(py - y, px - x) - yaw + math.pi) % (2 * math.pi) - math.pi
         if d > MAX_RANGE + MARGIN or abs(bearing) > half + MARGIN:
             continue
-        length = max(d - reach, 0.0)
-        grown, shrunk = (segment_hits(world, (x, y), yaw + bearing, length, g) for g in (MARGIN, -MARGIN))
+        length = d
+        if own is not None:  # to where the line of sight first enters the object's own outline
+            t = np.arange(0.0, d + STEP, STEP)
+            ray = np.stack([x + t * math.cos(yaw + bearing), y + t * math.sin(yaw + bearing)], -1)
+            length = float(t[np.argmax(inside(own, ray, 0.0))])
+        grown, shrunk = (blocked(world, (x, y), yaw + bearing, length, own, g) for g in (MARGIN, -MARGIN))
         edges = (abs(d - MAX_RANGE), abs(abs(bearing) - half), abs(abs(bearing) - AHEAD * half))
         if min(edges) < MARGIN or grown != shrunk:
             borderline.add(name)
@@ -96,3 +118,18 @@ def test_a_caption_places_things_left_ahead_and_right_and_names_where_the_robot_
     assert "the fridge" not in away.split("At the fridge.")[1]
     far = (x + 2 * AT * math.cos(towards + math.pi), y + 2 * AT * math.sin(towards + math.pi), towards)
     assert not caption(world, far).startswith("At ")
+
+
+def test_at_the_cone_tasks_junction_the_caption_names_the_cone_exactly_when_the_frame_shows_it():
+    env = make_env("office-real")
+    cone = next(t for t in scene_tasks(env.scene) if t.template == "cone")
+    shown = {True: 0, False: 0}
+    for seed in range(40):
+        obs, info = env.reset(seed=seed, options={"task": cone})
+        while not info["caption"].startswith("At the hall outside the lab"):
+            obs, _, terminated, truncated, info = env.step(info["expert_action"])
+            assert not (terminated or truncated)
+        visible = pink_pixels(obs["image"]) > 0  # the frame the state image shows
+        assert ("the pink cone" in info["caption"]) == visible, (seed, info["caption"])
+        shown[visible] += 1
+    assert shown[True] >= 10 and shown[False] >= 10
