@@ -65,7 +65,7 @@ class Size:
     seeds: tuple[int, ...]  # encoder, pretraining and policy seeds
     probe_images: int  # state images the token probe compares prompts on
     eval_episodes: int  # closed-loop episodes on held-out seeds
-    pretrain: dict[str, Any]  # PretrainConfig settings
+    pretrain: dict[str, Any] = dataclasses.field(default_factory=dict)  # PretrainConfig settings over the defaults
     run: dict[str, Any] = dataclasses.field(default_factory=dict)  # RunConfig settings of each policy
 
 
@@ -169,7 +169,7 @@ def main(argv=None) -> dict:
     gain = {k: float(np.mean([r["pretrained"][k] / r["random"][k] for r in runs])) for k in ("one_word", "order")}
     lines = [
         f"office-real, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
-        f"{sized.pretrain['steps']} steps (peak lr {lr:g}) on the "
+        f"{checked.steps} steps (peak lr {lr:g}) on the "
         f"collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
         "mean +- std. "
         "Probe: token distance of one-word / reordered prompt pairs over the spread across views, and a linear "
@@ -186,7 +186,7 @@ def main(argv=None) -> dict:
     ]
     name = result_name(size, objectives, overrides, args.closed_loop, baseline)
     save_table(name, lines)
-    result = {"size": size, "episodes": sized.episodes, "steps": sized.pretrain["steps"],
+    result = {"size": size, "episodes": sized.episodes, "steps": checked.steps,
               "lr": lr, "seeds": seeds,
               "objectives": list(objectives),
               "anchor_weight": checked.anchor_weight if "anchor" in objectives else None,

@@ -20,3 +20,12 @@ quick:
   eval_episodes: 30
   pretrain: {steps: 300, batch_size: 16, warmup: 20, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
   run: {}
+demo:
+  about: vilt-small, the demo's 600 office-real episodes and 40 evaluation episodes, 3 seeds, `jaxnav encoder pretrain`'s defaults (over an hour)
+  preset: vilt-small
+  episodes: 600
+  seeds: [0, 1, 2]
+  probe_images: 16
+  eval_episodes: 40
+  pretrain: {}
+  run: {}
