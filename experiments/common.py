@@ -124,12 +124,15 @@ def template_success(by_template: dict, templates: list[str] | None = None) -> f
     return sum(by_template[t]["success_rate"] * by_template[t]["episodes"] for t in names) / max(n, 1)
 
 
+CONDITIONAL = ("cone", "door")  # the templates whose route depends on what the camera sees
+
+
 def task_success(by_template: dict) -> dict[str, float]:
-    """Success overall, on the unconditional (goto, sequence) and on the conditional (cone, door) tasks."""
+    """Success overall, on the unconditional (goto, sequence) and on the conditional (CONDITIONAL) tasks."""
     return {
         "overall": template_success(by_template),
         "unconditional": template_success(by_template, ["goto", "sequence"]),
-        "conditional": template_success(by_template, ["cone", "door"]),
+        "conditional": template_success(by_template, list(CONDITIONAL)),
     }
 
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 from common import (
+    CONDITIONAL,
     RESULTS,
     drive,
     experiment_size,
@@ -45,7 +46,6 @@ ARMS = {
     "in-domain, frozen, fp32": {"in_domain": True},
     "in-domain, fine-tuned, fp32": {"in_domain": True, "finetune": True},
 }
-CONDITIONAL = ("cone", "door")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,11 +3,14 @@ the random encoder it started from.
 
 For each seed s: `random:vilt-small:s` is pretrained with the size's settings (quick: `mlm`, `itm` and
 `pooled_text` at a peak lr of 3e-4 for 300 steps, the first recipe measured; the flags change them, and
-`jaxnav encoder pretrain`'s defaults fill the rest) on the image-text pairs of an office-real
-collection; both encoders are probed on 16 of its state images and each trains a policy with the CLI's
-defaults on the same episodes, driven on held-out seeds. The table gives mean +- std over the seeds.
+`jaxnav encoder pretrain`'s defaults fill the rest) on the image-text pairs of a collection of the
+size's scene (office-real; office-virtual for --demo-virtual); both encoders are probed on 16 of its
+state images and each trains a policy with the CLI's defaults on the same episodes, driven on held-out
+seeds. The table gives mean +- std over the seeds.
 
     python experiments/pretrain_in_domain.py            # --quick: 150 episodes, 3 seeds, 30 evaluation episodes
+    python experiments/pretrain_in_domain.py --demo     # the demo's 600 episodes and 40 evaluation episodes
+    python experiments/pretrain_in_domain.py --demo-virtual   # the demo's office-virtual settings
     python experiments/pretrain_in_domain.py --tiny     # the suite's size
     python experiments/pretrain_in_domain.py --objectives mlm,itm --no-closed-loop   # without pooled_text
     python experiments/pretrain_in_domain.py --steps 100     # fewer pretraining steps than the size's
@@ -35,6 +38,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (  # noqa: E402
+    CONDITIONAL,
     EVAL_SEED,
     drive,
     experiment_size,
@@ -61,17 +65,18 @@ class Size:
     """One size of the experiment (its values: jaxnav/configs/experiments/pretrain_in_domain.yaml)."""
 
     preset: str  # the random encoder of each seed: random:<preset>:<seed>
-    episodes: int  # office-real episodes collected (the corpus and the policies' demonstrations)
+    episodes: int  # episodes collected (the corpus and the policies' demonstrations)
     seeds: tuple[int, ...]  # encoder, pretraining and policy seeds
     probe_images: int  # state images the token probe compares prompts on
     eval_episodes: int  # closed-loop episodes on held-out seeds
     pretrain: dict[str, Any] = dataclasses.field(default_factory=dict)  # PretrainConfig settings over the defaults
     run: dict[str, Any] = dataclasses.field(default_factory=dict)  # RunConfig settings of each policy
+    scene: str = "office-real"  # the built-in scene collected and driven
 
 
 def closed_loop(encoder: str, data: str, run: str, sized: Size) -> dict:
     trained = train_fresh(run, data=(data,), encoder=encoder, **sized.run)
-    by = drive(run, "office-real", sized.eval_episodes, workers=2)["policy"]["by_template"]
+    by = drive(run, sized.scene, sized.eval_episodes, workers=2)["policy"]["by_template"]
     val = trained.fit.history[-1].get("val", {}).get("step_accuracy", float("nan"))
     return {**task_success(by), "val_step_accuracy": val, "by_template": by}
 
@@ -135,7 +140,7 @@ def result_name(
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     size_flags(parser, "pretrain_in_domain")
-    parser.add_argument("--data", default="checkpoints/token_probe/real150", help="the office-real collection")
+    parser.add_argument("--data", help="the size's collection (default: checkpoints/token_probe/<real|virtual><N>)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "checkpoints", "pretrain"),
                         help="where each setting's pretrained encoders and policy runs are kept")  # fmt: skip
     parser.add_argument("--no-closed-loop", dest="closed_loop", action="store_false")
@@ -156,19 +161,22 @@ def main(argv=None) -> dict:
         parser.error(str(err))
     lr = checked.lr
     seeds = list(sized.seeds)
-    dataset = collect("office-real", sized.episodes, args.data, seed=0, workers=2, progress=False)
+    data = args.data or os.path.join("checkpoints", "token_probe", f"{sized.scene.split('-')[-1]}{sized.episodes}")
+    dataset = collect(sized.scene, sized.episodes, data, seed=0, workers=2, progress=False)
     folders = (
         os.path.join(args.out, result_name(size, objectives, overrides, True, baseline)),
         os.path.join(args.out, f"random-{size}"),
     )
     runs = [one_seed(s, dataset, sized, args.closed_loop, folders, objectives) for s in seeds]
-    keys = ["one_word", "order", "linear"] + (["val_step_accuracy", "overall", "unconditional", "conditional"]
-                                              if args.closed_loop else [])  # fmt: skip
+    keys = ["one_word", "order", "linear"]
+    if args.closed_loop:  # "conditional" only for a scene that has such tasks
+        conditional = any(t in r[arm]["by_template"] for r in runs for arm in ARMS for t in CONDITIONAL)
+        keys += ["val_step_accuracy", "overall", "unconditional"] + (["conditional"] if conditional else [])
     summary = {arm: {k: (float(np.mean([r[arm][k] for r in runs])), float(np.std([r[arm][k] for r in runs])))
                      for k in keys} for arm in ARMS}  # fmt: skip
     gain = {k: float(np.mean([r["pretrained"][k] / r["random"][k] for r in runs])) for k in ("one_word", "order")}
     lines = [
-        f"office-real, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
+        f"{sized.scene}, {sized.episodes} episodes; `random:{sized.preset}:<seed>` and the same pretrained "
         f"{checked.steps} steps (peak lr {lr:g}) on the "
         f"collection's pairs ({', '.join(objectives)}), seeds {seeds}; "
         "mean +- std. "
@@ -186,7 +194,7 @@ def main(argv=None) -> dict:
     ]
     name = result_name(size, objectives, overrides, args.closed_loop, baseline)
     save_table(name, lines)
-    result = {"size": size, "episodes": sized.episodes, "steps": checked.steps,
+    result = {"size": size, "scene": sized.scene, "episodes": sized.episodes, "steps": checked.steps,
               "lr": lr, "seeds": seeds,
               "objectives": list(objectives),
               "anchor_weight": checked.anchor_weight if "anchor" in objectives else None,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import json
+import math
 import os
 import shutil
 import sys
@@ -100,9 +101,18 @@ def pretrain_seconds(result: dict) -> str:
     return f"{sum(seconds) / len(seconds):.0f} (min {min(seconds):.0f})"
 
 
-def targets_table(result: dict) -> str:
+# #25's closed-loop goals for the pretrained encoder: at 150 episodes (data efficiency), and at the demo's
+# settings (600 episodes).
+QUICK_GOALS = {"overall": ">= 0.75 pretrained", "unconditional": "", "conditional": ""}
+DEMO_GOALS = {"overall": ">= 0.90 pretrained", "unconditional": ">= 0.90 pretrained",
+              "conditional": ">= 0.95 pretrained"}  # fmt: skip
+VIRTUAL_GOALS = {"overall": ">= 0.95 pretrained"}
+
+
+def targets_table(result: dict, goals: dict[str, str] = QUICK_GOALS) -> str:
     """#25's targets that experiments/pretrain_in_domain.py measures, each beside its measurement (mean +- std
-    over the seeds): the token probe, pretraining's gain on it, closed loop at its episodes, and time."""
+    over the seeds): the token probe, pretraining's gain on it, closed loop at its episodes against
+    `goals` (closed-loop key -> goal), and time."""
     arms = result["summary"]
     n, seeds = result["episodes"], len(result["seeds"])
 
@@ -110,17 +120,19 @@ def targets_table(result: dict) -> str:
         mean, std = arms[arm][key]
         return f"{mean:.2f} +- {std:.2f}"
 
-    lines = [f"| target ({seeds} seeds; office-real, {n} episodes) | random encoder | in-domain pretrained | goal |",
-             "|---|---|---|---|",  # fmt: skip
-             f"| token probe, one-word pairs | {cell('random', 'one_word')} | {cell('pretrained', 'one_word')} "
-             "| random >= 0.4 |",
-             f"| token probe, reordered pairs | {cell('random', 'order')} | {cell('pretrained', 'order')} "
-             "| random >= 0.4 |"]  # fmt: skip
-    for key, what in (("one_word", "one-word"), ("order", "reordered")):
+    scene = result.get("scene", "office-real")
+    lines = [f"| target ({seeds} seeds; {scene}, {n} episodes) | random encoder | in-domain pretrained | goal |",
+             "|---|---|---|---|"]  # fmt: skip
+    # A scene whose prompts differ by no single word (office-virtual) has no one-word pairs to probe.
+    probed = [(k, what) for k, what in (("one_word", "one-word"), ("order", "reordered"))
+              if math.isfinite(arms["random"][k][0])]  # fmt: skip
+    for key, what in probed:
+        lines.append(f"| token probe, {what} pairs | {cell('random', key)} | {cell('pretrained', key)} "
+                     "| random >= 0.4 |")  # fmt: skip
+    for key, what in probed:
         mean, low = seed_gain(result, key)
         lines.append(f"| pretrained / random, {what} pairs | | {mean:.1f}x (lowest seed {low:.1f}x) | >= 5x |")
     if "overall" in arms["random"]:
-        goals = {"overall": ">= 0.75 pretrained", "unconditional": "", "conditional": ""}
         for key, goal in goals.items():
             lines.append(f"| closed loop, {key} | {cell('random', key)} | {cell('pretrained', key)} | {goal} |")
     lines.append(f"| pretraining {result['steps']} steps, seconds a seed (2 CPU cores) | | "
@@ -190,6 +202,22 @@ README_BLOCKS = {
             "<!-- end of the targets' table -->\n",
         ),
         targets_table,
+    ),
+    "pretrain_in_domain_demo": (
+        (
+            "<!-- the demo settings' targets table: written by tools/docs_pages.py from "
+            "experiments/results/pretrain_in_domain_demo.json -->\n",
+            "<!-- end of the demo settings' targets table -->\n",
+        ),
+        lambda result: targets_table(result, DEMO_GOALS),
+    ),
+    "pretrain_in_domain_demo-virtual": (
+        (
+            "<!-- the demo's office-virtual targets table: written by tools/docs_pages.py from "
+            "experiments/results/pretrain_in_domain_demo-virtual.json -->\n",
+            "<!-- end of the demo's office-virtual targets table -->\n",
+        ),
+        lambda result: targets_table(result, VIRTUAL_GOALS),
     ),
     "pretrain_in_domain_quick*": (
         (

@@ -10,6 +10,13 @@ quick:
   eval_episodes: 30
   run: {epochs: 120, d_model: 128, layers: 3}
   pretrain: {steps: 300, objectives: [mlm, itm, pooled_text], lr: 3.0e-4}
+anchored:
+  about: the quick size, its in-domain arm pretrained with `jaxnav encoder pretrain`'s defaults (about 30 minutes on 2 cores)
+  encoder: "random:vilt-small"
+  episodes: 300
+  eval_episodes: 30
+  run: {epochs: 120, d_model: 128, layers: 3}
+  pretrain: {steps: 200, objectives: [mlm, itm, pooled_text, anchor], lr: 1.0e-3}
 tiny:
   about: seconds-long, for the test suite
   encoder: "random:vilt-tiny"

@@ -27,5 +27,15 @@ demo:
   seeds: [0, 1, 2]
   probe_images: 16
   eval_episodes: 40
-  pretrain: {}
+  pretrain: {steps: 200, batch_size: 16, warmup: 20, objectives: [mlm, itm, pooled_text, anchor], lr: 1.0e-3}
+  run: {}
+demo-virtual:
+  about: vilt-small, the demo's 100 office-virtual episodes and 20 evaluation episodes, 3 seeds, `jaxnav encoder pretrain`'s defaults
+  scene: office-virtual
+  preset: vilt-small
+  episodes: 100
+  seeds: [0, 1, 2]
+  probe_images: 16
+  eval_episodes: 20
+  pretrain: {steps: 200, batch_size: 16, warmup: 20, objectives: [mlm, itm, pooled_text, anchor], lr: 1.0e-3}
   run: {}
