@@ -16,6 +16,12 @@ variants of the scene it never trained on:
 - paraphrased: every sentence rewritten;
 - distractors +1/+2/+3: options no task names: a real place under another sentence, the desk, the shelf.
 
+A size may also train on renamed copies of the scene (`renamed`): the same places under invented names
+and sentences, a new set per copy, with their goto and sequence tasks (vocabulary randomization). Five
+fixed sentences let a head learn five answers; names that change between episodes make it read the
+name in the prompt and find it among the option sentences, which is what a new waypoint asks. No
+invented name is the desk's or the shelf's.
+
 Order invariance is also checked exactly on the training tokens: permuting the options permutes the
 logits (max abs difference reported). Every head also runs on the "in-domain" encoder: the same one
 first pretrained (`jaxnav encoder pretrain`, self-supervised) on the collection's own image-text pairs
@@ -42,6 +48,12 @@ HEADS = {
 }
 DESK = Waypoint("desk", "position facing the desk in the middle of the lab", (3.0, 4.55, np.pi / 2), "the desk")
 SHELF = Waypoint("shelf", "position facing the long shelf by the wall", (3.0, 1.15, -np.pi / 2), "the shelf")
+# The invented places of the renamed copies (never a word of the desk's, the shelf's or the scene's own).
+INVENTED = (
+    "printer", "sofa", "plant", "locker", "whiteboard", "bin", "lamp", "cabinet", "sink", "heater",
+    "poster", "bench", "piano", "mailbox", "coat stand", "vending machine", "fire extinguisher",
+)  # fmt: skip
+PLACES = ("position facing the {}", "spot next to the {}", "place in front of the {}", "position by the {}")
 PARAPHRASES = {
     "fridge": "spot in front of the white fridge and the rack",
     "outside": "place just outside the lab door, looking down the hallway",
@@ -82,6 +94,40 @@ def variants(scene) -> dict[str, tuple[list[Waypoint], list[dict]]]:
         "distractors +2": ([*wps, twin, DESK], excluding("fridge_twin", "desk")),
         "distractors +3": ([*wps, twin, DESK, SHELF], excluding("fridge_twin", "desk", "shelf")),
     }
+
+
+def renamed_copies(scene, copies: int, seed: int = 0) -> list[tuple[list[Waypoint], list[dict]]]:
+    """(waypoints, task templates) of `copies` renamed copies: every waypoint but the start under a new
+    INVENTED name and sentence (distinct within a copy), and the scene's goto and sequence templates (the
+    conditional ones name the real places in their fixed prompts)."""
+    rng = np.random.default_rng(seed)
+    tasks = [t for t in scene.tasks if "{" in t["prompt"]]
+    renamed = sum(w.name != "start" for w in scene.waypoints)
+    out = []
+    for _ in range(copies):
+        names = iter(rng.choice(len(INVENTED), renamed, replace=False))
+        wps = []
+        for w in scene.waypoints:
+            if w.name != "start":
+                name = INVENTED[next(names)]
+                place = PLACES[int(rng.integers(len(PLACES)))]
+                w = dataclasses.replace(w, description=place.format(name), label=f"the {name}")
+            wps.append(w)
+        out.append((wps, tasks))
+    return out
+
+
+def collect_renamed(scene, renamed: dict[str, int], out: str, workers: int) -> list[str]:
+    """Collections of renamed_copies(scene, renamed["copies"]), renamed["episodes"] each, under out; seeds
+    from 1000 (the base collection's are 0..N-1, the evaluation's from 10000)."""
+    folders = []
+    for i, (wps, tasks) in enumerate(renamed_copies(scene, renamed["copies"])):
+        variant = write_variant(scene, f"renamed {i}", wps, tasks, os.path.join(out, "scenes", f"renamed_{i}"))
+        data = os.path.join(out, "data", f"renamed_{i}")
+        collect(variant, renamed["episodes"], data, seed=1000 + i * renamed["episodes"], workers=workers,
+                progress=False)  # fmt: skip
+        folders.append(data)
+    return folders
 
 
 def write_variant(scene, name: str, waypoints, tasks, folder: str) -> str:
@@ -134,6 +180,7 @@ class Size:
     run: dict[str, Any]  # RunConfig settings of every head's run
     pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arm (None: no such arm)
     variants: tuple[str, ...] | None = None  # the variants driven (None: every one)
+    renamed: dict[str, int] | None = None  # {copies, episodes}: renamed copies trained on too (None: none)
 
 
 def main() -> None:
@@ -167,11 +214,12 @@ def main() -> None:
     if sized.pretrain is not None:
         folder = os.path.join(args.out, "encoder-in-domain")
         arms["in-domain"] = in_domain_encoder(args.encoder, [data], folder, sized.pretrain, args.episodes)
+    train_data = (data, *collect_renamed(scene, sized.renamed, args.out, args.workers)) if sized.renamed else (data,)
     rows, expert = [], {}  # the expert's success on a variant's seeds, driven once (no head changes it)
     for arm, weights in arms.items():
         for head, fields in HEADS.items():
             run = os.path.join(args.out, "runs", f"{arm}-{fields['head']}")
-            train_fresh(run, data=(data,), encoder=weights, max_episodes=args.episodes, **sized.run, **fields)
+            train_fresh(run, data=train_data, encoder=weights, max_episodes=args.episodes, **sized.run, **fields)
             invariance = order_invariance(run, data, weights)
             for name, folder in folders.items():
                 agents = ("policy",) if name in expert else ("policy", "expert")
@@ -196,6 +244,7 @@ def main() -> None:
         "encoder": args.encoder,
         "in-domain pretraining": sized.pretrain,
         "episodes": args.episodes,
+        "renamed copies": sized.renamed,
         "epochs": sized.run["epochs"],
         "policy": f"d {sized.run['d_model']}, {sized.run['layers']} layers, standardized tokens",
         "eval_episodes": args.eval_episodes,

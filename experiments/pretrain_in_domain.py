@@ -69,7 +69,7 @@ class Size:
     seeds: tuple[int, ...]  # encoder, pretraining and policy seeds
     probe_images: int  # state images the token probe compares prompts on
     eval_episodes: int  # closed-loop episodes on held-out seeds
-    pretrain: dict[str, Any] = dataclasses.field(default_factory=dict)  # PretrainConfig settings over the defaults
+    pretrain: dict[str, Any]  # PretrainConfig settings over the defaults (each size pins those it was measured with)
     run: dict[str, Any] = dataclasses.field(default_factory=dict)  # RunConfig settings of each policy
     scene: str = "office-real"  # the built-in scene collected and driven
 

@@ -5,7 +5,7 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "experiments"))
 
-from dynamic_vocabulary import variants, write_variant  # noqa: E402
+from dynamic_vocabulary import renamed_copies, variants, write_variant  # noqa: E402
 
 from jaxnav.sim.authoring import check_scene  # noqa: E402
 from jaxnav.sim.scene import load_scene  # noqa: E402
@@ -47,3 +47,29 @@ def test_the_new_places_are_free_and_reachable(tmp_path):
     waypoints, tasks = variants(scene)["distractors +3"]  # the twin, the desk and the shelf
     folder = write_variant(scene, "all", waypoints, tasks, str(tmp_path / "all"))
     assert check_scene(folder).problems == []
+
+
+def test_renamed_copies_rename_every_place_but_the_start_and_never_to_a_held_out_one(tmp_path):
+    scene = load_scene("office-real")
+    copies = renamed_copies(scene, 6, seed=0)
+    # Every word of the places a copy must not teach: the held-out desk and shelf, and the scene's own.
+    held_out = {word for wp in [*variants(scene)["distractors +3"][0], *scene.waypoints]
+                for word in (wp.label + " " + wp.description).split()}  # fmt: skip
+    labels = []
+    for i, (waypoints, tasks) in enumerate(copies):
+        renamed = load_scene(write_variant(scene, f"renamed {i}", waypoints, tasks, str(tmp_path / str(i))))
+        assert [w.name for w in renamed.waypoints] == [w.name for w in scene.waypoints]  # same places, same poses
+        assert [w.pose for w in renamed.waypoints] == [w.pose for w in scene.waypoints]
+        by_name = {w.name: w for w in renamed.waypoints}
+        assert by_name["start"] == next(w for w in scene.waypoints if w.name == "start")
+        others = [w for w in renamed.waypoints if w.name != "start"]
+        assert len({w.label for w in others}) == len(others)  # distinct within a copy
+        for w in others:
+            assert w.label.removeprefix("the ") in w.description  # the sentence names the place the prompt names
+            assert not held_out & set(w.label.removeprefix("the ").split()), w
+        prompts = {t.prompt for t in scene_tasks(renamed)}
+        assert all(any(w.label in p for w in others) for p in prompts)  # only tasks that name renamed places
+        assert {t.template for t in scene_tasks(renamed)} == {"goto", "sequence"}
+        labels.append(tuple(w.label for w in others))
+    assert len(set(labels)) == len(labels)  # a new set of names per copy
+    assert renamed_copies(scene, 6, seed=0) == copies  # seeded
