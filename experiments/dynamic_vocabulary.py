@@ -20,7 +20,8 @@ A size may also train on renamed copies of the scene (`renamed`): the same place
 and sentences, a new set per copy, with their goto and sequence tasks (vocabulary randomization). Five
 fixed sentences let a head learn five answers; names that change between episodes make it read the
 name in the prompt and find it among the option sentences, which is what a new waypoint asks. No
-invented name is the desk's or the shelf's.
+invented name is the desk's or the shelf's. Reworded copies (`reworded`) keep the names, so every task,
+under a sentence drawn from the same forms: several sentences per place, against paraphrases.
 
 Order invariance is also checked exactly on the training tokens: permuting the options permutes the
 logits (max abs difference reported). Every head also runs on the "in-domain" encoder: the same one
@@ -117,15 +118,36 @@ def renamed_copies(scene, copies: int, seed: int = 0) -> list[tuple[list[Waypoin
     return out
 
 
-def collect_renamed(scene, renamed: dict[str, int], out: str, workers: int) -> list[str]:
-    """Collections of renamed_copies(scene, renamed["copies"]), renamed["episodes"] each, under out; seeds
-    from 1000 (the base collection's are 0..N-1, the evaluation's from 10000)."""
+def reworded_copies(scene, copies: int, seed: int = 0) -> list[tuple[list[Waypoint], list[dict]]]:
+    """(waypoints, task templates) of `copies` reworded copies: every waypoint but the start keeps its
+    name (so every task and prompt is the scene's own) under a sentence drawn from PLACES naming it."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(copies):
+        wps = []
+        for w in scene.waypoints:
+            if w.name != "start":
+                place = PLACES[int(rng.integers(len(PLACES)))]
+                w = dataclasses.replace(w, description=place.format(w.label.removeprefix("the ")))
+            wps.append(w)
+        out.append((wps, list(scene.tasks)))
+    return out
+
+
+# Size field -> (its copies, the first seed of their collections: apart from each other, from the base
+# collection's 0..N-1 and from the evaluation's 10000 on).
+COPIES = {"renamed": (renamed_copies, 1000), "reworded": (reworded_copies, 5000)}
+
+
+def collect_copies(scene, kind: str, copies: dict[str, int], out: str, workers: int) -> list[str]:
+    """Collections of COPIES[kind]'s copies(scene, copies["copies"]), copies["episodes"] each, under out."""
+    make, first_seed = COPIES[kind]
     folders = []
-    for i, (wps, tasks) in enumerate(renamed_copies(scene, renamed["copies"])):
-        variant = write_variant(scene, f"renamed {i}", wps, tasks, os.path.join(out, "scenes", f"renamed_{i}"))
-        data = os.path.join(out, "data", f"renamed_{i}")
-        collect(variant, renamed["episodes"], data, seed=1000 + i * renamed["episodes"], workers=workers,
-                progress=False)  # fmt: skip
+    for i, (wps, tasks) in enumerate(make(scene, copies["copies"])):
+        variant = write_variant(scene, f"{kind} {i}", wps, tasks, os.path.join(out, "scenes", f"{kind}_{i}"))
+        data = os.path.join(out, "data", f"{kind}_{i}")
+        seed = first_seed + i * copies["episodes"]
+        collect(variant, copies["episodes"], data, seed=seed, workers=workers, progress=False)
         folders.append(data)
     return folders
 
@@ -181,6 +203,7 @@ class Size:
     pretrain: dict[str, Any] | None = None  # PretrainConfig settings of the in-domain arm (None: no such arm)
     variants: tuple[str, ...] | None = None  # the variants driven (None: every one)
     renamed: dict[str, int] | None = None  # {copies, episodes}: renamed copies trained on too (None: none)
+    reworded: dict[str, int] | None = None  # {copies, episodes}: reworded copies trained on too (None: none)
 
 
 def main() -> None:
@@ -214,12 +237,15 @@ def main() -> None:
     if sized.pretrain is not None:
         folder = os.path.join(args.out, "encoder-in-domain")
         arms["in-domain"] = in_domain_encoder(args.encoder, [data], folder, sized.pretrain, args.episodes)
-    train_data = (data, *collect_renamed(scene, sized.renamed, args.out, args.workers)) if sized.renamed else (data,)
+    train_data = [data]  # the office-real demonstrations, then the size's copies of the scene
+    for kind in COPIES:
+        if getattr(sized, kind):
+            train_data += collect_copies(scene, kind, getattr(sized, kind), args.out, args.workers)
     rows, expert = [], {}  # the expert's success on a variant's seeds, driven once (no head changes it)
     for arm, weights in arms.items():
         for head, fields in HEADS.items():
             run = os.path.join(args.out, "runs", f"{arm}-{fields['head']}")
-            train_fresh(run, data=train_data, encoder=weights, max_episodes=args.episodes, **sized.run, **fields)
+            train_fresh(run, data=tuple(train_data), encoder=weights, max_episodes=args.episodes, **sized.run, **fields)
             invariance = order_invariance(run, data, weights)
             for name, folder in folders.items():
                 agents = ("policy",) if name in expert else ("policy", "expert")
@@ -245,6 +271,7 @@ def main() -> None:
         "in-domain pretraining": sized.pretrain,
         "episodes": args.episodes,
         "renamed copies": sized.renamed,
+        "reworded copies": sized.reworded,
         "epochs": sized.run["epochs"],
         "policy": f"d {sized.run['d_model']}, {sized.run['layers']} layers, standardized tokens",
         "eval_episodes": args.eval_episodes,

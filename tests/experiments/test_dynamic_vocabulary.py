@@ -5,7 +5,7 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "experiments"))
 
-from dynamic_vocabulary import renamed_copies, variants, write_variant  # noqa: E402
+from dynamic_vocabulary import renamed_copies, reworded_copies, variants, write_variant  # noqa: E402
 
 from jaxnav.sim.authoring import check_scene  # noqa: E402
 from jaxnav.sim.scene import load_scene  # noqa: E402
@@ -73,3 +73,22 @@ def test_renamed_copies_rename_every_place_but_the_start_and_never_to_a_held_out
         labels.append(tuple(w.label for w in others))
     assert len(set(labels)) == len(labels)  # a new set of names per copy
     assert renamed_copies(scene, 6, seed=0) == copies  # seeded
+
+
+def test_reworded_copies_keep_every_name_and_task_under_new_sentences(tmp_path):
+    scene = load_scene("office-real")
+    copies = reworded_copies(scene, 4, seed=0)
+    sentences = []
+    for i, (waypoints, tasks) in enumerate(copies):
+        reworded = load_scene(write_variant(scene, f"reworded {i}", waypoints, tasks, str(tmp_path / str(i))))
+        assert [(w.name, w.label, w.pose) for w in reworded.waypoints] == [
+            (w.name, w.label, w.pose) for w in scene.waypoints
+        ]
+        assert {t.prompt for t in scene_tasks(reworded)} == {t.prompt for t in scene_tasks(scene)}
+        for w, base in zip(reworded.waypoints, scene.waypoints, strict=True):
+            if w.name == "start":
+                assert w == base
+            else:
+                assert w.description != base.description and w.label.removeprefix("the ") in w.description
+        sentences.append(tuple(w.description for w in reworded.waypoints))
+    assert len(set(sentences)) > 1 and reworded_copies(scene, 4, seed=0) == copies

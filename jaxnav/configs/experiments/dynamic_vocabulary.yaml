@@ -2,7 +2,8 @@
 # run: RunConfig settings of every head's run (short names or dotted paths); each head adds its own.
 # pretrain: PretrainConfig settings of the in-domain arm (over `jaxnav encoder pretrain`'s defaults); leave
 # it out for no such arm. variants: the variants driven (leave it out for every one). renamed: {copies,
-# episodes}: renamed copies of the scene collected and trained on beside the office-real demonstrations.
+# episodes}: renamed copies of the scene collected and trained on beside the office-real demonstrations;
+# reworded: {copies, episodes}: the same with the names kept and the sentences reworded.
 # Sizes other than tiny pin the pretraining settings their recorded results were measured with.
 quick:
   about: office-real, vilt-small tokens, 300 episodes (about 20 minutes on 2 cores)
@@ -35,6 +36,15 @@ renamed-16:
   run: {epochs: 60, d_model: 128, layers: 3}
   variants: [base, new waypoint, shuffled, paraphrased]
   renamed: {copies: 16, episodes: 40}
+reworded:
+  about: the renamed size with reworded copies instead (names kept, 8 copies x 40 episodes, every task), both arms (about 30 minutes on 2 cores)
+  encoder: "random:vilt-small"
+  episodes: 300
+  eval_episodes: 30
+  run: {epochs: 60, d_model: 128, layers: 3}
+  pretrain: {steps: 200, objectives: [mlm, itm, pooled_text, anchor], lr: 1.0e-3}
+  variants: [base, new waypoint, shuffled, paraphrased]
+  reworded: {copies: 8, episodes: 40}
 tiny:
   about: seconds-long, for the test suite
   encoder: "random:vilt-tiny"
@@ -44,3 +54,4 @@ tiny:
   pretrain: {steps: 3, batch_size: 4, warmup: 1}
   variants: [base, new waypoint, removed waypoint, shuffled, paraphrased, distractors +3]
   renamed: {copies: 1, episodes: 2}
+  reworded: {copies: 1, episodes: 2}
