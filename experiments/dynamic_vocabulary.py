@@ -119,17 +119,17 @@ def renamed_copies(scene, copies: int, seed: int = 0) -> list[tuple[list[Waypoin
 
 
 def reworded_copies(scene, copies: int, seed: int = 0) -> list[tuple[list[Waypoint], list[dict]]]:
-    """(waypoints, task templates) of `copies` reworded copies: every waypoint but the start keeps its
-    name (so every task and prompt is the scene's own) under a sentence drawn from PLACES naming it."""
+    """(waypoints, task templates) of `copies` reworded copies: every waypoint keeps its name (so every
+    task and prompt is the scene's own) under a sentence drawn from PLACES naming it."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(copies):
-        wps = []
-        for w in scene.waypoints:
-            if w.name != "start":
-                place = PLACES[int(rng.integers(len(PLACES)))]
-                w = dataclasses.replace(w, description=place.format(w.label.removeprefix("the ")))
-            wps.append(w)
+        wps = [
+            dataclasses.replace(
+                w, description=PLACES[int(rng.integers(len(PLACES)))].format(w.label.removeprefix("the "))
+            )
+            for w in scene.waypoints
+        ]
         out.append((wps, list(scene.tasks)))
     return out
 

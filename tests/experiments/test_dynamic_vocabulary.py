@@ -86,9 +86,6 @@ def test_reworded_copies_keep_every_name_and_task_under_new_sentences(tmp_path):
         ]
         assert {t.prompt for t in scene_tasks(reworded)} == {t.prompt for t in scene_tasks(scene)}
         for w, base in zip(reworded.waypoints, scene.waypoints, strict=True):
-            if w.name == "start":
-                assert w == base
-            else:
-                assert w.description != base.description and w.label.removeprefix("the ") in w.description
+            assert w.description != base.description and w.label.removeprefix("the ") in w.description
         sentences.append(tuple(w.description for w in reworded.waypoints))
     assert len(set(sentences)) > 1 and reworded_copies(scene, 4, seed=0) == copies
