@@ -167,11 +167,11 @@ def test_dynamic_vocabulary_drives_every_variant_with_every_head(tmp_path):
     assert arms == {"random", "in-domain"}
     out = tmp_path / "out"
     assert pretrained_on(out / "encoder-in-domain", "random:vilt-tiny", out / "data" / "office-real", 6)
-    # Every head also trained on the size's renamed and reworded copies; pretraining saw only office-real.
+    # Every head also trained on the size's renamed copy; pretraining saw only office-real.
     for run in os.listdir(out / "runs"):
         data = json.load(open(out / "runs" / run / "config.json"))["run"]["data"]
-        assert [os.path.basename(d["path"]) for d in data] == ["office-real", "renamed_0", "reworded_0"], run
-    assert result["setting"]["renamed copies"] == result["setting"]["reworded copies"] == {"copies": 1, "episodes": 2}
+        assert [os.path.basename(d["path"]) for d in data] == ["office-real", "renamed_0"], run
+    assert result["setting"]["renamed copies"] == {"copies": 1, "episodes": 2}
     # The tiny size drives the shifts of the quick table, less two of the three distractor counts.
     assert variants == {"base", "new waypoint", "removed waypoint", "shuffled", "paraphrased", "distractors +3"}
     assert all(r["expert_success_rate"] == 1.0 for r in result["rows"])  # every variant is drivable

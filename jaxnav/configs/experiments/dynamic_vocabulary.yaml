@@ -53,5 +53,4 @@ tiny:
   run: {epochs: 6, d_model: 32, layers: 1}
   pretrain: {steps: 3, batch_size: 4, warmup: 1}
   variants: [base, new waypoint, removed waypoint, shuffled, paraphrased, distractors +3]
-  renamed: {copies: 1, episodes: 2}
-  reworded: {copies: 1, episodes: 2}
+  renamed: {copies: 1, episodes: 2}  # one kind of copy: the other goes through the same collect_copies
